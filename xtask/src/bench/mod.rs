@@ -1,0 +1,107 @@
+//! `cargo xtask bench`: the one benchmark entry point of the workspace.
+//!
+//! Prints one line per workload, `<name> <steps_per_s>`, in the format (and with the names) of
+//! `shared/bench/torch_reference.py`, so the two outputs compare line by line. Extra detail
+//! (FLOPs per step, roofline fraction) follows, each line starting with `#`.
+//! Each crate's workloads live in the module named after it.
+
+mod autodiff;
+
+use std::process::Command;
+use std::time::Instant;
+
+use anyhow::{Result, bail};
+use clap::Args;
+
+/// Arguments of `cargo xtask bench`.
+#[derive(Args)]
+pub struct BenchArgs {
+    /// Workloads to run (exact names or prefixes); all when empty.
+    names: Vec<String>,
+    /// List the workloads and exit.
+    #[arg(long)]
+    list: bool,
+    /// Seconds of timed steps per workload (after a warm-up), as in the reference scripts.
+    #[arg(long, default_value_t = 4.0)]
+    secs: f64,
+}
+
+/// One benchmark workload.
+pub struct Workload {
+    /// The name printed, shared with the reference scripts.
+    pub name: &'static str,
+    /// Runs the workload for about `secs` seconds.
+    pub run: fn(secs: f64) -> Measurement,
+}
+
+/// What a workload measured.
+pub struct Measurement {
+    /// Steps (or updates, or env steps) per second.
+    pub steps_per_s: f64,
+    /// Extra lines printed after the summary (FLOPs, roofline, ...).
+    pub details: Vec<String>,
+}
+
+/// All workloads, in the order they are printed.
+fn workloads() -> Vec<Workload> {
+    let mut all = Vec::new();
+    all.extend(autodiff::workloads());
+    all
+}
+
+pub fn run(args: BenchArgs) -> Result<()> {
+    if cfg!(debug_assertions) && !args.list {
+        // Benchmarks only mean something in release: run this same command in release mode.
+        let mut cmd = Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()));
+        cmd.args(["run", "--quiet", "--release", "--package", "xtask", "--", "bench"]);
+        cmd.arg("--secs").arg(args.secs.to_string());
+        cmd.args(&args.names);
+        let status = cmd.status()?;
+        if !status.success() {
+            bail!("release benchmark run failed: {status}");
+        }
+        return Ok(());
+    }
+    let all = workloads();
+    if args.list {
+        for w in &all {
+            println!("{}", w.name);
+        }
+        return Ok(());
+    }
+    let selected: Vec<&Workload> = all
+        .iter()
+        .filter(|w| args.names.is_empty() || args.names.iter().any(|n| w.name.starts_with(n)))
+        .collect();
+    if selected.is_empty() {
+        bail!(
+            "no workload matches {:?}; `cargo xtask bench --list` lists them",
+            args.names
+        );
+    }
+    let mut details = Vec::new();
+    for w in selected {
+        let m = (w.run)(args.secs);
+        println!("{} {:.1}", w.name, m.steps_per_s);
+        details.extend(m.details.into_iter().map(|d| format!("# {}: {d}", w.name)));
+    }
+    for d in details {
+        println!("{d}");
+    }
+    Ok(())
+}
+
+/// Calls `step` 5 times to warm up, then as often as fits in `secs`; returns calls per second.
+/// Same protocol as `bench()` in the reference scripts.
+pub fn steps_per_second(secs: f64, mut step: impl FnMut()) -> f64 {
+    for _ in 0..5 {
+        step();
+    }
+    let start = Instant::now();
+    let mut n = 0u64;
+    while start.elapsed().as_secs_f64() < secs {
+        step();
+        n += 1;
+    }
+    n as f64 / start.elapsed().as_secs_f64()
+}
