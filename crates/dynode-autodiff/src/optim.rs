@@ -1,0 +1,285 @@
+//! Optimisers ([`Adam`], [`Sgd`]) and gradient clipping by global norm.
+//!
+//! An optimiser owns the list of parameters it updates. `step` first checks that every
+//! gradient is finite (a non-finite gradient is an error and nothing is updated), then
+//! applies the update and zeroes the gradients, ready for the next backward.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{AutodiffError, Result};
+use crate::scalar::Scalar;
+use crate::tape::{Param, Tape};
+
+/// Adam's hyper-parameters (PyTorch's defaults).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct AdamConfig {
+    /// Learning rate.
+    pub lr: f64,
+    /// Decay of the first moment.
+    pub beta1: f64,
+    /// Decay of the second moment.
+    pub beta2: f64,
+    /// Added to the denominator.
+    pub eps: f64,
+    /// Weight decay: L2 added to the gradient (PyTorch `Adam`), or, with `decoupled`,
+    /// `p -= lr · wd · p` (PyTorch `AdamW`).
+    pub weight_decay: f64,
+    /// Decoupled weight decay (AdamW).
+    pub decoupled: bool,
+}
+
+impl Default for AdamConfig {
+    fn default() -> Self {
+        AdamConfig {
+            lr: 1e-3,
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-8,
+            weight_decay: 0.0,
+            decoupled: false,
+        }
+    }
+}
+
+impl AdamConfig {
+    /// Defaults with learning rate `lr`.
+    pub fn with_lr(lr: f64) -> Self {
+        AdamConfig {
+            lr,
+            ..Self::default()
+        }
+    }
+
+    /// Checks ranges: lr > 0, betas in [0, 1), eps > 0, weight decay >= 0.
+    pub fn validate(&self) -> Result<()> {
+        let ok = self.lr > 0.0
+            && self.lr.is_finite()
+            && (0.0..1.0).contains(&self.beta1)
+            && (0.0..1.0).contains(&self.beta2)
+            && self.eps > 0.0
+            && self.weight_decay >= 0.0
+            && self.weight_decay.is_finite();
+        if ok {
+            Ok(())
+        } else {
+            Err(AutodiffError::InvalidArgument {
+                op: "AdamConfig",
+                why: format!(
+                    "{self:?}: need lr > 0, 0 <= beta1, beta2 < 1, eps > 0, weight_decay >= 0"
+                ),
+            })
+        }
+    }
+}
+
+/// Adam (Kingma & Ba), with PyTorch's bias correction:
+/// `m = b1 m + (1-b1) g`, `v = b2 v + (1-b2) g²`,
+/// `p -= (lr / (1 - b1^t)) · m / (sqrt(v) / sqrt(1 - b2^t) + eps)`.
+pub struct Adam<T: Scalar = f32> {
+    params: Vec<Param>,
+    config: AdamConfig,
+    state: AdamState<T>,
+}
+
+/// Adam's moments and step count, serialisable so a run can resume exactly.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(bound = "T: Scalar")]
+pub struct AdamState<T: Scalar> {
+    /// Steps taken.
+    pub t: u64,
+    /// First moments, one vector per parameter.
+    pub m: Vec<Vec<T>>,
+    /// Second moments.
+    pub v: Vec<Vec<T>>,
+}
+
+impl<T: Scalar> Adam<T> {
+    /// An optimiser for `params` (all of one tape).
+    ///
+    /// # Panics
+    /// When the config is invalid; see [`Adam::try_new`].
+    #[track_caller]
+    pub fn new(tape: &Tape<T>, params: Vec<Param>, config: AdamConfig) -> Self {
+        Self::try_new(tape, params, config).unwrap_or_else(|e| panic!("{e}"))
+    }
+
+    /// An optimiser, or an error for an invalid config.
+    pub fn try_new(tape: &Tape<T>, params: Vec<Param>, config: AdamConfig) -> Result<Self> {
+        config.validate()?;
+        let zeros: Vec<Vec<T>> = params
+            .iter()
+            .map(|&p| {
+                let (r, c) = tape.param_shape(p);
+                vec![T::ZERO; r * c]
+            })
+            .collect();
+        Ok(Adam {
+            params,
+            config,
+            state: AdamState {
+                t: 0,
+                m: zeros.clone(),
+                v: zeros,
+            },
+        })
+    }
+
+    /// The parameters it updates.
+    pub fn params(&self) -> &[Param] {
+        &self.params
+    }
+
+    /// The hyper-parameters.
+    pub fn config(&self) -> &AdamConfig {
+        &self.config
+    }
+
+    /// Changes the learning rate (schedules).
+    pub fn set_lr(&mut self, lr: f64) {
+        self.config.lr = lr;
+    }
+
+    /// One update from the accumulated gradients, which are then zeroed. A non-finite
+    /// gradient is an error and changes nothing.
+    pub fn step(&mut self, tape: &Tape<T>) -> Result<()> {
+        tape.check_grads_finite(&self.params)?;
+        let c = self.config;
+        self.state.t += 1;
+        let t = self.state.t as i32;
+        let step_size = T::from_f64(c.lr / (1.0 - c.beta1.powi(t)));
+        let bc2_sqrt = T::from_f64((1.0 - c.beta2.powi(t)).sqrt());
+        let (b1, b2) = (T::from_f64(c.beta1), T::from_f64(c.beta2));
+        let (one_b1, one_b2) = (T::from_f64(1.0 - c.beta1), T::from_f64(1.0 - c.beta2));
+        let eps = T::from_f64(c.eps);
+        let wd = T::from_f64(c.weight_decay);
+        let decay = T::from_f64(1.0 - c.lr * c.weight_decay);
+        for (k, &p) in self.params.iter().enumerate() {
+            let (m, v) = (&mut self.state.m[k], &mut self.state.v[k]);
+            tape.with_param_mut(p, |w, g| {
+                if c.weight_decay > 0.0 && c.decoupled {
+                    w.iter_mut().for_each(|x| *x *= decay);
+                }
+                for i in 0..w.len() {
+                    let gi = if c.weight_decay > 0.0 && !c.decoupled {
+                        g[i] + wd * w[i]
+                    } else {
+                        g[i]
+                    };
+                    m[i] = b1 * m[i] + one_b1 * gi;
+                    v[i] = b2 * v[i] + one_b2 * gi * gi;
+                    let denom = v[i].sqrt() / bc2_sqrt + eps;
+                    w[i] -= step_size * m[i] / denom;
+                }
+                g.fill(T::ZERO);
+            });
+        }
+        Ok(())
+    }
+
+    /// A copy of the moments and step count (for checkpoints).
+    pub fn state(&self) -> &AdamState<T> {
+        &self.state
+    }
+
+    /// Restores a state saved by [`Adam::state`]; an error (and no change) when its sizes do
+    /// not match this optimiser's parameters.
+    pub fn load_state(&mut self, state: AdamState<T>) -> Result<()> {
+        let fits = state.m.len() == self.state.m.len()
+            && state.v.len() == self.state.v.len()
+            && state
+                .m
+                .iter()
+                .zip(&state.v)
+                .zip(&self.state.m)
+                .all(|((m, v), own)| m.len() == own.len() && v.len() == own.len());
+        if !fits {
+            return Err(AutodiffError::Checkpoint(format!(
+                "Adam state for {} parameters of sizes {:?}, optimiser has {} of sizes {:?}",
+                state.m.len(),
+                state.m.iter().map(Vec::len).collect::<Vec<_>>(),
+                self.state.m.len(),
+                self.state.m.iter().map(Vec::len).collect::<Vec<_>>()
+            )));
+        }
+        self.state = state;
+        Ok(())
+    }
+}
+
+/// Stochastic gradient descent with optional momentum and L2 weight decay.
+pub struct Sgd<T: Scalar = f32> {
+    params: Vec<Param>,
+    /// Learning rate.
+    pub lr: f64,
+    /// Momentum (0: plain SGD).
+    pub momentum: f64,
+    /// L2 weight decay added to the gradient.
+    pub weight_decay: f64,
+    velocity: Vec<Vec<T>>,
+}
+
+impl<T: Scalar> Sgd<T> {
+    /// Plain SGD on `params` with learning rate `lr`.
+    pub fn new(tape: &Tape<T>, params: Vec<Param>, lr: f64) -> Self {
+        let velocity = params
+            .iter()
+            .map(|&p| {
+                let (r, c) = tape.param_shape(p);
+                vec![T::ZERO; r * c]
+            })
+            .collect();
+        Sgd {
+            params,
+            lr,
+            momentum: 0.0,
+            weight_decay: 0.0,
+            velocity,
+        }
+    }
+
+    /// With momentum `mu` (PyTorch's formulation: `b = mu b + g`, `p -= lr b`).
+    pub fn with_momentum(mut self, mu: f64) -> Self {
+        self.momentum = mu;
+        self
+    }
+
+    /// One update; gradients are then zeroed. A non-finite gradient is an error.
+    pub fn step(&mut self, tape: &Tape<T>) -> Result<()> {
+        tape.check_grads_finite(&self.params)?;
+        let (lr, mu, wd) = (
+            T::from_f64(self.lr),
+            T::from_f64(self.momentum),
+            T::from_f64(self.weight_decay),
+        );
+        for (k, &p) in self.params.iter().enumerate() {
+            let b = &mut self.velocity[k];
+            tape.with_param_mut(p, |w, g| {
+                for i in 0..w.len() {
+                    let gi = g[i] + wd * w[i];
+                    b[i] = mu * b[i] + gi;
+                    w[i] -= lr * b[i];
+                }
+                g.fill(T::ZERO);
+            });
+        }
+        Ok(())
+    }
+}
+
+/// Scales the gradients of `params` so that their global L2 norm is at most `max_norm`
+/// (PyTorch's `clip_grad_norm_`, with its `1e-6` guard). Returns the norm before clipping.
+pub fn clip_grad_norm<T: Scalar>(tape: &Tape<T>, params: &[Param], max_norm: f64) -> f64 {
+    let mut sq = 0.0f64;
+    for &p in params {
+        sq += tape.grad(p).iter().map(|g| g.to_f64() * g.to_f64()).sum::<f64>();
+    }
+    let norm = sq.sqrt();
+    if norm > max_norm {
+        let s = T::from_f64(max_norm / (norm + 1e-6));
+        for &p in params {
+            tape.with_param_mut(p, |_, g| g.iter_mut().for_each(|x| *x *= s));
+        }
+    }
+    norm
+}

@@ -1,0 +1,261 @@
+//! Optimisers, checkpoints, Polyak averaging, no_grad, errors on bad input.
+
+use dynode_autodiff::{
+    Activation, Adam, AdamConfig, AutodiffError, Init, Mlp, MlpConfig, Module, ParamSnapshot,
+    Sgd, Tape, clip_grad_norm,
+};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+#[test]
+fn adam_minimises_a_quadratic() {
+    // f(p) = sum (p - c)^2 with c = [1, -2, 3].
+    let tape = Tape::<f64>::new();
+    let p = tape.param("p", vec![0.0; 3], 1, 3);
+    let mut adam = Adam::new(&tape, vec![p], AdamConfig::with_lr(0.05));
+    let c = [1.0, -2.0, 3.0];
+    for _ in 0..2000 {
+        let loss = (tape.var(p) - tape.constant(&c, 1, 3)).square().sum();
+        tape.backward(loss).unwrap();
+        adam.step(&tape).unwrap();
+        // Grads are zeroed by the step.
+        assert!(tape.grad(p).iter().all(|&g| g == 0.0));
+    }
+    for (x, want) in tape.param_value(p).iter().zip(c) {
+        assert!((x - want).abs() < 1e-3, "{x} vs {want}");
+    }
+}
+
+#[test]
+fn adam_matches_the_update_formula_bit_for_bit() {
+    let tape = Tape::<f32>::new();
+    let init = [0.5f32, -1.25, 2.0];
+    let p = tape.param("p", init.to_vec(), 1, 3);
+    let cfg = AdamConfig {
+        lr: 0.01,
+        beta1: 0.8,
+        beta2: 0.99,
+        eps: 1e-6,
+        weight_decay: 0.0,
+        decoupled: false,
+    };
+    let mut adam = Adam::new(&tape, vec![p], cfg);
+    // Loss = sum(w * p) has gradient w, a known constant.
+    let w = [0.3f32, -0.7, 1.1];
+    let (mut m, mut v, mut x) = ([0f32; 3], [0f32; 3], init);
+    for t in 1..=3i32 {
+        let loss = (tape.var(p) * tape.constant(&w, 1, 3)).sum();
+        tape.backward(loss).unwrap();
+        adam.step(&tape).unwrap();
+        let step_size = (cfg.lr / (1.0 - cfg.beta1.powi(t))) as f32;
+        let bc2 = ((1.0 - cfg.beta2.powi(t)).sqrt()) as f32;
+        for i in 0..3 {
+            m[i] = 0.8f32 * m[i] + (1.0f64 - 0.8) as f32 * w[i];
+            v[i] = 0.99f32 * v[i] + (1.0f64 - 0.99) as f32 * w[i] * w[i];
+            x[i] -= step_size * m[i] / (v[i].sqrt() / bc2 + 1e-6f32);
+        }
+        let got = tape.param_value(p).to_vec();
+        for i in 0..3 {
+            assert_eq!(got[i].to_bits(), x[i].to_bits(), "step {t} element {i}");
+        }
+    }
+}
+
+#[test]
+fn sgd_step_and_clipping() {
+    let tape = Tape::<f64>::new();
+    let p = tape.param("p", vec![1.0, 2.0], 1, 2);
+    let loss = (tape.var(p) * 3.0).sum() * 4.0; // grad = 12 per element
+    tape.backward(loss).unwrap();
+    let norm = clip_grad_norm(&tape, &[p], 1.0);
+    assert!((norm - (2.0f64 * 144.0).sqrt()).abs() < 1e-12);
+    let g = tape.grad(p).to_vec();
+    assert!(((g[0] * g[0] + g[1] * g[1]).sqrt() - 1.0).abs() < 1e-5);
+    let mut sgd = Sgd::new(&tape, vec![p], 0.5);
+    sgd.step(&tape).unwrap();
+    let v = tape.param_value(p).to_vec();
+    assert!((v[0] - (1.0 - 0.5 * g[0])).abs() < 1e-15);
+}
+
+#[test]
+fn non_finite_loss_names_the_op_and_changes_nothing() {
+    let tape = Tape::<f32>::new();
+    let p = tape.param("p", vec![-1.0, 2.0], 1, 2);
+    let loss = tape.var(p).ln().sum(); // ln(-1) = NaN
+    let err = tape.backward(loss).unwrap_err();
+    match &err {
+        AutodiffError::NonFinite { op, .. } => assert_eq!(*op, "log"),
+        other => panic!("unexpected {other:?}"),
+    }
+    assert!(err.to_string().contains("log"), "{err}");
+    assert!(tape.grad(p).iter().all(|&g| g == 0.0));
+    assert!(tape.find_non_finite().is_some());
+}
+
+#[test]
+fn optimiser_refuses_non_finite_gradients() {
+    let tape = Tape::<f32>::new();
+    let p = tape.param("p", vec![0.0], 1, 1);
+    let mut adam = Adam::new(&tape, vec![p], AdamConfig::default());
+    // d/dp sqrt(p) at 0 is +inf while the loss is finite.
+    let loss = tape.var(p).sqrt().sum();
+    tape.backward(loss).unwrap();
+    let err = adam.step(&tape).unwrap_err();
+    assert!(err.to_string().contains("gradient of parameter `p`"), "{err}");
+    assert_eq!(tape.param_value(p)[0], 0.0);
+}
+
+#[test]
+fn shape_errors_name_the_op_and_both_shapes() {
+    let tape = Tape::<f32>::new();
+    let a = tape.full(2, 3, 1.0);
+    let b = tape.full(4, 5, 1.0);
+    let e = a.try_matmul(b).unwrap_err().to_string();
+    assert!(e.contains("matmul") && e.contains("(2, 3)") && e.contains("(4, 5)"), "{e}");
+    let e = a.try_add(b).unwrap_err().to_string();
+    assert!(e.contains("add") && e.contains("(2, 3)") && e.contains("(4, 5)"), "{e}");
+    assert!(tape.try_concat_cols(&[a, b]).is_err());
+    assert!(a.try_slice_cols(2, 2).is_err());
+    assert!(tape.try_constant(&[1.0; 5], 2, 3).is_err());
+    let panic = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| a * b)).unwrap_err();
+    let msg = panic.downcast_ref::<String>().unwrap();
+    assert!(msg.contains("mul") && msg.contains("(2, 3)"), "{msg}");
+}
+
+#[test]
+fn no_grad_records_nothing_and_stale_vars_panic() {
+    let tape = Tape::<f32>::new();
+    let p = tape.param("p", vec![2.0], 1, 1);
+    let x = tape.var(p) * 3.0;
+    let n = tape.len();
+    let mut inner = None;
+    let v = tape.no_grad(|| {
+        let y = x * x;
+        assert!(!y.requires_grad());
+        inner = Some(y);
+        y.item()
+    });
+    assert_eq!(v, 36.0);
+    assert_eq!(tape.len(), n);
+    let stale = inner.unwrap();
+    let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| stale.item()));
+    assert!(r.is_err(), "a Var from a finished no_grad scope must not be usable");
+    // The tape is still usable for training.
+    tape.backward((x * x).sum()).unwrap();
+    assert_eq!(tape.grad(p)[0], 36.0);
+}
+
+#[test]
+fn backward_needs_a_scalar_loss_with_parameters() {
+    let tape = Tape::<f32>::new();
+    let c = tape.full(1, 1, 3.0);
+    assert!(matches!(tape.backward(c), Err(AutodiffError::NotALoss(_))));
+    let p = tape.param("p", vec![1.0, 2.0], 1, 2);
+    assert!(matches!(tape.backward(tape.var(p)), Err(AutodiffError::NotALoss(_))));
+}
+
+fn mlp(tape: &Tape<f32>, seed: u64) -> Mlp {
+    let cfg = MlpConfig::new(4, &[8], 2, Activation::Relu, Activation::Identity)
+        .with_init(Init::Orthogonal { gain: 1.0 });
+    Mlp::new(tape, "net", &cfg, &mut ChaCha8Rng::seed_from_u64(seed))
+}
+
+#[test]
+fn checkpoint_round_trips_bit_for_bit_and_rejects_mismatches() {
+    let tape = Tape::<f32>::new();
+    let a = mlp(&tape, 1);
+    let b = mlp(&tape, 2);
+    let snap = tape.snapshot(&a.params());
+    let json = serde_json::to_string(&snap).unwrap();
+    let back: ParamSnapshot<f32> = serde_json::from_str(&json).unwrap();
+    tape.restore(&b.params(), &back).unwrap();
+    for (pa, pb) in a.params().into_iter().zip(b.params()) {
+        let (va, vb) = (tape.param_value(pa).to_vec(), tape.param_value(pb).to_vec());
+        assert_eq!(
+            va.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+            vb.iter().map(|x| x.to_bits()).collect::<Vec<_>>()
+        );
+    }
+    // Wrong version, wrong shapes, wrong count: errors, and nothing changes.
+    let before = tape.param_value(b.params()[0]).to_vec();
+    let mut bad = back.clone();
+    bad.version = 99;
+    assert!(tape.restore(&b.params(), &bad).unwrap_err().to_string().contains("version 99"));
+    let mut bad = back.clone();
+    bad.params[1].cols += 1;
+    assert!(tape.restore(&b.params(), &bad).is_err());
+    assert!(tape.restore(&b.params()[..2], &back).is_err());
+    let mut corrupt = back.clone();
+    corrupt.params[3].data.pop();
+    assert!(tape.restore(&b.params(), &corrupt).is_err());
+    assert_eq!(tape.param_value(b.params()[0]).to_vec(), before);
+    // An f64 snapshot does not load into f32 parameters.
+    let t64 = Tape::<f64>::new();
+    let p64 = t64.param("net.0.weight", vec![0.0; 32], 4, 8);
+    let s64 = t64.snapshot(&[p64]);
+    let s32: ParamSnapshot<f32> =
+        serde_json::from_str(&serde_json::to_string(&s64).unwrap()).unwrap();
+    assert!(tape.restore(&b.params()[..1], &s32).unwrap_err().to_string().contains("f64"));
+}
+
+#[test]
+fn polyak_averages_and_checks_shapes() {
+    let tape = Tape::<f64>::new();
+    let s = tape.param("s", vec![1.0, 2.0], 1, 2);
+    let t = tape.param("t", vec![0.0, 0.0], 1, 2);
+    tape.polyak(&[t], &[s], 0.25).unwrap();
+    assert_eq!(&*tape.param_value(t), &[0.25, 0.5]);
+    let u = tape.param("u", vec![0.0; 3], 1, 3);
+    assert!(tape.polyak(&[u], &[s], 0.5).is_err());
+    assert_eq!(&*tape.param_value(u), &[0.0; 3]);
+}
+
+#[test]
+fn adam_state_round_trips() {
+    let tape = Tape::<f32>::new();
+    let p = tape.param("p", vec![1.0, 2.0], 1, 2);
+    let mut adam = Adam::new(&tape, vec![p], AdamConfig::default());
+    tape.backward(tape.var(p).square().sum()).unwrap();
+    adam.step(&tape).unwrap();
+    let state = adam.state().clone();
+    let json = serde_json::to_string(&state).unwrap();
+    let mut other = Adam::new(&tape, vec![p], AdamConfig::default());
+    other.load_state(serde_json::from_str(&json).unwrap()).unwrap();
+    assert_eq!(other.state(), &state);
+    let q = tape.param("q", vec![1.0; 3], 1, 3);
+    let mut wrong = Adam::new(&tape, vec![q], AdamConfig::default());
+    assert!(wrong.load_state(state).is_err());
+}
+
+#[test]
+fn mlp_config_is_validated() {
+    let tape = Tape::<f32>::new();
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let mut cfg = MlpConfig::new(3, &[4], 2, Activation::Tanh, Activation::Identity);
+    cfg.activations.pop();
+    assert!(Mlp::try_new(&tape, "m", &cfg, &mut rng).is_err());
+    let cfg = MlpConfig::new(0, &[4], 2, Activation::Tanh, Activation::Identity);
+    assert!(Mlp::try_new(&tape, "m", &cfg, &mut rng).is_err());
+}
+
+#[test]
+fn same_seed_same_training_bitwise() {
+    let run = || {
+        let mut tape = Tape::<f32>::new();
+        let net = mlp(&tape, 7);
+        let mut adam = Adam::new(&tape, net.params(), AdamConfig::default());
+        let xs: Vec<f32> = (0..32).map(|i| (i as f32 * 0.37).sin()).collect();
+        for _ in 0..20 {
+            tape.reset();
+            let x = tape.constant(&xs, 8, 4);
+            let loss = net.forward(x).square().mean();
+            tape.backward(loss).unwrap();
+            adam.step(&tape).unwrap();
+        }
+        net.params()
+            .iter()
+            .flat_map(|&p| tape.param_value(p).iter().map(|x| x.to_bits()).collect::<Vec<_>>())
+            .collect::<Vec<u32>>()
+    };
+    assert_eq!(run(), run());
+}
