@@ -39,18 +39,17 @@ pub struct GradcheckReport {
 /// Compares the backward gradient of `loss` with respect to every element of `params` with
 /// central finite differences `(L(p + eps) - L(p - eps)) / 2 eps`.
 ///
-/// `loss` builds the scalar loss on the tape it is given; it is called once with gradients and
-/// `2 × elements` times under [`Tape::no_grad`]. The tape is reset first and parameters are
-/// restored exactly. Fails with the first element outside `atol + rtol |numeric|`.
-pub fn gradcheck(
-    tape: &mut Tape<f64>,
+/// `loss` builds the scalar loss on the tape it is given; it is called once with gradients (its
+/// nodes stay on the tape) and `2 × elements` times under [`Tape::no_grad`]. The gradients of
+/// `params` are zeroed before and after, and their values restored exactly. Fails with the
+/// first element outside `atol + rtol |numeric|`.
+pub fn gradcheck<'t>(
+    tape: &'t Tape<f64>,
     params: &[Param],
-    mut loss: impl for<'t> FnMut(&'t Tape<f64>) -> Var<'t, f64>,
+    mut loss: impl FnMut(&'t Tape<f64>) -> Var<'t, f64>,
     config: GradcheckConfig,
 ) -> Result<GradcheckReport> {
-    tape.reset();
     tape.zero_grad(params);
-    let tape: &Tape<f64> = tape;
     {
         let l = loss(tape);
         tape.backward(l)?;

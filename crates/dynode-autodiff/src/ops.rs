@@ -247,6 +247,12 @@ impl<'t, T: Scalar> Var<'t, T> {
         )
     }
 
+    /// `c · x` (the scalar product for generic code; `x * c` for `f32`/`f64`).
+    #[track_caller]
+    pub fn scale(self, c: T) -> Self {
+        self.affine(c, T::ZERO)
+    }
+
     /// `scale · x + shift` in one node.
     #[track_caller]
     pub fn scale_shift(self, scale: T, shift: T) -> Self {

@@ -94,11 +94,11 @@ fn binary_all_shapes(op: impl for<'t> Fn(Var<'t, f64>, Var<'t, f64>) -> Var<'t, 
         ((1, 1), (4, 3)),
         ((4, 1), (1, 3)),
     ] {
-        let mut tape = Tape::<f64>::new();
+        let tape = Tape::<f64>::new();
         let a = param(&tape, "a", sa.0, sa.1, lo, hi, 2);
         let b = param(&tape, "b", sb.0, sb.1, lo, hi, 3);
         let report = gradcheck(
-            &mut tape,
+            &tape,
             &[a, b],
             |t| weighted_sum(op(t.var(a), t.var(b)), 7),
             GradcheckConfig::default(),
@@ -216,13 +216,13 @@ fn grad_mlp_every_activation() {
         Activation::Softplus,
         Activation::Relu,
     ] {
-        let mut tape = Tape::<f64>::new();
+        let tape = Tape::<f64>::new();
         let cfg = MlpConfig::new(3, &[8, 8], 2, act, Activation::Identity)
             .with_init(Init::XavierUniform { gain: 1.0 });
         let mlp = Mlp::new(&tape, "mlp", &cfg, &mut rng(20));
         let xs = weights(5, 3, 21);
         let report = gradcheck(
-            &mut tape,
+            &tape,
             &mlp.params(),
             |t| weighted_sum(mlp.forward(t.constant(&xs, 5, 3)), 22),
             GradcheckConfig::default(),

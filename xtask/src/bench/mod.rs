@@ -6,6 +6,8 @@
 //! Each crate's workloads live in the module named after it.
 
 mod autodiff;
+mod envs;
+mod ode;
 
 use std::process::Command;
 use std::time::Instant;
@@ -46,6 +48,8 @@ pub struct Measurement {
 fn workloads() -> Vec<Workload> {
     let mut all = Vec::new();
     all.extend(autodiff::workloads());
+    all.extend(envs::workloads());
+    all.extend(ode::workloads());
     all
 }
 

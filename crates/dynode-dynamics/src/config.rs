@@ -1,0 +1,318 @@
+//! Model configuration: everything the paper and the reference code vary, serialisable (RON
+//! configs in the experiments crate), validated with errors that name the field.
+
+use dynode_autodiff::{Activation, AdamConfig, Init};
+use serde::{Deserialize, Serialize};
+
+use crate::error::{DynamicsError, Result};
+
+/// The fixed-step solver DyNODE integrates its vector field with.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Solver {
+    /// Explicit Euler (DyNODE-Euler).
+    Euler,
+    /// Midpoint, RK2.
+    Midpoint,
+    /// Classic fourth-order Runge-Kutta (DyNODE-RK4).
+    Rk4,
+}
+
+impl Solver {
+    pub(crate) fn tableau(self) -> &'static dynode_ode::ButcherTableau {
+        match self {
+            Solver::Euler => &dynode_ode::EULER,
+            Solver::Midpoint => &dynode_ode::MIDPOINT,
+            Solver::Rk4 => &dynode_ode::RK4,
+        }
+    }
+}
+
+/// Which model, with its model-specific settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub enum ModelKind {
+    /// The NN baseline: an MLP on `(s, a)` predicting the (normalised) state delta, trained on
+    /// single transitions.
+    Nn,
+    /// DyNODE: an MLP vector field `ds/dt = f(s, a)`, integrated over each control step with
+    /// the action held constant, trained with the path loss over `horizon` steps.
+    DyNode {
+        /// The solver.
+        solver: Solver,
+        /// `H`: actions per training window (paper: 20 for Euler, 7 for RK4).
+        horizon: usize,
+        /// `m`: solver steps per control step.
+        substeps: usize,
+    },
+}
+
+/// The training loss.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Loss {
+    /// Mean absolute error (the paper's path loss).
+    L1,
+    /// Mean squared error (the reference code).
+    Mse,
+}
+
+/// An optional learned reward `r(s, a)` trained beside the dynamics (the reference code's
+/// reward head: 3 x 200 ReLU, tanh output).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RewardHeadConfig {
+    /// Hidden widths.
+    pub hidden: Vec<usize>,
+    /// Hidden activation.
+    pub activation: Activation,
+    /// Output activation (tanh bounds rewards to [-1, 1], which suits dm_control's [0, 1]).
+    pub output_activation: Activation,
+}
+
+impl Default for RewardHeadConfig {
+    fn default() -> Self {
+        RewardHeadConfig {
+            hidden: vec![200; 3],
+            activation: Activation::Relu,
+            output_activation: Activation::Tanh,
+        }
+    }
+}
+
+/// A dynamics model's full configuration. Defaults follow the DyNODE reference code.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelConfig {
+    /// NN baseline or DyNODE.
+    pub kind: ModelKind,
+    /// Hidden widths (reference: 4 x 200).
+    #[serde(default = "default_hidden")]
+    pub hidden: Vec<usize>,
+    /// Hidden activation; `None`: ELU for DyNODE, SiLU for the NN (the reference code).
+    #[serde(default)]
+    pub activation: Option<Activation>,
+    /// Initialiser (reference: orthogonal, zero biases).
+    #[serde(default = "default_init")]
+    pub init: Init,
+    /// Training loss; `None`: L1 for DyNODE (the paper's path loss), MSE for the NN (the
+    /// reference code).
+    #[serde(default)]
+    pub loss: Option<Loss>,
+    /// Control interval the model steps over; `None`: the env's control timestep.
+    #[serde(default)]
+    pub dt: Option<f64>,
+    /// Std of Gaussian noise added to the input states during training, in observation units
+    /// (the paper adds noise "for better performance"; 0 disables it).
+    #[serde(default)]
+    pub state_noise_std: f64,
+    /// Normalise states, actions and outputs with statistics of the training data.
+    #[serde(default = "default_true")]
+    pub normalize: bool,
+    /// Optimiser (Adam, reference lr 1e-3).
+    #[serde(default)]
+    pub optimizer: AdamConfig,
+    /// Clip gradients to this global norm (`None`: no clipping).
+    #[serde(default)]
+    pub grad_clip: Option<f64>,
+    /// Windows (DyNODE) or transitions (NN) per training step.
+    #[serde(default = "default_batch")]
+    pub batch_size: usize,
+    /// Training steps.
+    #[serde(default = "default_iterations")]
+    pub iterations: u64,
+    /// Seed of the initialisation and of batch sampling.
+    #[serde(default)]
+    pub seed: u64,
+    /// A learned reward head (for model-based RL without the true reward function).
+    #[serde(default)]
+    pub reward_head: Option<RewardHeadConfig>,
+}
+
+fn default_hidden() -> Vec<usize> {
+    vec![200; 4]
+}
+fn default_init() -> Init {
+    Init::Orthogonal { gain: 1.0 }
+}
+fn default_true() -> bool {
+    true
+}
+fn default_batch() -> usize {
+    64
+}
+fn default_iterations() -> u64 {
+    2000
+}
+
+impl ModelConfig {
+    /// A config of `kind` with every other field at its default.
+    pub fn new(kind: ModelKind) -> Self {
+        ModelConfig {
+            kind,
+            hidden: default_hidden(),
+            activation: None,
+            init: default_init(),
+            loss: None,
+            dt: None,
+            state_noise_std: 0.0,
+            normalize: true,
+            optimizer: AdamConfig::default(),
+            grad_clip: None,
+            batch_size: default_batch(),
+            iterations: default_iterations(),
+            seed: 0,
+            reward_head: None,
+        }
+    }
+
+    /// The NN baseline with the reference architecture.
+    pub fn nn() -> Self {
+        Self::new(ModelKind::Nn)
+    }
+
+    /// DyNODE-Euler as in the paper (H = 20, one Euler step per control step).
+    pub fn dynode_euler() -> Self {
+        Self::new(ModelKind::DyNode {
+            solver: Solver::Euler,
+            horizon: 20,
+            substeps: 1,
+        })
+    }
+
+    /// DyNODE-RK4 as in the paper (H = 7, one RK4 step per control step).
+    pub fn dynode_rk4() -> Self {
+        Self::new(ModelKind::DyNode {
+            solver: Solver::Rk4,
+            horizon: 7,
+            substeps: 1,
+        })
+    }
+
+    /// The hidden activation in effect.
+    pub fn activation(&self) -> Activation {
+        self.activation.unwrap_or(match self.kind {
+            ModelKind::Nn => Activation::Silu,
+            ModelKind::DyNode { .. } => Activation::Elu,
+        })
+    }
+
+    /// The loss in effect.
+    pub fn loss(&self) -> Loss {
+        self.loss.unwrap_or(match self.kind {
+            ModelKind::Nn => Loss::Mse,
+            ModelKind::DyNode { .. } => Loss::L1,
+        })
+    }
+
+    /// Training window length: `H` for DyNODE, 1 for the NN.
+    pub fn horizon(&self) -> usize {
+        match self.kind {
+            ModelKind::Nn => 1,
+            ModelKind::DyNode { horizon, .. } => horizon,
+        }
+    }
+
+    /// A short name: `nn`, `dynode-euler`, `dynode-rk4`, `dynode-midpoint`.
+    pub fn name(&self) -> &'static str {
+        match self.kind {
+            ModelKind::Nn => "nn",
+            ModelKind::DyNode { solver, .. } => match solver {
+                Solver::Euler => "dynode-euler",
+                Solver::Midpoint => "dynode-midpoint",
+                Solver::Rk4 => "dynode-rk4",
+            },
+        }
+    }
+
+    /// Checks every value; the error names the field.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |field: &'static str, why: String| Err(DynamicsError::Config { field, why });
+        if let ModelKind::DyNode {
+            horizon, substeps, ..
+        } = self.kind
+        {
+            if horizon == 0 {
+                return bad("kind.horizon", "must be at least 1".into());
+            }
+            if substeps == 0 {
+                return bad("kind.substeps", "must be at least 1".into());
+            }
+        }
+        if self.hidden.is_empty() || self.hidden.contains(&0) {
+            return bad(
+                "hidden",
+                format!("{:?}: need at least one layer, none of width 0", self.hidden),
+            );
+        }
+        if let Some(dt) = self.dt
+            && !(dt.is_finite() && dt > 0.0)
+        {
+            return bad("dt", format!("{dt}: must be finite and > 0"));
+        }
+        if !(self.state_noise_std.is_finite() && self.state_noise_std >= 0.0) {
+            return bad(
+                "state_noise_std",
+                format!("{}: must be finite and >= 0", self.state_noise_std),
+            );
+        }
+        if self.batch_size == 0 {
+            return bad("batch_size", "must be at least 1".into());
+        }
+        if let Some(c) = self.grad_clip
+            && !(c.is_finite() && c > 0.0)
+        {
+            return bad("grad_clip", format!("{c}: must be finite and > 0"));
+        }
+        if let Err(e) = self.optimizer.validate() {
+            return bad("optimizer", e.to_string());
+        }
+        if let Err(e) = self.init.validate() {
+            return bad("init", e.to_string());
+        }
+        if let Some(r) = &self.reward_head
+            && (r.hidden.is_empty() || r.hidden.contains(&0))
+        {
+            return bad(
+                "reward_head.hidden",
+                format!("{:?}: need at least one layer, none of width 0", r.hidden),
+            );
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn presets_are_valid_and_named() {
+        for (c, name) in [
+            (ModelConfig::nn(), "nn"),
+            (ModelConfig::dynode_euler(), "dynode-euler"),
+            (ModelConfig::dynode_rk4(), "dynode-rk4"),
+        ] {
+            c.validate().unwrap();
+            assert_eq!(c.name(), name);
+        }
+        assert_eq!(ModelConfig::dynode_euler().horizon(), 20);
+        assert_eq!(ModelConfig::dynode_rk4().horizon(), 7);
+        assert_eq!(ModelConfig::nn().loss(), Loss::Mse);
+        assert_eq!(ModelConfig::dynode_rk4().activation(), Activation::Elu);
+    }
+
+    #[test]
+    fn impossible_values_name_the_field() {
+        let mut c = ModelConfig::dynode_euler();
+        c.kind = ModelKind::DyNode {
+            solver: Solver::Euler,
+            horizon: 0,
+            substeps: 1,
+        };
+        assert!(c.validate().unwrap_err().to_string().contains("kind.horizon"));
+        let mut c = ModelConfig::nn();
+        c.state_noise_std = -0.1;
+        assert!(c.validate().unwrap_err().to_string().contains("state_noise_std"));
+        let mut c = ModelConfig::nn();
+        c.dt = Some(0.0);
+        assert!(c.validate().unwrap_err().to_string().contains("`dt`"));
+    }
+}

@@ -1,0 +1,102 @@
+//! DyNODE: an MLP vector field `ds/dt = f(s, a)`, integrated over each control step with the
+//! action held constant, trained with the path loss over whole action sequences.
+
+use dynode_autodiff::{Scalar, Tape, Var};
+use dynode_ode::solve_fixed;
+
+use crate::config::{ModelConfig, ModelKind, Solver};
+use crate::error::{DynamicsError, Result};
+use crate::model::{Core, Prepared, impl_dynamics_model, loss_between};
+use crate::normalize::Normalizer;
+
+/// The DyNODE model. In normalised units the vector field is
+/// `ds̃/dt = shift + scale ⊙ f(s̃, ã)` with `shift = μ_Δ / (σ_s dt)` and
+/// `scale = σ_Δ / (σ_s dt)` from the training data (so `f` is of order one); with
+/// normalisation off it is exactly `ds/dt = f(s, a)`. One control step is `substeps` steps of
+/// the solver over `dt`.
+pub struct DyNode<T: Scalar = f32> {
+    pub(crate) core: Core<T>,
+}
+
+impl<T: Scalar> DyNode<T> {
+    /// A new, untrained model (config kind must be [`ModelKind::DyNode`]). `env_dt` is the
+    /// control timestep, used when the config does not set `dt`.
+    pub fn new(config: &ModelConfig, obs_dim: usize, act_dim: usize, env_dt: f64) -> Result<Self> {
+        if !matches!(config.kind, ModelKind::DyNode { .. }) {
+            return Err(DynamicsError::Config {
+                field: "kind",
+                why: format!("DyNode needs kind DyNode, got {:?}", config.kind),
+            });
+        }
+        Ok(DyNode {
+            core: Core::new(config, obs_dim, act_dim, env_dt)?,
+        })
+    }
+
+    /// The learned vector field `ds/dt` in observation units, at a batch of observations and
+    /// actions (`[batch, obs_dim]`, `[batch, act_dim]`).
+    pub fn vector_field(&self, obs: &[f64], actions: &[f64], batch: usize) -> Result<Vec<f64>> {
+        let c = &self.core;
+        if obs.len() != batch * c.obs_dim || actions.len() != batch * c.act_dim {
+            return Err(DynamicsError::Data(format!(
+                "vector_field: {} observation and {} action values for batch {batch}",
+                obs.len(),
+                actions.len()
+            )));
+        }
+        let n = &c.norm;
+        let (mut s, mut a) = (Vec::new(), Vec::new());
+        Normalizer::normalize_into(obs, &n.obs_mean, &n.obs_std, &mut s);
+        Normalizer::normalize_into(actions, &n.act_mean, &n.act_std, &mut a);
+        let ds = c.tape.no_grad(|| {
+            let t = &c.tape;
+            field(c, t.constant(&s, batch, c.obs_dim), t.constant(&a, batch, c.act_dim)).to_vec()
+        });
+        // ds/dt = σ_s ⊙ ds̃/dt.
+        Ok(ds
+            .iter()
+            .enumerate()
+            .map(|(i, &v)| v.to_f64() * n.obs_std[i % c.obs_dim])
+            .collect())
+    }
+}
+
+/// The normalised vector field.
+fn field<'t, T: Scalar>(core: &Core<T>, s: Var<'t, T>, a: Var<'t, T>) -> Var<'t, T> {
+    core.out_map(core.net_on(s, a))
+}
+
+/// One control step: `substeps` solver steps over `dt` with the action held constant.
+fn step<'t, T: Scalar>(core: &Core<T>, s: Var<'t, T>, a: Var<'t, T>) -> Result<Var<'t, T>> {
+    let ModelKind::DyNode {
+        solver, substeps, ..
+    } = core.config.kind
+    else {
+        unreachable!("DyNode is built with kind DyNode")
+    };
+    let f = |_t: f64, y: &Var<'t, T>, a: &Var<'t, T>| field(core, *y, *a);
+    let tableau = Solver::tableau(solver);
+    Ok(solve_fixed(&f, tableau, 0.0, core.dt, &s, &a, substeps)?.y1)
+}
+
+/// The path loss: open-loop rollout from the window's first state through its actions, mean
+/// error over all predicted states and dimensions (normalised units).
+fn loss<'t, T: Scalar>(core: &Core<T>, tape: &'t Tape<T>, p: &Prepared<T>) -> Result<Var<'t, T>> {
+    let (b, o, a) = (p.batch, core.obs_dim, core.act_dim);
+    let mut s = tape.constant(&p.start, b, o);
+    let mut total = None;
+    for k in 0..p.horizon {
+        let act = tape.constant(&p.actions[k * b * a..(k + 1) * b * a], b, a);
+        s = step(core, s, act)?;
+        let target = tape.constant(&p.targets[k * b * o..(k + 1) * b * o], b, o);
+        let l = loss_between(core.config.loss(), s, target);
+        total = Some(match total {
+            None => l,
+            Some(t) => t + l,
+        });
+    }
+    let total = total.expect("horizon >= 1, checked when preparing the batch");
+    Ok(total.scale(T::from_f64(1.0 / p.horizon as f64)))
+}
+
+impl_dynamics_model!(DyNode, step, loss);

@@ -1,0 +1,50 @@
+//! Errors of the dynamics crate.
+
+use thiserror::Error;
+
+/// Everything that can go wrong when building, training, evaluating or loading a model.
+#[derive(Debug, Error)]
+pub enum DynamicsError {
+    /// A config value is impossible; names the field.
+    #[error("invalid model config: `{field}`: {why}")]
+    Config {
+        /// The field, e.g. `kind.horizon`.
+        field: &'static str,
+        /// Why it is invalid.
+        why: String,
+    },
+    /// Data of the wrong size or with non-finite values.
+    #[error("invalid data: {0}")]
+    Data(String),
+    /// The dataset cannot provide what was asked (e.g. no rollout as long as the horizon).
+    #[error("dataset: {0}")]
+    Dataset(String),
+    /// The training loss became NaN or infinite.
+    #[error("non-finite training loss at iteration {iteration}: {source}")]
+    NonFiniteLoss {
+        /// The iteration (0-based) that produced it.
+        iteration: u64,
+        /// What the tape found (the op that produced the first non-finite value).
+        source: dynode_autodiff::AutodiffError,
+    },
+    /// A tensor or optimiser error.
+    #[error(transparent)]
+    Autodiff(#[from] dynode_autodiff::AutodiffError),
+    /// The ODE solver failed (e.g. the learned field blew up).
+    #[error(transparent)]
+    Ode(#[from] dynode_ode::OdeError),
+    /// An open-loop prediction became NaN or infinite.
+    #[error("the model's prediction diverged (non-finite value) at step {step}, element {index}")]
+    Diverged {
+        /// The rollout step (0-based).
+        step: usize,
+        /// The flat index in that step's `[batch, obs_dim]` output.
+        index: usize,
+    },
+    /// A checkpoint that does not fit this model.
+    #[error("checkpoint: {0}")]
+    Checkpoint(String),
+}
+
+/// Shorthand for results of this crate.
+pub type Result<T, E = DynamicsError> = std::result::Result<T, E>;

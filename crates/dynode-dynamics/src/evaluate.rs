@@ -1,0 +1,162 @@
+//! The paper's evaluation: open-loop prediction of held-out sequences from their true first
+//! state through their recorded actions, scored by the mean prediction error (MPE).
+
+use serde::{Deserialize, Serialize};
+
+use crate::dataset::{Rollout, check_finite};
+use crate::error::{DynamicsError, Result};
+use crate::model::DynamicsModel;
+
+/// Held-out sequences of one length (paper: 10 random-policy sequences of 200 steps from fresh
+/// resets, the same for every model), stored step-major for one batched rollout.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EvalSet {
+    /// Observation width.
+    pub obs_dim: usize,
+    /// Action width.
+    pub act_dim: usize,
+    /// Steps per sequence.
+    pub horizon: usize,
+    /// Number of sequences.
+    pub sequences: usize,
+    /// `[sequences, obs_dim]`: the true first observation of each sequence.
+    pub start: Vec<f64>,
+    /// `horizon x [sequences, act_dim]`.
+    pub actions: Vec<f64>,
+    /// `horizon x [sequences, obs_dim]`: the true observations after each action.
+    pub observations: Vec<f64>,
+}
+
+impl EvalSet {
+    /// The first `horizon` steps of each rollout (each must have at least that many).
+    pub fn from_rollouts(rollouts: &[Rollout], obs_dim: usize, act_dim: usize, horizon: usize) -> Result<Self> {
+        let n = rollouts.len();
+        if n == 0 || horizon == 0 {
+            return Err(DynamicsError::Data(format!(
+                "an evaluation set needs at least one sequence and one step ({n} rollouts, \
+                 horizon {horizon})"
+            )));
+        }
+        let mut set = EvalSet {
+            obs_dim,
+            act_dim,
+            horizon,
+            sequences: n,
+            start: vec![0.0; n * obs_dim],
+            actions: vec![0.0; horizon * n * act_dim],
+            observations: vec![0.0; horizon * n * obs_dim],
+        };
+        for (i, r) in rollouts.iter().enumerate() {
+            if r.len() < horizon
+                || r.observations.len() != (r.len() + 1) * obs_dim
+                || r.actions.len() != r.len() * act_dim
+            {
+                return Err(DynamicsError::Data(format!(
+                    "evaluation rollout {i} has {} transitions (need {horizon}) or the wrong \
+                     widths",
+                    r.len()
+                )));
+            }
+            let (o, a) = (obs_dim, act_dim);
+            set.start[i * o..(i + 1) * o].copy_from_slice(&r.observations[..o]);
+            for k in 0..horizon {
+                set.actions[(k * n + i) * a..(k * n + i + 1) * a]
+                    .copy_from_slice(&r.actions[k * a..(k + 1) * a]);
+                set.observations[(k * n + i) * o..(k * n + i + 1) * o]
+                    .copy_from_slice(&r.observations[(k + 1) * o..(k + 2) * o]);
+            }
+        }
+        check_finite("evaluation observations", &set.observations)?;
+        Ok(set)
+    }
+}
+
+/// Prediction errors of a model on an [`EvalSet`], in observation units.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EvalReport {
+    /// Mean of `|s - ŝ|` over dimensions, steps and sequences: the paper's MPE.
+    pub mpe: f64,
+    /// The same with each dimension's error divided by that dimension's std over the set.
+    pub normalized_mpe: f64,
+    /// Mean error at each step `1..=horizon` (over dimensions and sequences).
+    pub per_step: Vec<f64>,
+    /// MPE of the first `h` steps, for `h = 1..=horizon` (error vs horizon length).
+    pub mpe_up_to: Vec<f64>,
+    /// Mean error per observation dimension.
+    pub per_dim: Vec<f64>,
+    /// MPE of each sequence.
+    pub per_sequence: Vec<f64>,
+}
+
+/// Predicts every sequence open-loop from its true first observation and scores it.
+pub fn evaluate(model: &dyn DynamicsModel, set: &EvalSet) -> Result<EvalReport> {
+    if model.obs_dim() != set.obs_dim || model.act_dim() != set.act_dim {
+        return Err(DynamicsError::Data(format!(
+            "evaluation set has obs_dim {}, act_dim {}; the model obs_dim {}, act_dim {}",
+            set.obs_dim,
+            set.act_dim,
+            model.obs_dim(),
+            model.act_dim()
+        )));
+    }
+    let pred = model.rollout(&set.start, &set.actions, set.sequences)?;
+    Ok(score(set, &pred))
+}
+
+/// Scores predictions `horizon x [sequences, obs_dim]` against the set.
+pub fn score(set: &EvalSet, pred: &[f64]) -> EvalReport {
+    let (h, n, o) = (set.horizon, set.sequences, set.obs_dim);
+    let mut per_step = vec![0.0; h];
+    let mut per_dim = vec![0.0; o];
+    let mut per_sequence = vec![0.0; n];
+    for k in 0..h {
+        for i in 0..n {
+            for j in 0..o {
+                let idx = (k * n + i) * o + j;
+                let e = (set.observations[idx] - pred[idx]).abs();
+                per_step[k] += e;
+                per_dim[j] += e;
+                per_sequence[i] += e;
+            }
+        }
+    }
+    per_step.iter_mut().for_each(|e| *e /= (n * o) as f64);
+    per_dim.iter_mut().for_each(|e| *e /= (n * h) as f64);
+    per_sequence.iter_mut().for_each(|e| *e /= (h * o) as f64);
+    let mpe = per_step.iter().sum::<f64>() / h as f64;
+    let mut mpe_up_to = Vec::with_capacity(h);
+    let mut acc = 0.0;
+    for (k, e) in per_step.iter().enumerate() {
+        acc += e;
+        mpe_up_to.push(acc / (k + 1) as f64);
+    }
+    // Std of each dimension over every true observation of the set.
+    let count = (h * n) as f64;
+    let normalized_mpe = (0..o)
+        .map(|j| {
+            let vals = (0..h * n).map(|r| set.observations[r * o + j]);
+            let mean = vals.clone().sum::<f64>() / count;
+            let var = vals.map(|v| (v - mean) * (v - mean)).sum::<f64>() / count;
+            let std = var.sqrt();
+            per_dim[j] / if std > 1e-12 { std } else { 1.0 }
+        })
+        .sum::<f64>()
+        / o as f64;
+    EvalReport {
+        mpe,
+        normalized_mpe,
+        per_step,
+        mpe_up_to,
+        per_dim,
+        per_sequence,
+    }
+}
+
+/// The "no change" baseline: predicts that every observation stays at the first one.
+pub fn constant_prediction(set: &EvalSet) -> Vec<f64> {
+    let mut out = Vec::with_capacity(set.observations.len());
+    for _ in 0..set.horizon {
+        out.extend_from_slice(&set.start);
+    }
+    out
+}

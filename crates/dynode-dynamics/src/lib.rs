@@ -1,0 +1,106 @@
+//! # dynode-dynamics
+//!
+//! Learned dynamics models for continuous control, as in DyNODE (Martinez Alvarez et al.):
+//!
+//! - [`DyNode`]: a neural network is the time derivative of the state, `ds/dt = f(s, a)`,
+//!   with the action held constant over a control step; the next state is the integral of `f`
+//!   over `dt`, by Euler or RK4 with `m` sub-steps (from `dynode-ode`). It is trained with the
+//!   **path loss**: roll out open-loop from `s_t` through a window of `H` recorded actions and
+//!   minimise the mean absolute error over all `H` predicted states; gradients flow back
+//!   through every solver stage.
+//! - [`NnModel`]: the baseline, an MLP on `(s, a)` predicting the normalised state change,
+//!   trained on single transitions.
+//!
+//! Both implement [`DynamicsModel`] (predict, roll out, train, checkpoint). Around them:
+//! [`Dataset`]s of rollouts with window sampling, [`Normalizer`] statistics fitted on the
+//! training data and stored with the model, a [`train`] loop with a metrics callback, and the
+//! paper's evaluation protocol ([`EvalSet`], [`evaluate`]: MPE over held-out open-loop
+//! predictions, per-step error curves). Everything the paper and the reference code vary is a
+//! field of [`ModelConfig`].
+//!
+//! This crate knows nothing of environments or RL: rollouts are plain arrays.
+//!
+//! ## Example: learn a damped oscillator
+//!
+//! ```
+//! use dynode_dynamics::{build_model, evaluate, Dataset, EvalSet, ModelConfig, Rollout};
+//!
+//! // x'' = -x - 0.1 x' + u, observed as (x, x'), control step 0.1 s.
+//! let dt = 0.1;
+//! let rollout = |x0: f64, phase: f64, len: usize| {
+//!     let (mut obs, mut actions) = (vec![x0, 0.0], Vec::new());
+//!     let (mut x, mut v) = (x0, 0.0);
+//!     for t in 0..len {
+//!         let u = (0.7 * t as f64 + phase).sin();
+//!         for _ in 0..100 {
+//!             let a = -x - 0.1 * v + u;
+//!             v += 0.001 * a;
+//!             x += 0.001 * v;
+//!         }
+//!         actions.push(u);
+//!         obs.extend([x, v]);
+//!     }
+//!     Rollout { observations: obs, actions, rewards: vec![0.0; len] }
+//! };
+//! let mut data = Dataset::new(2, 1);
+//! for i in 0..8 {
+//!     data.push(rollout(0.2 * i as f64 - 0.8, i as f64, 50)).unwrap();
+//! }
+//!
+//! let mut config = ModelConfig::dynode_rk4();
+//! config.hidden = vec![32, 32];
+//! let mut model = build_model(&config, 2, 1, dt).unwrap();
+//! model.fit_normalizer(&data).unwrap();
+//! for _ in 0..300 {
+//!     model.train_step(&data).unwrap();
+//! }
+//! let held_out = EvalSet::from_rollouts(&[rollout(0.5, 9.0, 40)], 2, 1, 40).unwrap();
+//! let report = evaluate(model.as_ref(), &held_out).unwrap();
+//! assert!(report.mpe < 0.1, "MPE {}", report.mpe);
+//! ```
+
+mod config;
+mod dataset;
+mod dynode;
+mod error;
+mod evaluate;
+mod model;
+mod normalize;
+mod one_step;
+mod train;
+
+pub use config::{Loss, ModelConfig, ModelKind, RewardHeadConfig, Solver};
+pub use dataset::{Dataset, Rollout, Windows};
+pub use dynode::DyNode;
+pub use error::{DynamicsError, Result};
+pub use evaluate::{EvalReport, EvalSet, constant_prediction, evaluate, score};
+pub use model::{CHECKPOINT_VERSION, DynamicsModel, ModelCheckpoint, TrainMetrics};
+pub use normalize::Normalizer;
+pub use one_step::NnModel;
+pub use train::{TrainSummary, train};
+
+/// Builds the model a config describes: [`NnModel`] or [`DyNode`]. `env_dt` is the env's
+/// control timestep (used unless the config sets `dt`).
+pub fn build_model(
+    config: &ModelConfig,
+    obs_dim: usize,
+    act_dim: usize,
+    env_dt: f64,
+) -> Result<Box<dyn DynamicsModel>> {
+    Ok(match config.kind {
+        ModelKind::Nn => Box::new(NnModel::new(config, obs_dim, act_dim, env_dt)?),
+        ModelKind::DyNode { .. } => Box::new(DyNode::new(config, obs_dim, act_dim, env_dt)?),
+    })
+}
+
+/// Rebuilds a model from a checkpoint (parameters, normalisation, optimiser and RNG state).
+pub fn load_model(checkpoint: &ModelCheckpoint) -> Result<Box<dyn DynamicsModel>> {
+    let mut model = build_model(
+        &checkpoint.config,
+        checkpoint.obs_dim,
+        checkpoint.act_dim,
+        checkpoint.dt,
+    )?;
+    model.restore(checkpoint)?;
+    Ok(model)
+}

@@ -1,0 +1,158 @@
+//! Normalisation statistics fitted on the training data and stored with the model.
+//!
+//! Models work in normalised units: `s̃ = (s - μ_s) / σ_s`, `ã = (a - μ_a) / σ_a`, and their
+//! outputs are scaled by the statistics of the state change, so a network sees inputs and
+//! targets of order one whatever the env's units. With normalisation off every mean is 0 and
+//! every std 1.
+
+use dynode_autodiff::Scalar;
+use serde::{Deserialize, Serialize};
+
+use crate::dataset::Dataset;
+use crate::error::{DynamicsError, Result};
+
+/// Per-dimension means and standard deviations of observations, actions and one-step state
+/// changes `s_{t+1} - s_t`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Normalizer {
+    /// Mean of observations.
+    pub obs_mean: Vec<f64>,
+    /// Std of observations.
+    pub obs_std: Vec<f64>,
+    /// Mean of actions.
+    pub act_mean: Vec<f64>,
+    /// Std of actions.
+    pub act_std: Vec<f64>,
+    /// Mean of one-step state changes.
+    pub delta_mean: Vec<f64>,
+    /// Std of one-step state changes.
+    pub delta_std: Vec<f64>,
+}
+
+/// A std below this is treated as 1: the dimension is (numerically) constant in the data.
+const MIN_STD: f64 = 1e-8;
+
+fn mean_std(rows: impl Iterator<Item = impl AsRef<[f64]>>, dim: usize) -> (Vec<f64>, Vec<f64>) {
+    let (mut n, mut sum, mut sq) = (0usize, vec![0.0; dim], vec![0.0; dim]);
+    for row in rows {
+        for (j, &x) in row.as_ref().iter().enumerate() {
+            sum[j] += x;
+            sq[j] += x * x;
+        }
+        n += 1;
+    }
+    let n = n.max(1) as f64;
+    let mean: Vec<f64> = sum.iter().map(|s| s / n).collect();
+    let std = sq
+        .iter()
+        .zip(&mean)
+        .map(|(q, m)| {
+            let s = (q / n - m * m).max(0.0).sqrt();
+            if s < MIN_STD { 1.0 } else { s }
+        })
+        .collect();
+    (mean, std)
+}
+
+impl Normalizer {
+    /// Means 0, stds 1: no normalisation.
+    pub fn identity(obs_dim: usize, act_dim: usize) -> Self {
+        Normalizer {
+            obs_mean: vec![0.0; obs_dim],
+            obs_std: vec![1.0; obs_dim],
+            act_mean: vec![0.0; act_dim],
+            act_std: vec![1.0; act_dim],
+            delta_mean: vec![0.0; obs_dim],
+            delta_std: vec![1.0; obs_dim],
+        }
+    }
+
+    /// Statistics of `data` (every observation, action and transition of every rollout).
+    pub fn fit(data: &Dataset) -> Result<Self> {
+        if data.transitions() == 0 {
+            return Err(DynamicsError::Dataset(
+                "cannot fit normalisation on a dataset without transitions".into(),
+            ));
+        }
+        let (o, a) = (data.obs_dim(), data.act_dim());
+        let (obs_mean, obs_std) = mean_std(
+            data.rollouts().iter().flat_map(|r| r.observations.chunks_exact(o)),
+            o,
+        );
+        let (act_mean, act_std) = mean_std(
+            data.rollouts().iter().flat_map(|r| r.actions.chunks_exact(a)),
+            a,
+        );
+        let deltas = data.rollouts().iter().flat_map(|r| {
+            r.observations
+                .windows(2 * o)
+                .step_by(o)
+                .map(move |w| (0..o).map(|j| w[o + j] - w[j]).collect::<Vec<f64>>())
+        });
+        let (delta_mean, delta_std) = mean_std(deltas, o);
+        Ok(Normalizer {
+            obs_mean,
+            obs_std,
+            act_mean,
+            act_std,
+            delta_mean,
+            delta_std,
+        })
+    }
+
+    /// Observation width.
+    pub fn obs_dim(&self) -> usize {
+        self.obs_mean.len()
+    }
+
+    /// Action width.
+    pub fn act_dim(&self) -> usize {
+        self.act_mean.len()
+    }
+
+    /// `(x - mean) / std` row by row, in the network's element type.
+    pub(crate) fn normalize_into<T: Scalar>(x: &[f64], mean: &[f64], std: &[f64], out: &mut Vec<T>) {
+        out.clear();
+        let d = mean.len();
+        out.extend(
+            x.iter()
+                .enumerate()
+                .map(|(i, &v)| T::from_f64((v - mean[i % d]) / std[i % d])),
+        );
+    }
+
+    /// `x * std + mean` row by row, back to observation units.
+    pub(crate) fn denormalize<T: Scalar>(x: &[T], mean: &[f64], std: &[f64]) -> Vec<f64> {
+        let d = mean.len();
+        x.iter()
+            .enumerate()
+            .map(|(i, &v)| v.to_f64() * std[i % d] + mean[i % d])
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dataset::Rollout;
+
+    #[test]
+    fn fits_means_and_stds() {
+        let mut d = Dataset::new(2, 1);
+        d.push(Rollout {
+            observations: vec![0.0, 5.0, 2.0, 5.0, 4.0, 5.0],
+            actions: vec![-1.0, 1.0],
+            rewards: vec![0.0, 0.0],
+        })
+        .unwrap();
+        let n = Normalizer::fit(&d).unwrap();
+        assert_eq!(n.obs_mean, vec![2.0, 5.0]);
+        assert!((n.obs_std[0] - (8.0f64 / 3.0).sqrt()).abs() < 1e-12);
+        assert_eq!(n.obs_std[1], 1.0, "a constant dimension gets std 1");
+        assert_eq!(n.act_mean, vec![0.0]);
+        assert_eq!(n.act_std, vec![1.0]);
+        assert_eq!(n.delta_mean, vec![2.0, 0.0]);
+        assert_eq!(n.delta_std, vec![1.0, 1.0]);
+        assert!(Normalizer::fit(&Dataset::new(2, 1)).is_err());
+    }
+}

@@ -1,0 +1,283 @@
+//! Model tests: DyNODE-Euler with H = 1 is a residual one-step model, path-loss gradients pass
+//! gradcheck, DyNODE recovers a known linear vector field, checkpoints round-trip bit for bit,
+//! bad input is an error.
+
+use dynode_autodiff::{GradcheckConfig, Init, gradcheck};
+use dynode_dynamics::{
+    Dataset, DyNode, DynamicsModel, Loss, ModelCheckpoint, ModelConfig, ModelKind, NnModel, Rollout,
+    Solver, Windows, load_model,
+};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// ds/dt = A s + B a with A = [[0, 1], [-2, -0.5]], B = [0, 1]ᵀ.
+fn linear_field(s: &[f64], a: f64) -> [f64; 2] {
+    [s[1], -2.0 * s[0] - 0.5 * s[1] + a]
+}
+
+/// Exact-enough step of the linear system (RK4, 50 sub-steps).
+fn linear_step(s: [f64; 2], a: f64, dt: f64) -> [f64; 2] {
+    let h = dt / 50.0;
+    let mut y = s;
+    for _ in 0..50 {
+        let k1 = linear_field(&y, a);
+        let k2 = linear_field(&[y[0] + h / 2.0 * k1[0], y[1] + h / 2.0 * k1[1]], a);
+        let k3 = linear_field(&[y[0] + h / 2.0 * k2[0], y[1] + h / 2.0 * k2[1]], a);
+        let k4 = linear_field(&[y[0] + h * k3[0], y[1] + h * k3[1]], a);
+        for j in 0..2 {
+            y[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j]);
+        }
+    }
+    y
+}
+
+fn linear_dataset(rollouts: usize, len: usize, dt: f64, seed: u64) -> Dataset {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut data = Dataset::new(2, 1);
+    for _ in 0..rollouts {
+        let mut s = [rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)];
+        let (mut obs, mut actions) = (s.to_vec(), Vec::new());
+        for _ in 0..len {
+            let a = rng.random_range(-1.0..1.0);
+            s = linear_step(s, a, dt);
+            actions.push(a);
+            obs.extend(s);
+        }
+        data.push(Rollout {
+            observations: obs,
+            actions,
+            rewards: vec![0.0; len],
+        })
+        .unwrap();
+    }
+    data
+}
+
+#[test]
+fn dynode_euler_h1_is_a_residual_one_step_model() {
+    let dt = 0.05;
+    let mut euler = ModelConfig::new(ModelKind::DyNode {
+        solver: Solver::Euler,
+        horizon: 1,
+        substeps: 1,
+    });
+    euler.hidden = vec![16, 16];
+    euler.normalize = false;
+    euler.seed = 3;
+    let mut nn = euler.clone();
+    nn.kind = ModelKind::Nn;
+    nn.activation = Some(euler.activation());
+    let dynode = DyNode::<f64>::new(&euler, 2, 1, dt).unwrap();
+    let one_step = NnModel::<f64>::new(&nn, 2, 1, dt).unwrap();
+    // Same seed, same widths: the same network.
+    assert_eq!(
+        dynode.tape().snapshot(&dynode.params()).params,
+        one_step.tape().snapshot(&one_step.params()).params
+    );
+    let obs = [0.3, -0.7, 1.2, 0.4, -0.1, 0.05];
+    let act = [0.5, -1.0, 0.25];
+    let a = dynode.predict(&obs, &act, 3).unwrap();
+    let b = one_step.predict(&obs, &act, 3).unwrap();
+    for i in 0..6 {
+        // s + dt f(s, a) against s + f(s, a): the increments differ by the factor dt.
+        let (da, db) = (a[i] - obs[i], b[i] - obs[i]);
+        assert!((da - dt * db).abs() < 1e-14, "element {i}: {da} vs {dt} * {db}");
+    }
+}
+
+#[test]
+fn path_loss_gradients_pass_gradcheck() {
+    for (solver, loss) in [(Solver::Euler, Loss::Mse), (Solver::Rk4, Loss::L1), (Solver::Midpoint, Loss::L1)] {
+        let mut cfg = ModelConfig::new(ModelKind::DyNode {
+            solver,
+            horizon: 4,
+            substeps: 2,
+        });
+        cfg.hidden = vec![6, 6];
+        cfg.loss = Some(loss);
+        cfg.init = Init::XavierUniform { gain: 1.0 };
+        let mut model = DyNode::<f64>::new(&cfg, 2, 1, 0.1).unwrap();
+        let data = linear_dataset(3, 10, 0.1, 1);
+        // Normalisation on, so the gradient also flows through the output map.
+        model.fit_normalizer(&data).unwrap();
+        let batch = data
+            .sample_windows(3, 4, &mut ChaCha8Rng::seed_from_u64(2))
+            .unwrap();
+        let params = model.params();
+        let report = gradcheck(
+            model.tape(),
+            &params,
+            |_| model.training_loss(&batch).unwrap(),
+            GradcheckConfig::default(),
+        )
+        .unwrap_or_else(|e| panic!("{solver:?}/{loss:?}: {e}"));
+        // (obs 2 + act 1) -> 6 -> 6 -> 2: every weight and bias checked.
+        assert_eq!(report.checked, (3 * 6 + 6) + (6 * 6 + 6) + (6 * 2 + 2));
+    }
+}
+
+#[test]
+fn dynode_learns_a_linear_vector_field_within_one_percent() {
+    let dt = 0.05;
+    let data = linear_dataset(40, 50, dt, 7);
+    let mut cfg = ModelConfig::dynode_rk4();
+    cfg.kind = ModelKind::DyNode {
+        solver: Solver::Rk4,
+        horizon: 5,
+        substeps: 1,
+    };
+    cfg.hidden = vec![64, 64];
+    cfg.loss = Some(Loss::Mse);
+    cfg.activation = std::env::var("ACT").ok().map(|a| if a == "tanh" { dynode_autodiff::Activation::Tanh } else { dynode_autodiff::Activation::Elu });
+    cfg.batch_size = 128;
+    cfg.seed = 11;
+    let mut model = DyNode::<f32>::new(&cfg, 2, 1, dt).unwrap();
+    model.fit_normalizer(&data).unwrap();
+    for i in 0..5000 {
+        // A step schedule settles the fit (Adam's noise floor at lr 1e-3 is ~1%).
+        match i {
+            2500 => model_lr(&mut model, 3e-4),
+            4000 => model_lr(&mut model, 1e-4),
+            4500 => model_lr(&mut model, std::env::var("LAST").map(|v| v.parse().unwrap()).unwrap_or(1e-4)),
+            _ => {}
+        }
+        model.train_step(&data).unwrap();
+    }
+    // Compare on every training transition's state and action.
+    let (mut err, mut norm) = (0.0, 0.0);
+    for r in data.rollouts() {
+        let n = r.len();
+        let obs = &r.observations[..n * 2];
+        let f = model.vector_field(obs, &r.actions, n).unwrap();
+        for t in 0..n {
+            let want = linear_field(&obs[2 * t..2 * t + 2], r.actions[t]);
+            err += ((f[2 * t] - want[0]).powi(2) + (f[2 * t + 1] - want[1]).powi(2)).sqrt();
+            norm += (want[0].powi(2) + want[1].powi(2)).sqrt();
+        }
+    }
+    let relative = err / norm;
+    println!("relative vector-field error {relative:.5}");
+    assert!(relative < 0.01, "relative error of the learned field {relative}");
+}
+
+fn model_lr(model: &mut DyNode<f32>, lr: f64) {
+    model.set_learning_rate(lr);
+}
+
+fn small_config(kind: ModelKind) -> ModelConfig {
+    let mut cfg = ModelConfig::new(kind);
+    cfg.hidden = vec![16, 16];
+    cfg.batch_size = 8;
+    cfg.state_noise_std = 0.01;
+    cfg
+}
+
+#[test]
+fn checkpoints_round_trip_and_resume_bit_for_bit() {
+    let data = linear_dataset(5, 20, 0.05, 3);
+    for kind in [
+        ModelKind::Nn,
+        ModelKind::DyNode {
+            solver: Solver::Rk4,
+            horizon: 3,
+            substeps: 1,
+        },
+    ] {
+        let mut cfg = small_config(kind);
+        cfg.reward_head = Some(Default::default());
+        let mut a = dynode_dynamics::build_model(&cfg, 2, 1, 0.05).unwrap();
+        a.fit_normalizer(&data).unwrap();
+        for _ in 0..5 {
+            a.train_step(&data).unwrap();
+        }
+        let json = serde_json::to_string(&a.checkpoint()).unwrap();
+        let ckpt: ModelCheckpoint = serde_json::from_str(&json).unwrap();
+        let mut b = load_model(&ckpt).unwrap();
+        assert_eq!(b.checkpoint(), a.checkpoint(), "{}: restored state differs", cfg.name());
+        // Training on from the checkpoint matches training on without interruption.
+        for _ in 0..5 {
+            let (ma, mb) = (a.train_step(&data).unwrap(), b.train_step(&data).unwrap());
+            assert_eq!(ma.loss.to_bits(), mb.loss.to_bits());
+        }
+        let obs = [0.1, 0.2];
+        let pa = a.rollout(&obs, &[0.5, -0.5, 0.3], 1).unwrap();
+        let pb = b.rollout(&obs, &[0.5, -0.5, 0.3], 1).unwrap();
+        assert_eq!(pa, pb);
+        assert!(a.predict_reward(&obs, &[0.5], 1).unwrap().is_some());
+        // A checkpoint of another config is refused and changes nothing.
+        let other = dynode_dynamics::build_model(&small_config(ModelKind::Nn), 2, 1, 0.05)
+            .unwrap()
+            .checkpoint();
+        if cfg.kind != ModelKind::Nn || other.config != cfg {
+            let before = b.checkpoint();
+            assert!(b.restore(&other).is_err());
+            assert_eq!(b.checkpoint(), before);
+        }
+    }
+}
+
+#[test]
+fn same_seed_same_model_bitwise() {
+    let data = linear_dataset(5, 20, 0.05, 4);
+    let run = || {
+        let mut m = dynode_dynamics::build_model(
+            &small_config(ModelKind::DyNode {
+                solver: Solver::Euler,
+                horizon: 4,
+                substeps: 2,
+            }),
+            2,
+            1,
+            0.05,
+        )
+        .unwrap();
+        m.fit_normalizer(&data).unwrap();
+        (0..10).map(|_| m.train_step(&data).unwrap().loss.to_bits()).collect::<Vec<_>>()
+    };
+    assert_eq!(run(), run());
+}
+
+#[test]
+fn bad_input_is_an_error_not_a_panic() {
+    let cfg = small_config(ModelKind::Nn);
+    let mut m = dynode_dynamics::build_model(&cfg, 2, 1, 0.05).unwrap();
+    assert!(m.predict(&[0.0; 3], &[0.0], 1).is_err(), "wrong obs length");
+    assert!(m.predict(&[0.0; 2], &[0.0, 1.0], 1).is_err(), "wrong action length");
+    assert!(m.predict(&[f64::NAN, 0.0], &[0.0], 1).is_err(), "NaN observation");
+    assert!(m.rollout(&[0.0; 2], &[f64::INFINITY], 1).is_err(), "inf action");
+    let wrong = Dataset::new(3, 1);
+    assert!(m.fit_normalizer(&wrong).is_err());
+    let w = Windows {
+        batch: 1,
+        horizon: 1,
+        obs_dim: 2,
+        act_dim: 1,
+        start: vec![0.0; 2],
+        actions: vec![0.0],
+        targets: vec![0.0; 3],
+        rewards: vec![0.0],
+    };
+    assert!(m.train_on_batch(&w).is_err(), "inconsistent window sizes");
+    let mut bad = ModelConfig::dynode_euler();
+    bad.batch_size = 0;
+    assert!(dynode_dynamics::build_model(&bad, 2, 1, 0.05).is_err());
+}
+
+#[test]
+fn exploding_training_is_reported_with_the_iteration() {
+    let data = linear_dataset(3, 20, 0.05, 5);
+    let mut cfg = small_config(ModelKind::DyNode {
+        solver: Solver::Euler,
+        horizon: 5,
+        substeps: 1,
+    });
+    cfg.optimizer.lr = 1e6; // diverges within a few steps
+    cfg.state_noise_std = 0.0;
+    let mut m = dynode_dynamics::build_model(&cfg, 2, 1, 0.05).unwrap();
+    m.fit_normalizer(&data).unwrap();
+    let err = (0..200)
+        .find_map(|_| m.train_step(&data).err())
+        .expect("lr 1e6 must blow up");
+    let msg = err.to_string();
+    assert!(msg.contains("non-finite") || msg.contains("diverged"), "{msg}");
+}

@@ -1,0 +1,342 @@
+//! dm_control's cartpole (tasks `swingup` and `balance`): a cart on a soft-limited slider with a
+//! hinged pole, integrated with RK4 at 0.01 s as MuJoCo does.
+//!
+//! Physics state (4): `[x, th, xd, thd]` (cart position, pole angle with 0 upright and `th > 0`
+//! tipping the pole towards `+x`, and their velocities; `th` is not wrapped).
+//! Observation (5): `[x, cos th, sin th, xd, thd]` (dm_control's `position`, `velocity`).
+//! Action (1): motor command in `[-1, 1]`; the force is `10 clip(u, -1, 1)`.
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
+
+use crate::dmc::{Sigmoid, SoftLimit, tolerance};
+use crate::draw::{Color, Drawing};
+use crate::env::{BoxSpec, Env, EnvError, StepOutcome, check_action, check_len, check_state};
+
+/// Physics (= control) timestep.
+pub const TIMESTEP: f64 = 0.01;
+/// dm_control's episode length in control steps.
+pub const TIME_LIMIT: usize = 1000;
+/// Half range of the slider.
+pub const SLIDER_RANGE: f64 = 1.8;
+
+const GRAVITY: f64 = 9.81;
+const CART_MASS: f64 = 1.0;
+const POLE_MASS: f64 = 0.1;
+/// Pole centre of mass from the hinge (capsule from 0 to 1).
+const POLE_COM: f64 = 0.5;
+const POLE_RADIUS: f64 = 0.045;
+const SLIDER_DAMPING: f64 = 5e-4;
+const HINGE_DAMPING: f64 = 2e-6;
+const GEAR: f64 = 10.0;
+
+/// MuJoCo's transverse inertia of the pole capsule about its centre (radius 0.045, length 1,
+/// mass 0.1): cylinder plus two hemispheres, the mass shared in proportion to the volumes.
+const POLE_INERTIA: f64 = {
+    let (r, h) = (POLE_RADIUS, 2.0 * POLE_COM);
+    let sphere = 4.0 * std::f64::consts::PI * r * r * r / 3.0;
+    let cylinder = std::f64::consts::PI * r * r * h;
+    let scale = POLE_MASS / (sphere + cylinder);
+    let (ms, mc) = (sphere * scale, cylinder * scale);
+    mc * (3.0 * r * r + h * h) / 12.0 + ms * (2.0 * r * r / 5.0 + h * h / 4.0 + 3.0 * h * r / 8.0)
+};
+const M00: f64 = CART_MASS + POLE_MASS;
+const M11: f64 = POLE_INERTIA + POLE_MASS * POLE_COM * POLE_COM;
+const ML: f64 = POLE_MASS * POLE_COM;
+/// `dof_invweight0` of the slider: `(M^-1)_00` at `th = 0`.
+const SLIDER_INVWEIGHT0: f64 = M11 / (M00 * M11 - ML * ML);
+const SLIDER_LIMIT: SoftLimit =
+    SoftLimit::new(-SLIDER_RANGE, SLIDER_RANGE, 0.08, SLIDER_INVWEIGHT0);
+
+/// The two cartpole tasks (they differ only in the initial state).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CartpoleTask {
+    /// Pole starts hanging down (`th ~ pi`).
+    Swingup,
+    /// Pole starts near upright.
+    Balance,
+}
+
+/// The time derivative of `[x, th, xd, thd]` under force `force`, slider limit included.
+#[inline]
+fn derivative(s: &[f64; 4], force: f64) -> [f64; 4] {
+    let [x, th, xd, thd] = *s;
+    let (sn, cs) = th.sin_cos();
+    let m01 = ML * cs;
+    let det = M00 * M11 - m01 * m01;
+    let (i00, i01, i11) = (M11 / det, -m01 / det, M00 / det);
+    let f0 = force - SLIDER_DAMPING * xd + ML * sn * thd * thd;
+    let f1 = POLE_MASS * GRAVITY * POLE_COM * sn - HINGE_DAMPING * thd;
+    let mut a0 = i00 * f0 + i01 * f1;
+    let mut a1 = i01 * f0 + i11 * f1;
+    let fc = SLIDER_LIMIT.force(x, xd, a0, i00);
+    if fc != 0.0 {
+        a0 += i00 * fc;
+        a1 += i01 * fc;
+    }
+    [xd, thd, a0, a1]
+}
+
+/// One RK4 step of `h` with the force held constant.
+#[inline]
+pub(crate) fn rk4_step(s: &[f64; 4], force: f64, h: f64) -> [f64; 4] {
+    let add = |a: &[f64; 4], k: &[f64; 4], c: f64| {
+        [
+            a[0] + c * k[0],
+            a[1] + c * k[1],
+            a[2] + c * k[2],
+            a[3] + c * k[3],
+        ]
+    };
+    let k1 = derivative(s, force);
+    let k2 = derivative(&add(s, &k1, h / 2.0), force);
+    let k3 = derivative(&add(s, &k2, h / 2.0), force);
+    let k4 = derivative(&add(s, &k3, h), force);
+    let mut out = [0.0; 4];
+    for i in 0..4 {
+        out[i] = s[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+    }
+    out
+}
+
+/// The smooth cartpole reward of dm_control (both tasks), from the next observation and the raw
+/// action: `upright * small_control * small_velocity * centered`.
+#[inline]
+pub fn reward_from_obs(next_obs: &[f64; 5], u: f64) -> f64 {
+    let upright = (next_obs[1] + 1.0) / 2.0;
+    let centered = (1.0 + tolerance(next_obs[0], 0.0, 0.0, 2.0, Sigmoid::Gaussian, 0.1)) / 2.0;
+    let small_control = (4.0 + tolerance(u, 0.0, 0.0, 1.0, Sigmoid::Quadratic, 0.0)) / 5.0;
+    let small_velocity =
+        (1.0 + tolerance(next_obs[4], 0.0, 0.0, 5.0, Sigmoid::Gaussian, 0.1)) / 2.0;
+    upright * small_control * small_velocity * centered
+}
+
+fn observe(s: &[f64; 4]) -> [f64; 5] {
+    let (sn, cs) = s[1].sin_cos();
+    [s[0], cs, sn, s[2], s[3]]
+}
+
+/// The cartpole environment.
+#[derive(Debug, Clone)]
+pub struct Cartpole {
+    task: CartpoleTask,
+    state: [f64; 4],
+    obs: [f64; 5],
+    steps: usize,
+    rng: ChaCha8Rng,
+    obs_spec: BoxSpec,
+    act_spec: BoxSpec,
+}
+
+impl Cartpole {
+    /// A cartpole for `task`, in its initial state for seed 0.
+    pub fn new(task: CartpoleTask) -> Self {
+        let inf = f64::INFINITY;
+        let mut env = Self {
+            task,
+            state: [0.0; 4],
+            obs: [0.0; 5],
+            steps: 0,
+            rng: ChaCha8Rng::seed_from_u64(0),
+            obs_spec: BoxSpec::new(
+                &[-inf, -1.0, -1.0, -inf, -inf],
+                &[inf, 1.0, 1.0, inf, inf],
+                &["cart_x", "pole_cos", "pole_sin", "cart_xd", "pole_thd"],
+            ),
+            act_spec: BoxSpec::new(&[-1.0], &[1.0], &["slider_motor"]),
+        };
+        env.reset(Some(0));
+        env
+    }
+
+    /// The task.
+    pub fn task(&self) -> CartpoleTask {
+        self.task
+    }
+
+    fn randn(&mut self) -> f64 {
+        self.rng.sample(StandardNormal)
+    }
+
+    fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
+        lo + (hi - lo) * self.rng.random::<f64>()
+    }
+}
+
+impl Env for Cartpole {
+    fn name(&self) -> &str {
+        match self.task {
+            CartpoleTask::Swingup => "cartpole-swingup",
+            CartpoleTask::Balance => "cartpole-balance",
+        }
+    }
+    fn observation_spec(&self) -> &BoxSpec {
+        &self.obs_spec
+    }
+    fn action_spec(&self) -> &BoxSpec {
+        &self.act_spec
+    }
+    fn state_dim(&self) -> usize {
+        4
+    }
+    fn control_timestep(&self) -> f64 {
+        TIMESTEP
+    }
+    fn max_episode_steps(&self) -> usize {
+        TIME_LIMIT
+    }
+    fn elapsed_steps(&self) -> usize {
+        self.steps
+    }
+
+    fn reset(&mut self, seed: Option<u64>) -> &[f64] {
+        if let Some(seed) = seed {
+            self.rng = ChaCha8Rng::seed_from_u64(seed);
+        }
+        let (x, th) = match self.task {
+            CartpoleTask::Swingup => {
+                let x = 0.01 * self.randn();
+                (x, std::f64::consts::PI + 0.01 * self.randn())
+            }
+            CartpoleTask::Balance => {
+                let x = self.uniform(-0.1, 0.1);
+                (x, self.uniform(-0.034, 0.034))
+            }
+        };
+        let xd = 0.01 * self.randn();
+        let thd = 0.01 * self.randn();
+        self.state = [x, th, xd, thd];
+        self.obs = observe(&self.state);
+        self.steps = 0;
+        &self.obs
+    }
+
+    fn step(&mut self, action: &[f64]) -> Result<StepOutcome<'_>, EnvError> {
+        check_action(action, 1)?;
+        let u = action[0];
+        self.state = rk4_step(&self.state, GEAR * u.clamp(-1.0, 1.0), TIMESTEP);
+        self.obs = observe(&self.state);
+        self.steps += 1;
+        Ok(StepOutcome {
+            obs: &self.obs,
+            reward: reward_from_obs(&self.obs, u),
+            terminated: false,
+            truncated: self.steps >= TIME_LIMIT,
+        })
+    }
+
+    fn observation(&self) -> &[f64] {
+        &self.obs
+    }
+    fn state(&self) -> &[f64] {
+        &self.state
+    }
+    fn set_state(&mut self, state: &[f64]) -> Result<(), EnvError> {
+        check_state(state, 4)?;
+        self.state.copy_from_slice(state);
+        self.obs = observe(&self.state);
+        Ok(())
+    }
+
+    fn reward(&self, obs: &[f64], action: &[f64], next_obs: &[f64]) -> Result<f64, EnvError> {
+        check_len(obs, 5, true)?;
+        check_len(next_obs, 5, true)?;
+        if action.len() != 1 {
+            return Err(EnvError::ActionLength {
+                expected: 1,
+                got: action.len(),
+            });
+        }
+        let next: &[f64; 5] = next_obs.try_into().expect("length checked");
+        Ok(reward_from_obs(next, action[0]))
+    }
+
+    fn draw_observation(&self, obs: &[f64]) -> Result<Drawing, EnvError> {
+        check_len(obs, 5, true)?;
+        let (x, cs, sn) = (obs[0], obs[1], obs[2]);
+        let mut d = Drawing::new([-2.4, -0.8], [2.4, 1.4]);
+        let grey = Color::rgb(120, 120, 120);
+        d.line(
+            "rail",
+            [-SLIDER_RANGE, 0.0],
+            [SLIDER_RANGE, 0.0],
+            0.01,
+            grey,
+        );
+        d.line(
+            "limit_lo",
+            [-SLIDER_RANGE, -0.15],
+            [-SLIDER_RANGE, 0.15],
+            0.02,
+            grey,
+        );
+        d.line(
+            "limit_hi",
+            [SLIDER_RANGE, -0.15],
+            [SLIDER_RANGE, 0.15],
+            0.02,
+            grey,
+        );
+        d.rect("cart", [x, 0.0], [0.2, 0.1], 0.0, Color::rgb(200, 120, 50));
+        // Pole tip: th > 0 tips towards +x, cos th = 1 upright.
+        d.line(
+            "pole",
+            [x, 0.0],
+            [x + sn, cs],
+            2.0 * POLE_RADIUS,
+            Color::rgb(60, 110, 200),
+        );
+        Ok(d)
+    }
+
+    fn box_clone(&self) -> Box<dyn Env> {
+        Box::new(self.clone())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn constants_match_mujoco() {
+        assert!((POLE_INERTIA - 0.0094245927672956).abs() < 1e-16);
+        assert!((SLIDER_INVWEIGHT0 - 0.9733520544614127).abs() < 1e-15);
+        assert!((M11 - 0.03442459).abs() < 1e-8);
+    }
+
+    #[test]
+    fn bad_input_leaves_env_unchanged() {
+        let mut env = Cartpole::new(CartpoleTask::Swingup);
+        let before = env.state().to_vec();
+        assert!(matches!(
+            env.step(&[0.1, 0.2]),
+            Err(EnvError::ActionLength { .. })
+        ));
+        assert!(matches!(
+            env.step(&[f64::NAN]),
+            Err(EnvError::NonFiniteAction { index: 0, .. })
+        ));
+        assert!(matches!(
+            env.set_state(&[0.0; 3]),
+            Err(EnvError::StateLength { .. })
+        ));
+        assert_eq!(env.state(), &before[..]);
+        assert_eq!(env.elapsed_steps(), 0);
+    }
+
+    #[test]
+    fn clipping_and_raw_action_reward() {
+        let mut a = Cartpole::new(CartpoleTask::Balance);
+        let mut b = a.clone();
+        let ra = a.step(&[1.0]).unwrap().reward;
+        let rb = b.step(&[3.0]).unwrap().reward;
+        assert_eq!(a.state(), b.state(), "force clipped to the ctrlrange");
+        // small_control uses the raw action: 1 - 1^2 = 0 and 1 - 9 < 0 -> both 0, same reward.
+        assert_eq!(ra, rb);
+        let mut c = Cartpole::new(CartpoleTask::Balance);
+        let rc = c.step(&[0.5]).unwrap().reward;
+        assert!(rc > ra);
+    }
+}
