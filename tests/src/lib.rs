@@ -8,3 +8,12 @@ pub fn fixture(name: &str) -> PathBuf {
         .join("fixtures")
         .join(name)
 }
+
+/// The dynamics crate's view of an env trajectory (observations, actions, rewards).
+pub fn to_rollout(t: &dynode_envs::Trajectory) -> dynode_dynamics::Rollout {
+    dynode_dynamics::Rollout {
+        observations: t.observations.clone(),
+        actions: t.actions.clone(),
+        rewards: t.rewards.clone(),
+    }
+}

@@ -76,7 +76,13 @@ const RULES: &[Rule] = &[
 
 pub fn run(root: &Path) -> Result<()> {
     let output = Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()))
-        .args(["metadata", "--format-version", "1", "--no-deps", "--offline"])
+        .args([
+            "metadata",
+            "--format-version",
+            "1",
+            "--no-deps",
+            "--offline",
+        ])
         .current_dir(root)
         .output()
         .context("running `cargo metadata`")?;
@@ -105,10 +111,7 @@ fn violations(metadata: &Value) -> Result<Vec<String>> {
     let packages = metadata["packages"]
         .as_array()
         .context("cargo metadata has no `packages` array")?;
-    let workspace: Vec<&str> = packages
-        .iter()
-        .filter_map(|p| p["name"].as_str())
-        .collect();
+    let workspace: Vec<&str> = packages.iter().filter_map(|p| p["name"].as_str()).collect();
     let mut out = Vec::new();
     for package in packages {
         let name = package["name"].as_str().unwrap_or_default();

@@ -15,7 +15,10 @@ use anyhow::Result;
 use clap::{Parser, Subcommand};
 
 #[derive(Parser)]
-#[command(name = "cargo xtask", about = "Developer tasks for the dynode workspace")]
+#[command(
+    name = "cargo xtask",
+    about = "Developer tasks for the dynode workspace"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,

@@ -14,7 +14,12 @@ pub fn run(root: &Path) -> Result<()> {
     for file in &files {
         let text = fs::read_to_string(file)?;
         if !starts_with_module_doc(&text) {
-            bad.push(file.strip_prefix(root).unwrap_or(file).display().to_string());
+            bad.push(
+                file.strip_prefix(root)
+                    .unwrap_or(file)
+                    .display()
+                    .to_string(),
+            );
         }
     }
     if bad.is_empty() {

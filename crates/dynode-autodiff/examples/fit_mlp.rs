@@ -14,7 +14,9 @@ fn main() {
     let mut adam = Adam::new(&tape, mlp.params(), AdamConfig::with_lr(3e-3));
 
     let n = 256;
-    let xs: Vec<f32> = (0..n).map(|i| -3.0 + 6.0 * i as f32 / (n - 1) as f32).collect();
+    let xs: Vec<f32> = (0..n)
+        .map(|i| -3.0 + 6.0 * i as f32 / (n - 1) as f32)
+        .collect();
     let ys: Vec<f32> = xs.iter().map(|&x| (2.0 * x).sin() + 0.5 * x).collect();
 
     for step in 0..=2000 {

@@ -80,7 +80,9 @@ pub fn gradcheck<'t>(
             report.checked += 1;
             report.max_abs_err = report.max_abs_err.max(err);
             report.max_rel_err = report.max_rel_err.max(err / numeric.abs().max(1e-12));
-            if !(err <= config.atol + config.rtol * numeric.abs()) {
+            // NaN compares false, so a NaN error fails too.
+            let within = err <= config.atol + config.rtol * numeric.abs();
+            if !within {
                 return Err(AutodiffError::InvalidArgument {
                     op: "gradcheck",
                     why: format!(

@@ -143,7 +143,10 @@ mod tests {
             for a in 0..n {
                 for b in 0..n {
                     let want = if a == b { 1.0 } else { 0.0 };
-                    assert!((g[a * n + b] - want).abs() < 1e-12, "({i},{o}) gram[{a},{b}]");
+                    assert!(
+                        (g[a * n + b] - want).abs() < 1e-12,
+                        "({i},{o}) gram[{a},{b}]"
+                    );
                 }
             }
         }

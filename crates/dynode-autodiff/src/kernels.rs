@@ -23,10 +23,10 @@ pub(crate) fn accumulate<T: Scalar>(dst: &mut [T], first: bool, f: impl Fn(usize
 
 /// True when no element is NaN or infinite.
 pub(crate) fn all_finite<T: Scalar>(x: &[T]) -> bool {
-    // x - x is 0 for finite x and NaN otherwise; summing keeps the loop branch-free.
+    // 0 * x is 0 for finite x and NaN otherwise; summing keeps the loop branch-free.
     let mut acc = T::ZERO;
     for &v in x {
-        acc += v - v;
+        acc += T::ZERO * v;
     }
     acc == T::ZERO
 }
@@ -258,6 +258,29 @@ pub(crate) fn unary_forward<T: Scalar>(kind: Unary, out: &mut [T], x: &[T]) {
     }
 }
 
+/// `dst = f(g, x, y)` (first contribution) or `dst += f(g, x, y)`, zipped so the loop
+/// has no bounds checks and vectorises.
+#[inline(always)]
+fn accumulate3<T: Scalar>(
+    dst: &mut [T],
+    first: bool,
+    g: &[T],
+    x: &[T],
+    y: &[T],
+    f: impl Fn(T, T, T) -> T,
+) {
+    let it = dst.iter_mut().zip(g).zip(x).zip(y);
+    if first {
+        for (((d, &g), &x), &y) in it {
+            *d = f(g, x, y);
+        }
+    } else {
+        for (((d, &g), &x), &y) in it {
+            *d += f(g, x, y);
+        }
+    }
+}
+
 /// Gradient of an elementwise function, from input `x` and output `y`, added into `dst`.
 pub(crate) fn unary_grad<T: Scalar>(
     kind: Unary,
@@ -267,36 +290,40 @@ pub(crate) fn unary_grad<T: Scalar>(
     x: &[T],
     y: &[T],
 ) {
+    let (zero, one) = (T::ZERO, T::ONE);
     let two = T::from_f64(2.0);
     let half = T::from_f64(0.5);
     match kind {
-        Unary::Exp => accumulate(dst, first, |k| g[k] * y[k]),
-        Unary::Log => accumulate(dst, first, |k| g[k] / x[k]),
-        Unary::Sqrt => accumulate(dst, first, |k| g[k] * half / y[k]),
-        Unary::Square => accumulate(dst, first, |k| g[k] * two * x[k]),
-        Unary::Abs => accumulate(dst, first, |k| {
-            if x[k] > T::ZERO {
-                g[k]
-            } else if x[k] < T::ZERO {
-                -g[k]
+        Unary::Exp => accumulate3(dst, first, g, x, y, |g, _, y| g * y),
+        Unary::Log => accumulate3(dst, first, g, x, y, |g, x, _| g / x),
+        Unary::Sqrt => accumulate3(dst, first, g, x, y, |g, _, y| g * half / y),
+        Unary::Square => accumulate3(dst, first, g, x, y, |g, x, _| g * two * x),
+        Unary::Abs => accumulate3(dst, first, g, x, y, |g, x, _| {
+            if x > zero {
+                g
+            } else if x < zero {
+                -g
             } else {
-                T::ZERO
+                zero
             }
         }),
-        Unary::Tanh => accumulate(dst, first, |k| g[k] * (T::ONE - y[k] * y[k])),
-        Unary::Sigmoid => accumulate(dst, first, |k| g[k] * y[k] * (T::ONE - y[k])),
-        Unary::Relu => accumulate(dst, first, |k| if x[k] > T::ZERO { g[k] } else { T::ZERO }),
-        Unary::Elu => accumulate(dst, first, |k| {
-            if x[k] > T::ZERO {
-                g[k]
-            } else {
-                g[k] * (y[k] + T::ONE)
-            }
+        Unary::Tanh => accumulate3(dst, first, g, x, y, |g, _, y| g * (one - y * y)),
+        Unary::Sigmoid => accumulate3(dst, first, g, x, y, |g, _, y| g * y * (one - y)),
+        Unary::Relu => accumulate3(
+            dst,
+            first,
+            g,
+            x,
+            y,
+            |g, x, _| if x > zero { g } else { zero },
+        ),
+        Unary::Elu => accumulate3(dst, first, g, x, y, |g, x, y| {
+            if x > zero { g } else { g * (y + one) }
         }),
-        Unary::Silu => accumulate(dst, first, |k| {
-            let s = sigmoid(x[k]);
-            g[k] * s * (T::ONE + x[k] * (T::ONE - s))
+        Unary::Silu => accumulate3(dst, first, g, x, y, |g, x, _| {
+            let s = sigmoid(x);
+            g * s * (one + x * (one - s))
         }),
-        Unary::Softplus => accumulate(dst, first, |k| g[k] * sigmoid(x[k])),
+        Unary::Softplus => accumulate3(dst, first, g, x, y, |g, x, _| g * sigmoid(x)),
     }
 }

@@ -74,4 +74,4 @@ pub use init::Init;
 pub use nn::{Activation, Linear, Mlp, MlpConfig, Module};
 pub use optim::{Adam, AdamConfig, AdamState, Sgd, clip_grad_norm};
 pub use scalar::Scalar;
-pub use tape::{ParamRecord, ParamSnapshot, Param, SNAPSHOT_VERSION, Tape, TapeStats, Var};
+pub use tape::{Param, ParamRecord, ParamSnapshot, SNAPSHOT_VERSION, Tape, TapeStats, Var};

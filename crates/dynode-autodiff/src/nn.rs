@@ -160,7 +160,12 @@ impl MlpConfig {
 
     /// Checks widths (at least two, none zero) and the activation count.
     pub fn validate(&self) -> Result<()> {
-        let bad = |why: String| Err(AutodiffError::InvalidArgument { op: "MlpConfig", why });
+        let bad = |why: String| {
+            Err(AutodiffError::InvalidArgument {
+                op: "MlpConfig",
+                why,
+            })
+        };
         if self.widths.len() < 2 {
             return bad(format!(
                 "widths {:?}: need at least an input and an output width",
@@ -195,7 +200,12 @@ impl Mlp {
     /// # Panics
     /// When the config is invalid; see [`Mlp::try_new`].
     #[track_caller]
-    pub fn new<T: Scalar>(tape: &Tape<T>, name: &str, config: &MlpConfig, rng: &mut impl Rng) -> Self {
+    pub fn new<T: Scalar>(
+        tape: &Tape<T>,
+        name: &str,
+        config: &MlpConfig,
+        rng: &mut impl Rng,
+    ) -> Self {
         Self::try_new(tape, name, config, rng).unwrap_or_else(|e| panic!("{e}"))
     }
 
@@ -245,7 +255,11 @@ impl Mlp {
 
     /// Output width.
     pub fn outputs(&self) -> usize {
-        *self.config.widths.last().expect("validated: at least two widths")
+        *self
+            .config
+            .widths
+            .last()
+            .expect("validated: at least two widths")
     }
 }
 

@@ -38,12 +38,11 @@ impl<'t, T: Scalar> Var<'t, T> {
         }
         let rg = self.requires_grad() || rhs.requires_grad();
         let (a, b) = (self.id, rhs.id);
-        Ok(self.tape.push(
-            Op::MatMul { a, b, ta, tb },
-            (m, n),
-            rg,
-            |v, out| T::gemm(out, false, v.get(a), sa, ta, v.get(b), sb, tb, T::ONE),
-        ))
+        Ok(self
+            .tape
+            .push(Op::MatMul { a, b, ta, tb }, (m, n), rg, |v, out| {
+                T::gemm(out, false, v.get(a), sa, ta, v.get(b), sb, tb, T::ONE)
+            }))
     }
 
     /// Matrix product `self · rhs`: `[m, k] · [k, n] -> [m, n]`.
@@ -95,12 +94,7 @@ impl<'t, T: Scalar> Var<'t, T> {
         let (sa, sb) = (self.tape.shape_of(self.id), self.tape.shape_of(rhs.id));
         let Some(so) = kernels::broadcast_shape(sa, sb) else {
             return Err(AutodiffError::ShapeMismatch {
-                op: Op::<T>::Binary {
-                    kind,
-                    a: 0,
-                    b: 0,
-                }
-                .name(),
+                op: Op::<T>::Binary { kind, a: 0, b: 0 }.name(),
                 lhs: sa,
                 rhs: sb,
                 why: "each dimension must be equal, or 1 on one side (broadcast)".into(),
@@ -168,10 +162,12 @@ impl<'t, T: Scalar> Var<'t, T> {
         self.tape.check(&self);
         let shape = self.tape.shape_of(self.id);
         let x = self.id;
-        self.tape
-            .push(Op::Unary { kind, x }, shape, self.requires_grad(), |v, out| {
-                kernels::unary_forward(kind, out, v.get(x))
-            })
+        self.tape.push(
+            Op::Unary { kind, x },
+            shape,
+            self.requires_grad(),
+            |v, out| kernels::unary_forward(kind, out, v.get(x)),
+        )
     }
 
     /// `e^x`.
@@ -265,8 +261,11 @@ impl<'t, T: Scalar> Var<'t, T> {
         self.tape.check(&self);
         let shape = self.tape.shape_of(self.id);
         let x = self.id;
-        self.tape
-            .push(Op::Clamp { x, lo, hi }, shape, self.requires_grad(), |v, out| {
+        self.tape.push(
+            Op::Clamp { x, lo, hi },
+            shape,
+            self.requires_grad(),
+            |v, out| {
                 for (o, &xv) in out.iter_mut().zip(v.get(x)) {
                     *o = if xv < lo {
                         lo
@@ -276,7 +275,8 @@ impl<'t, T: Scalar> Var<'t, T> {
                         xv
                     };
                 }
-            })
+            },
+        )
     }
 
     /// Stop-gradient: a constant copy of the current value.
@@ -285,8 +285,9 @@ impl<'t, T: Scalar> Var<'t, T> {
         self.tape.check(&self);
         let shape = self.tape.shape_of(self.id);
         let x = self.id;
-        self.tape
-            .push(Op::Constant, shape, false, |v, out| out.copy_from_slice(v.get(x)))
+        self.tape.push(Op::Constant, shape, false, |v, out| {
+            out.copy_from_slice(v.get(x))
+        })
     }
 
     // ----- reductions -----------------------------------------------------------------------

@@ -160,16 +160,18 @@ impl<T: Scalar> Adam<T> {
                 if c.weight_decay > 0.0 && c.decoupled {
                     w.iter_mut().for_each(|x| *x *= decay);
                 }
-                for i in 0..w.len() {
-                    let gi = if c.weight_decay > 0.0 && !c.decoupled {
-                        g[i] + wd * w[i]
-                    } else {
-                        g[i]
-                    };
-                    m[i] = b1 * m[i] + one_b1 * gi;
-                    v[i] = b2 * v[i] + one_b2 * gi * gi;
-                    let denom = v[i].sqrt() / bc2_sqrt + eps;
-                    w[i] -= step_size * m[i] / denom;
+                let l2 = if c.decoupled { T::ZERO } else { wd };
+                for (((w, &g), m), v) in w
+                    .iter_mut()
+                    .zip(g.iter())
+                    .zip(m.iter_mut())
+                    .zip(v.iter_mut())
+                {
+                    let gi = g + l2 * *w;
+                    *m = b1 * *m + one_b1 * gi;
+                    *v = b2 * *v + one_b2 * gi * gi;
+                    let denom = v.sqrt() / bc2_sqrt + eps;
+                    *w -= step_size * *m / denom;
                 }
                 g.fill(T::ZERO);
             });
@@ -272,7 +274,11 @@ impl<T: Scalar> Sgd<T> {
 pub fn clip_grad_norm<T: Scalar>(tape: &Tape<T>, params: &[Param], max_norm: f64) -> f64 {
     let mut sq = 0.0f64;
     for &p in params {
-        sq += tape.grad(p).iter().map(|g| g.to_f64() * g.to_f64()).sum::<f64>();
+        sq += tape
+            .grad(p)
+            .iter()
+            .map(|g| g.to_f64() * g.to_f64())
+            .sum::<f64>();
     }
     let norm = sq.sqrt();
     if norm > max_norm {

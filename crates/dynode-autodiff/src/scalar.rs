@@ -229,7 +229,11 @@ pub(crate) fn exp_f32(x: f32) -> f32 {
     const MAX: f32 = 88.722_83; // ln(f32::MAX)
     const MIN: f32 = -87.336_55; // ln(smallest normal f32)
     let xc = x.clamp(MIN, MAX);
-    let n = (xc * LOG2E + SHIFTER) - SHIFTER;
+    let shifted = xc * LOG2E + SHIFTER;
+    let n = shifted - SHIFTER;
+    // The integer n sits in the low mantissa bits of `shifted`: read it there instead of
+    // converting float to int (a saturating `as` that does not vectorise).
+    let n_int = shifted.to_bits() as i32 - SHIFTER.to_bits() as i32;
     let r = xc - n * LN2_HI - n * LN2_LO;
     let r2 = r * r;
     let p = 1.987_569_1e-4_f32;
@@ -240,7 +244,7 @@ pub(crate) fn exp_f32(x: f32) -> f32 {
     let p = p * r + 5e-1;
     let y = p * r2 + r + 1.0;
     // 2^n in two factors: n spans [-126, 128] and each half stays a normal float.
-    let n = n as i32;
+    let n = n_int;
     let half = n >> 1;
     let s1 = f32::from_bits(((half + 127) as u32) << 23);
     let s2 = f32::from_bits(((n - half + 127) as u32) << 23);

@@ -386,7 +386,8 @@ impl<T: Scalar> Tape<T> {
     /// When `data.len() != rows * cols`; see [`Tape::try_constant`].
     #[track_caller]
     pub fn constant(&self, data: &[T], rows: usize, cols: usize) -> Var<'_, T> {
-        self.try_constant(data, rows, cols).unwrap_or_else(|e| panic!("{e}"))
+        self.try_constant(data, rows, cols)
+            .unwrap_or_else(|e| panic!("{e}"))
     }
 
     /// A constant tensor holding a copy of `data`, or an error if the length is not `rows * cols`.
@@ -543,7 +544,9 @@ impl<T: Scalar> Tape<T> {
     #[track_caller]
     pub fn grad(&self, p: Param) -> Ref<'_, [T]> {
         let i = self.param_index(p);
-        Ref::map(self.inner.borrow(), |inner| inner.params.grads[i].as_slice())
+        Ref::map(self.inner.borrow(), |inner| {
+            inner.params.grads[i].as_slice()
+        })
     }
 
     /// Runs `f` on a parameter's values and gradient (for optimisers).
@@ -798,8 +801,7 @@ impl<T: Scalar> Tape<T> {
         }
         if !inner.requires_grad[root] {
             return Err(AutodiffError::NotALoss(
-                "the loss depends on no trainable parameter (or was computed under no_grad)"
-                    .into(),
+                "the loss depends on no trainable parameter (or was computed under no_grad)".into(),
             ));
         }
         if !inner.values[root][0].is_finite() {
@@ -934,7 +936,17 @@ fn backward_node<T: Scalar>(inner: &mut Inner<T>, i: NodeId, g: &[T]) {
                     T::gemm(dst, !first, val.get(b), sb, tb, g, out_shape, true, T::ONE);
                 } else {
                     // dA = g op(B)^T.
-                    T::gemm(dst, !first, g, out_shape, false, val.get(b), sb, !tb, T::ONE);
+                    T::gemm(
+                        dst,
+                        !first,
+                        g,
+                        out_shape,
+                        false,
+                        val.get(b),
+                        sb,
+                        !tb,
+                        T::ONE,
+                    );
                 }
             }
             if rg[b] {
@@ -944,7 +956,17 @@ fn backward_node<T: Scalar>(inner: &mut Inner<T>, i: NodeId, g: &[T]) {
                     T::gemm(dst, !first, g, out_shape, true, val.get(a), sa, ta, T::ONE);
                 } else {
                     // dB = op(A)^T g.
-                    T::gemm(dst, !first, val.get(a), sa, !ta, g, out_shape, false, T::ONE);
+                    T::gemm(
+                        dst,
+                        !first,
+                        val.get(a),
+                        sa,
+                        !ta,
+                        g,
+                        out_shape,
+                        false,
+                        T::ONE,
+                    );
                 }
             }
         }
@@ -1151,7 +1173,10 @@ impl<'t, T: Scalar> Var<'t, T> {
     #[track_caller]
     pub fn item(&self) -> T {
         let shape = self.shape();
-        assert!(shape == (1, 1), "item: tensor has shape {shape:?}, not [1, 1]");
+        assert!(
+            shape == (1, 1),
+            "item: tensor has shape {shape:?}, not [1, 1]"
+        );
         self.value()[0]
     }
 

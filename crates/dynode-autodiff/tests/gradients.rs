@@ -30,13 +30,14 @@ fn weighted_sum<'t>(y: Var<'t, f64>, seed: u64) -> Var<'t, f64> {
     (y * w).sum()
 }
 
-fn check(
-    tape: &mut Tape<f64>,
-    params: &[Param],
-    f: impl for<'t> Fn(&'t Tape<f64>) -> Var<'t, f64>,
-) {
-    let report = gradcheck(tape, params, |t| weighted_sum(f(t), 99), GradcheckConfig::default())
-        .unwrap_or_else(|e| panic!("{e}"));
+fn check(tape: &Tape<f64>, params: &[Param], f: impl for<'t> Fn(&'t Tape<f64>) -> Var<'t, f64>) {
+    let report = gradcheck(
+        tape,
+        params,
+        |t| weighted_sum(f(t), 99),
+        GradcheckConfig::default(),
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
     assert!(report.checked > 0);
 }
 
@@ -44,10 +45,10 @@ macro_rules! unary_check {
     ($name:ident, $lo:expr, $hi:expr, $x:ident => $body:expr) => {
         #[test]
         fn $name() {
-            let mut tape = Tape::<f64>::new();
+            let tape = Tape::<f64>::new();
             // Mixed signs (where the domain allows) exercise both branches of piecewise ops.
             let p = param(&tape, "x", 4, 3, $lo, $hi, 1);
-            check(&mut tape, &[p], |t| {
+            check(&tape, &[p], |t| {
                 let $x = t.var(p);
                 $body
             });
@@ -83,7 +84,11 @@ unary_check!(grad_reuse_same_input, -2.0, 2.0, x => x * x + x);
 
 /// Binary ops over every broadcasting pattern: same shape, `[1, c]` row, `[r, 1]` column,
 /// `[1, 1]` scalar, on either side.
-fn binary_all_shapes(op: impl for<'t> Fn(Var<'t, f64>, Var<'t, f64>) -> Var<'t, f64> + Copy, lo: f64, hi: f64) {
+fn binary_all_shapes(
+    op: impl for<'t> Fn(Var<'t, f64>, Var<'t, f64>) -> Var<'t, f64> + Copy,
+    lo: f64,
+    hi: f64,
+) {
     for (sa, sb) in [
         ((4, 3), (4, 3)),
         ((4, 3), (1, 3)),
@@ -136,33 +141,35 @@ fn grad_maximum() {
 
 #[test]
 fn grad_matmul_all_transpose_variants() {
-    let mut tape = Tape::<f64>::new();
+    let tape = Tape::<f64>::new();
     let a = param(&tape, "a", 4, 3, -1.0, 1.0, 4); // [4, 3]
     let b = param(&tape, "b", 3, 5, -1.0, 1.0, 5); // [3, 5]
     let bt = param(&tape, "bt", 5, 3, -1.0, 1.0, 6); // [5, 3]
     let at = param(&tape, "at", 3, 4, -1.0, 1.0, 7); // [3, 4]
-    check(&mut tape, &[a, b], |t| t.var(a).matmul(t.var(b)));
-    check(&mut tape, &[a, bt], |t| t.var(a).matmul_t(t.var(bt)));
-    check(&mut tape, &[at, b], |t| t.var(at).t_matmul(t.var(b)));
+    check(&tape, &[a, b], |t| t.var(a).matmul(t.var(b)));
+    check(&tape, &[a, bt], |t| t.var(a).matmul_t(t.var(bt)));
+    check(&tape, &[at, b], |t| t.var(at).t_matmul(t.var(b)));
 }
 
 #[test]
 fn grad_concat() {
-    let mut tape = Tape::<f64>::new();
+    let tape = Tape::<f64>::new();
     let a = param(&tape, "a", 4, 2, -1.0, 1.0, 8);
     let b = param(&tape, "b", 4, 3, -1.0, 1.0, 9);
     let c = param(&tape, "c", 2, 3, -1.0, 1.0, 10);
-    check(&mut tape, &[a, b], |t| t.concat_cols(&[t.var(a), t.var(b), t.var(a)]));
-    check(&mut tape, &[b, c], |t| t.concat_rows(&[t.var(b), t.var(c)]));
+    check(&tape, &[a, b], |t| {
+        t.concat_cols(&[t.var(a), t.var(b), t.var(a)])
+    });
+    check(&tape, &[b, c], |t| t.concat_rows(&[t.var(b), t.var(c)]));
 }
 
 #[test]
 fn grad_lin_comb() {
-    let mut tape = Tape::<f64>::new();
+    let tape = Tape::<f64>::new();
     let y = param(&tape, "y", 3, 2, -1.0, 1.0, 11);
     let k1 = param(&tape, "k1", 3, 2, -1.0, 1.0, 12);
     let k2 = param(&tape, "k2", 3, 2, -1.0, 1.0, 13);
-    check(&mut tape, &[y, k1, k2], |t| {
+    check(&tape, &[y, k1, k2], |t| {
         let (y, k1, k2) = (t.var(y), t.var(k1), t.var(k2));
         t.lin_comb(y, &[(0.5, k1), (-2.0, k2), (0.25, y)]).tanh()
     });
@@ -236,7 +243,7 @@ fn grad_mlp_every_activation() {
 #[test]
 fn grad_euler_rollout_of_an_mlp_vector_field() {
     // s_{k+1} = s_k + dt f(s_k, a_k), 10 steps, L1 path loss: the DyNODE-Euler graph.
-    let mut tape = Tape::<f64>::new();
+    let tape = Tape::<f64>::new();
     let cfg = MlpConfig::new(3, &[16, 16], 2, Activation::Elu, Activation::Identity)
         .with_init(Init::Orthogonal { gain: 1.0 });
     let f = Mlp::new(&tape, "f", &cfg, &mut rng(30));
@@ -245,7 +252,7 @@ fn grad_euler_rollout_of_an_mlp_vector_field() {
     let actions: Vec<Vec<f64>> = (0..steps).map(|k| weights(batch, 1, 40 + k)).collect();
     let targets: Vec<Vec<f64>> = (0..steps).map(|k| weights(batch, 2, 60 + k)).collect();
     let report = gradcheck(
-        &mut tape,
+        &tape,
         &f.params(),
         |t| {
             let mut s = t.constant(&s0, batch, 2);

@@ -66,6 +66,10 @@ fn steady_state_training_steps_do_not_allocate() {
         step(&mut tape);
     }
     let after = ALLOCATIONS.load(Ordering::Relaxed);
-    assert_eq!(after - before, 0, "allocations in 10,000 steady-state steps");
+    assert_eq!(
+        after - before,
+        0,
+        "allocations in 10,000 steady-state steps"
+    );
     assert_eq!(tape.stats(), stats, "tape buffers grew");
 }

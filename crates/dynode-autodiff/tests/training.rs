@@ -1,8 +1,8 @@
 //! Optimisers, checkpoints, Polyak averaging, no_grad, errors on bad input.
 
 use dynode_autodiff::{
-    Activation, Adam, AdamConfig, AutodiffError, Init, Mlp, MlpConfig, Module, ParamSnapshot,
-    Sgd, Tape, clip_grad_norm,
+    Activation, Adam, AdamConfig, AutodiffError, Init, Mlp, MlpConfig, Module, ParamSnapshot, Sgd,
+    Tape, clip_grad_norm,
 };
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -101,7 +101,10 @@ fn optimiser_refuses_non_finite_gradients() {
     let loss = tape.var(p).sqrt().sum();
     tape.backward(loss).unwrap();
     let err = adam.step(&tape).unwrap_err();
-    assert!(err.to_string().contains("gradient of parameter `p`"), "{err}");
+    assert!(
+        err.to_string().contains("gradient of parameter `p`"),
+        "{err}"
+    );
     assert_eq!(tape.param_value(p)[0], 0.0);
 }
 
@@ -111,9 +114,15 @@ fn shape_errors_name_the_op_and_both_shapes() {
     let a = tape.full(2, 3, 1.0);
     let b = tape.full(4, 5, 1.0);
     let e = a.try_matmul(b).unwrap_err().to_string();
-    assert!(e.contains("matmul") && e.contains("(2, 3)") && e.contains("(4, 5)"), "{e}");
+    assert!(
+        e.contains("matmul") && e.contains("(2, 3)") && e.contains("(4, 5)"),
+        "{e}"
+    );
     let e = a.try_add(b).unwrap_err().to_string();
-    assert!(e.contains("add") && e.contains("(2, 3)") && e.contains("(4, 5)"), "{e}");
+    assert!(
+        e.contains("add") && e.contains("(2, 3)") && e.contains("(4, 5)"),
+        "{e}"
+    );
     assert!(tape.try_concat_cols(&[a, b]).is_err());
     assert!(a.try_slice_cols(2, 2).is_err());
     assert!(tape.try_constant(&[1.0; 5], 2, 3).is_err());
@@ -139,7 +148,10 @@ fn no_grad_records_nothing_and_stale_vars_panic() {
     assert_eq!(tape.len(), n);
     let stale = inner.unwrap();
     let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| stale.item()));
-    assert!(r.is_err(), "a Var from a finished no_grad scope must not be usable");
+    assert!(
+        r.is_err(),
+        "a Var from a finished no_grad scope must not be usable"
+    );
     // The tape is still usable for training.
     tape.backward((x * x).sum()).unwrap();
     assert_eq!(tape.grad(p)[0], 36.0);
@@ -151,7 +163,10 @@ fn backward_needs_a_scalar_loss_with_parameters() {
     let c = tape.full(1, 1, 3.0);
     assert!(matches!(tape.backward(c), Err(AutodiffError::NotALoss(_))));
     let p = tape.param("p", vec![1.0, 2.0], 1, 2);
-    assert!(matches!(tape.backward(tape.var(p)), Err(AutodiffError::NotALoss(_))));
+    assert!(matches!(
+        tape.backward(tape.var(p)),
+        Err(AutodiffError::NotALoss(_))
+    ));
 }
 
 fn mlp(tape: &Tape<f32>, seed: u64) -> Mlp {
@@ -180,7 +195,12 @@ fn checkpoint_round_trips_bit_for_bit_and_rejects_mismatches() {
     let before = tape.param_value(b.params()[0]).to_vec();
     let mut bad = back.clone();
     bad.version = 99;
-    assert!(tape.restore(&b.params(), &bad).unwrap_err().to_string().contains("version 99"));
+    assert!(
+        tape.restore(&b.params(), &bad)
+            .unwrap_err()
+            .to_string()
+            .contains("version 99")
+    );
     let mut bad = back.clone();
     bad.params[1].cols += 1;
     assert!(tape.restore(&b.params(), &bad).is_err());
@@ -195,7 +215,12 @@ fn checkpoint_round_trips_bit_for_bit_and_rejects_mismatches() {
     let s64 = t64.snapshot(&[p64]);
     let s32: ParamSnapshot<f32> =
         serde_json::from_str(&serde_json::to_string(&s64).unwrap()).unwrap();
-    assert!(tape.restore(&b.params()[..1], &s32).unwrap_err().to_string().contains("f64"));
+    assert!(
+        tape.restore(&b.params()[..1], &s32)
+            .unwrap_err()
+            .to_string()
+            .contains("f64")
+    );
 }
 
 #[test]
@@ -220,7 +245,9 @@ fn adam_state_round_trips() {
     let state = adam.state().clone();
     let json = serde_json::to_string(&state).unwrap();
     let mut other = Adam::new(&tape, vec![p], AdamConfig::default());
-    other.load_state(serde_json::from_str(&json).unwrap()).unwrap();
+    other
+        .load_state(serde_json::from_str(&json).unwrap())
+        .unwrap();
     assert_eq!(other.state(), &state);
     let q = tape.param("q", vec![1.0; 3], 1, 3);
     let mut wrong = Adam::new(&tape, vec![q], AdamConfig::default());
@@ -254,7 +281,12 @@ fn same_seed_same_training_bitwise() {
         }
         net.params()
             .iter()
-            .flat_map(|&p| tape.param_value(p).iter().map(|x| x.to_bits()).collect::<Vec<_>>())
+            .flat_map(|&p| {
+                tape.param_value(p)
+                    .iter()
+                    .map(|x| x.to_bits())
+                    .collect::<Vec<_>>()
+            })
             .collect::<Vec<u32>>()
     };
     assert_eq!(run(), run());

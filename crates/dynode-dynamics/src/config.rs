@@ -239,7 +239,10 @@ impl ModelConfig {
         if self.hidden.is_empty() || self.hidden.contains(&0) {
             return bad(
                 "hidden",
-                format!("{:?}: need at least one layer, none of width 0", self.hidden),
+                format!(
+                    "{:?}: need at least one layer, none of width 0",
+                    self.hidden
+                ),
             );
         }
         if let Some(dt) = self.dt
@@ -307,10 +310,20 @@ mod tests {
             horizon: 0,
             substeps: 1,
         };
-        assert!(c.validate().unwrap_err().to_string().contains("kind.horizon"));
+        assert!(
+            c.validate()
+                .unwrap_err()
+                .to_string()
+                .contains("kind.horizon")
+        );
         let mut c = ModelConfig::nn();
         c.state_noise_std = -0.1;
-        assert!(c.validate().unwrap_err().to_string().contains("state_noise_std"));
+        assert!(
+            c.validate()
+                .unwrap_err()
+                .to_string()
+                .contains("state_noise_std")
+        );
         let mut c = ModelConfig::nn();
         c.dt = Some(0.0);
         assert!(c.validate().unwrap_err().to_string().contains("`dt`"));

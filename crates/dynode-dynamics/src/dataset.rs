@@ -186,7 +186,12 @@ impl Dataset {
     }
 
     /// `batch` windows of `horizon` steps, uniform over all windows inside rollouts.
-    pub fn sample_windows(&self, batch: usize, horizon: usize, rng: &mut impl Rng) -> Result<Windows> {
+    pub fn sample_windows(
+        &self,
+        batch: usize,
+        horizon: usize,
+        rng: &mut impl Rng,
+    ) -> Result<Windows> {
         let total = self.window_count(horizon);
         if horizon == 0 || total == 0 {
             return Err(DynamicsError::Dataset(format!(
@@ -255,7 +260,8 @@ mod tests {
         d.push(rollout(2, 100.0)).unwrap();
         d.push(rollout(8, 1000.0)).unwrap();
         assert_eq!(d.transitions(), 15);
-        assert_eq!(d.window_count(3), 3 + 0 + 6);
+        // 3 windows in the first rollout, none in the 2-step one, 6 in the last.
+        assert_eq!(d.window_count(3), 9);
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
         let w = d.sample_windows(500, 3, &mut rng).unwrap();
         for b in 0..500 {
@@ -265,7 +271,10 @@ mod tests {
                 assert_eq!(w.targets_at(k)[b], s0 + (k + 1) as f64);
                 assert_eq!(w.actions_at(k)[b], s0 % 100.0 + k as f64);
             }
-            assert!(s0 < 100.0 || s0 >= 1000.0, "the 2-step rollout has no 3-window");
+            assert!(
+                !(100.0..1000.0).contains(&s0),
+                "the 2-step rollout has no 3-window"
+            );
         }
         assert!(d.sample_windows(1, 9, &mut rng).is_err());
     }
@@ -280,7 +289,12 @@ mod tests {
             rewards: vec![0.0; 3],
         };
         r.observations[5] = f64::NAN;
-        assert!(d.push(r).unwrap_err().to_string().contains("observations[5]"));
+        assert!(
+            d.push(r)
+                .unwrap_err()
+                .to_string()
+                .contains("observations[5]")
+        );
     }
 
     #[test]

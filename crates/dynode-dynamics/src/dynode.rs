@@ -50,7 +50,12 @@ impl<T: Scalar> DyNode<T> {
         Normalizer::normalize_into(actions, &n.act_mean, &n.act_std, &mut a);
         let ds = c.tape.no_grad(|| {
             let t = &c.tape;
-            field(c, t.constant(&s, batch, c.obs_dim), t.constant(&a, batch, c.act_dim)).to_vec()
+            field(
+                c,
+                t.constant(&s, batch, c.obs_dim),
+                t.constant(&a, batch, c.act_dim),
+            )
+            .to_vec()
         });
         // ds/dt = σ_s ⊙ ds̃/dt.
         Ok(ds

@@ -29,7 +29,12 @@ pub struct EvalSet {
 
 impl EvalSet {
     /// The first `horizon` steps of each rollout (each must have at least that many).
-    pub fn from_rollouts(rollouts: &[Rollout], obs_dim: usize, act_dim: usize, horizon: usize) -> Result<Self> {
+    pub fn from_rollouts(
+        rollouts: &[Rollout],
+        obs_dim: usize,
+        act_dim: usize,
+        horizon: usize,
+    ) -> Result<Self> {
         let n = rollouts.len();
         if n == 0 || horizon == 0 {
             return Err(DynamicsError::Data(format!(

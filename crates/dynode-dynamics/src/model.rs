@@ -67,8 +67,12 @@ pub trait DynamicsModel<T: Scalar = f32>: Send {
     /// `horizon x [batch, obs_dim]`, the observation after each action.
     fn rollout(&self, obs: &[f64], actions: &[f64], batch: usize) -> Result<Vec<f64>>;
     /// The learned reward of `(obs, action)`, `[batch]`, if the model has a reward head.
-    fn predict_reward(&self, obs: &[f64], actions: &[f64], batch: usize)
-    -> Result<Option<Vec<f64>>>;
+    fn predict_reward(
+        &self,
+        obs: &[f64],
+        actions: &[f64],
+        batch: usize,
+    ) -> Result<Option<Vec<f64>>>;
     /// Training steps taken.
     fn iteration(&self) -> u64;
     /// Number of trainable scalars.
@@ -251,7 +255,9 @@ impl<T: Scalar> Core<T> {
         };
         self.out_affine = (!identity).then(|| {
             let f = |j: usize, v: f64| T::from_f64(v / norm.obs_std[j] * per_time);
-            let shift = (0..self.obs_dim).map(|j| f(j, norm.delta_mean[j])).collect();
+            let shift = (0..self.obs_dim)
+                .map(|j| f(j, norm.delta_mean[j]))
+                .collect();
             let scale: Vec<T> = (0..self.obs_dim).map(|j| f(j, norm.delta_std[j])).collect();
             let inv_scale = scale.iter().map(|&s| T::ONE / s).collect();
             OutMap {
@@ -335,7 +341,11 @@ impl<T: Scalar> Core<T> {
         let s = tape.constant(&p.start, b, o);
         let act = tape.constant(&p.actions[..b * a], b, a);
         let r = tape.constant(&p.rewards[..b], b, 1);
-        Some((head.forward(tape.concat_cols(&[s, act])) - r).square().mean())
+        Some(
+            (head.forward(tape.concat_cols(&[s, act])) - r)
+                .square()
+                .mean(),
+        )
     }
 
     /// One optimisation step: prepare, record the loss, backward, clip, Adam.
@@ -412,7 +422,7 @@ impl<T: Scalar> Core<T> {
             )));
         }
         let per_step = batch * self.act_dim;
-        if actions.is_empty() || actions.len() % per_step != 0 {
+        if actions.is_empty() || !actions.len().is_multiple_of(per_step) {
             return Err(DynamicsError::Data(format!(
                 "actions: {} values is not a whole number of steps of batch {batch} x act_dim {}",
                 actions.len(),
@@ -444,14 +454,13 @@ impl<T: Scalar> Core<T> {
         for k in 0..horizon {
             let next = self.tape.no_grad(|| -> Result<Vec<T>> {
                 let sv = self.tape.constant(&s, batch, o);
-                let av = self.tape.constant(&act[k * batch * a..(k + 1) * batch * a], batch, a);
+                let av = self
+                    .tape
+                    .constant(&act[k * batch * a..(k + 1) * batch * a], batch, a);
                 Ok(step(self, sv, av)?.to_vec())
             })?;
             if let Some(i) = next.iter().position(|v| !v.is_finite()) {
-                return Err(DynamicsError::Diverged {
-                    step: k,
-                    index: i,
-                });
+                return Err(DynamicsError::Diverged { step: k, index: i });
             }
             out.extend(Normalizer::denormalize(&next, &n.obs_mean, &n.obs_std));
             s = next;
@@ -459,12 +468,19 @@ impl<T: Scalar> Core<T> {
         Ok(out)
     }
 
-    pub fn predict_reward(&self, obs: &[f64], actions: &[f64], batch: usize) -> Result<Option<Vec<f64>>> {
+    pub fn predict_reward(
+        &self,
+        obs: &[f64],
+        actions: &[f64],
+        batch: usize,
+    ) -> Result<Option<Vec<f64>>> {
         let Some(head) = &self.reward else {
             return Ok(None);
         };
         if self.check_batch(obs, actions, batch)? != 1 {
-            return Err(DynamicsError::Data("predict_reward takes one step of actions".into()));
+            return Err(DynamicsError::Data(
+                "predict_reward takes one step of actions".into(),
+            ));
         }
         let n = &self.norm;
         let (mut s, mut act) = (Vec::new(), Vec::new());

@@ -76,11 +76,15 @@ impl Normalizer {
         }
         let (o, a) = (data.obs_dim(), data.act_dim());
         let (obs_mean, obs_std) = mean_std(
-            data.rollouts().iter().flat_map(|r| r.observations.chunks_exact(o)),
+            data.rollouts()
+                .iter()
+                .flat_map(|r| r.observations.chunks_exact(o)),
             o,
         );
         let (act_mean, act_std) = mean_std(
-            data.rollouts().iter().flat_map(|r| r.actions.chunks_exact(a)),
+            data.rollouts()
+                .iter()
+                .flat_map(|r| r.actions.chunks_exact(a)),
             a,
         );
         let deltas = data.rollouts().iter().flat_map(|r| {
@@ -111,7 +115,12 @@ impl Normalizer {
     }
 
     /// `(x - mean) / std` row by row, in the network's element type.
-    pub(crate) fn normalize_into<T: Scalar>(x: &[f64], mean: &[f64], std: &[f64], out: &mut Vec<T>) {
+    pub(crate) fn normalize_into<T: Scalar>(
+        x: &[f64],
+        mean: &[f64],
+        std: &[f64],
+        out: &mut Vec<T>,
+    ) {
         out.clear();
         let d = mean.len();
         out.extend(

@@ -46,3 +46,4 @@ pub mod rollout;
 pub use draw::{Color, Drawing, Shape};
 pub use env::{BoxSpec, Env, EnvError, StepOutcome};
 pub use registry::{TASKS, TaskInfo, list, make, task_info};
+pub use rollout::{Budget, Trajectory, random_rollouts, uniform_action};

@@ -38,10 +38,28 @@ pub fn mlp_gemms(batch: usize, widths: &[usize], input_grad: bool) -> Vec<Gemm> 
     let mut out = Vec::new();
     for (i, w) in widths.windows(2).enumerate() {
         let (a, b) = (w[0], w[1]);
-        out.push(Gemm { m: batch, k: a, n: b, ta: false, tb: false });
-        out.push(Gemm { m: a, k: batch, n: b, ta: true, tb: false });
+        out.push(Gemm {
+            m: batch,
+            k: a,
+            n: b,
+            ta: false,
+            tb: false,
+        });
+        out.push(Gemm {
+            m: a,
+            k: batch,
+            n: b,
+            ta: true,
+            tb: false,
+        });
         if i > 0 || input_grad {
-            out.push(Gemm { m: batch, k: b, n: a, ta: false, tb: true });
+            out.push(Gemm {
+                m: batch,
+                k: b,
+                n: a,
+                ta: false,
+                tb: true,
+            });
         }
     }
     out
@@ -51,7 +69,13 @@ pub fn mlp_gemms(batch: usize, widths: &[usize], input_grad: bool) -> Vec<Gemm> 
 pub fn time_gemms(gemms: &[Gemm], secs: f64) -> (f64, f64) {
     let bufs: Vec<(Vec<f32>, Vec<f32>, Vec<f32>)> = gemms
         .iter()
-        .map(|g| (vec![0.5f32; g.m * g.k], vec![0.25f32; g.k * g.n], vec![0f32; g.m * g.n]))
+        .map(|g| {
+            (
+                vec![0.5f32; g.m * g.k],
+                vec![0.25f32; g.k * g.n],
+                vec![0f32; g.m * g.n],
+            )
+        })
         .collect();
     let mut bufs = bufs;
     let rate = steps_per_second(secs, || {

@@ -57,7 +57,15 @@ pub fn run(args: BenchArgs) -> Result<()> {
     if cfg!(debug_assertions) && !args.list {
         // Benchmarks only mean something in release: run this same command in release mode.
         let mut cmd = Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()));
-        cmd.args(["run", "--quiet", "--release", "--package", "xtask", "--", "bench"]);
+        cmd.args([
+            "run",
+            "--quiet",
+            "--release",
+            "--package",
+            "xtask",
+            "--",
+            "bench",
+        ]);
         cmd.arg("--secs").arg(args.secs.to_string());
         cmd.args(&args.names);
         let status = cmd.status()?;
