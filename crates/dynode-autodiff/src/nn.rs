@@ -98,7 +98,7 @@ impl Linear {
             x.cols(),
             self.inputs
         );
-        x.matmul(tape.var(self.weight)) + tape.var(self.bias)
+        x.linear(tape.var(self.weight), tape.var(self.bias))
     }
 
     /// Number of inputs.

@@ -87,6 +87,55 @@ impl<'t, T: Scalar> Var<'t, T> {
         self.matmul_impl(rhs, true, false, "t_matmul")
     }
 
+    /// A fully connected layer in one node: `self · w + b` with `self: [m, k]`, `w: [k, n]`,
+    /// `b: [1, n]` (cheaper than `matmul` then `+`: no intermediate tensor).
+    ///
+    /// # Panics
+    /// When the shapes do not fit; see [`Var::try_linear`].
+    #[track_caller]
+    pub fn linear(self, w: Var<'t, T>, b: Var<'t, T>) -> Self {
+        self.try_linear(w, b).unwrap_or_else(|e| panic!("{e}"))
+    }
+
+    /// `self · w + b`, or a shape error.
+    pub fn try_linear(self, w: Var<'t, T>, b: Var<'t, T>) -> Result<Self> {
+        self.same_tape(&w);
+        self.same_tape(&b);
+        let (sx, sw, sb) = (
+            self.tape.shape_of(self.id),
+            self.tape.shape_of(w.id),
+            self.tape.shape_of(b.id),
+        );
+        if sx.1 != sw.0 {
+            return Err(AutodiffError::ShapeMismatch {
+                op: "linear",
+                lhs: sx,
+                rhs: sw,
+                why: format!("input has {} columns, the weight {} rows", sx.1, sw.0),
+            });
+        }
+        if sb != (1, sw.1) {
+            return Err(AutodiffError::ShapeMismatch {
+                op: "linear",
+                lhs: sw,
+                rhs: sb,
+                why: format!("the bias must be [1, {}]", sw.1),
+            });
+        }
+        let rg = self.requires_grad() || w.requires_grad() || b.requires_grad();
+        let (x, wi, bi) = (self.id, w.id, b.id);
+        let shape = (sx.0, sw.1);
+        Ok(self.tape.push(Op::Linear { x, w: wi, b: bi }, shape, rg, |v, out| {
+            T::gemm(out, false, v.get(x), sx, false, v.get(wi), sw, false, T::ONE);
+            let bias = v.get(bi);
+            for row in out.chunks_exact_mut(shape.1) {
+                for (o, &c) in row.iter_mut().zip(bias) {
+                    *o += c;
+                }
+            }
+        }))
+    }
+
     // ----- elementwise binary ---------------------------------------------------------------
 
     fn binary(self, rhs: Var<'t, T>, kind: Binary) -> Result<Self> {

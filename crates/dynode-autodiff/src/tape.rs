@@ -70,6 +70,12 @@ pub(crate) enum Op<T> {
         ta: bool,
         tb: bool,
     },
+    /// `x W + b`: a fully connected layer in one node (`b` is a `[1, out]` row).
+    Linear {
+        x: NodeId,
+        w: NodeId,
+        b: NodeId,
+    },
     Binary {
         kind: Binary,
         a: NodeId,
@@ -126,6 +132,7 @@ impl<T> Op<T> {
             Op::Constant => "constant",
             Op::Param(_) => "parameter",
             Op::MatMul { .. } => "matmul",
+            Op::Linear { .. } => "linear",
             Op::Binary { kind, .. } => match kind {
                 Binary::Add => "add",
                 Binary::Sub => "sub",
@@ -967,6 +974,28 @@ fn backward_node<T: Scalar>(inner: &mut Inner<T>, i: NodeId, g: &[T]) {
                         false,
                         T::ONE,
                     );
+                }
+            }
+        }
+        Op::Linear { x, w, b } => {
+            let (sx, sw) = (shapes[x], shapes[w]);
+            if rg[x] {
+                let (dst, first) = sink.target(ops, shapes, x);
+                T::gemm(dst, !first, g, out_shape, false, val.get(w), sw, true, T::ONE);
+            }
+            if rg[w] {
+                let (dst, first) = sink.target(ops, shapes, w);
+                T::gemm(dst, !first, val.get(x), sx, true, g, out_shape, false, T::ONE);
+            }
+            if rg[b] {
+                let (dst, first) = sink.target(ops, shapes, b);
+                if first {
+                    dst.fill(T::ZERO);
+                }
+                for row in g.chunks_exact(out_shape.1) {
+                    for (d, &v) in dst.iter_mut().zip(row) {
+                        *d += v;
+                    }
                 }
             }
         }

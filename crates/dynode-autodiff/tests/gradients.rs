@@ -152,6 +152,20 @@ fn grad_matmul_all_transpose_variants() {
 }
 
 #[test]
+fn grad_linear() {
+    let tape = Tape::<f64>::new();
+    let x = param(&tape, "x", 4, 3, -1.0, 1.0, 15);
+    let w = param(&tape, "w", 3, 5, -1.0, 1.0, 16);
+    let b = param(&tape, "b", 1, 5, -1.0, 1.0, 17);
+    check(&tape, &[x, w, b], |t| t.var(x).linear(t.var(w), t.var(b)));
+    // Same values as matmul + bias.
+    let fused = tape.var(x).linear(tape.var(w), tape.var(b)).to_vec();
+    let split = (tape.var(x).matmul(tape.var(w)) + tape.var(b)).to_vec();
+    assert_eq!(fused, split);
+    assert!(tape.var(x).try_linear(tape.var(w), tape.var(x)).is_err());
+}
+
+#[test]
 fn grad_concat() {
     let tape = Tape::<f64>::new();
     let a = param(&tape, "a", 4, 2, -1.0, 1.0, 8);
