@@ -9,11 +9,5 @@ pub fn fixture(name: &str) -> PathBuf {
         .join(name)
 }
 
-/// The dynamics crate's view of an env trajectory (observations, actions, rewards).
-pub fn to_rollout(t: &dynode_envs::Trajectory) -> dynode_dynamics::Rollout {
-    dynode_dynamics::Rollout {
-        observations: t.observations.clone(),
-        actions: t.actions.clone(),
-        rewards: t.rewards.clone(),
-    }
-}
+/// The dynamics crate's view of an env trajectory: the one conversion, in the experiments crate.
+pub use dynode_experiments::data::to_rollout;

@@ -4,6 +4,10 @@
 //! - `tidy`: every `.rs` file opens with a `//!` doc comment.
 //! - `bench [NAME...]`: the benchmark workloads, one line `<name> <steps_per_s>` each, in the
 //!   format of the PyTorch reference (`shared/bench/torch_reference.py`), then details.
+//! - `test [ARGS...]`: the README's test command: installs what the MuJoCo tests need
+//!   (`crates/dynode-mujoco/install-mujoco.sh`, idempotent), then `cargo test --workspace ARGS`.
+//! - `reproduce ARGS...`: `cargo run --release -p dynode-experiments -- reproduce ARGS...`
+//!   (e.g. `cargo xtask reproduce table1 --quick --out results/quick`).
 
 mod bench;
 mod check_deps;
@@ -32,6 +36,18 @@ enum Command {
     Tidy,
     /// Run benchmark workloads (all, or those named) in release mode.
     Bench(bench::BenchArgs),
+    /// Install the MuJoCo wheels the tests need (idempotent), then `cargo test --workspace`.
+    Test {
+        /// Extra arguments for `cargo test` (e.g. `--locked`, or `-- --nocapture`).
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<String>,
+    },
+    /// Reproduce a table or figure: `dynode reproduce ARGS...` built in release mode.
+    Reproduce {
+        /// Arguments of `dynode reproduce` (see `dynode reproduce --help`).
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<String>,
+    },
 }
 
 fn main() -> Result<()> {
@@ -39,7 +55,49 @@ fn main() -> Result<()> {
         Command::CheckDeps => check_deps::run(&workspace_root()),
         Command::Tidy => tidy::run(&workspace_root()),
         Command::Bench(args) => bench::run(args),
+        Command::Test { args } => test(&args),
+        Command::Reproduce { args } => reproduce(&args),
     }
+}
+
+/// Installs MuJoCo for dynode-mujoco's tests, then runs every test of the workspace.
+fn test(args: &[String]) -> Result<()> {
+    let root = workspace_root();
+    let status = std::process::Command::new("bash")
+        .arg(root.join("crates/dynode-mujoco/install-mujoco.sh"))
+        .current_dir(&root)
+        .status()?;
+    anyhow::ensure!(
+        status.success(),
+        "installing MuJoCo failed ({status}); see crates/dynode-mujoco/install-mujoco.sh"
+    );
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let status = std::process::Command::new(cargo)
+        .current_dir(&root)
+        .args(["test", "--workspace"])
+        .args(args)
+        .status()?;
+    anyhow::ensure!(status.success(), "cargo test failed ({status})");
+    Ok(())
+}
+
+/// Runs `dynode reproduce ARGS...` through `cargo run --release`.
+fn reproduce(args: &[String]) -> Result<()> {
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let status = std::process::Command::new(cargo)
+        .current_dir(workspace_root())
+        .args([
+            "run",
+            "--release",
+            "-p",
+            "dynode-experiments",
+            "--",
+            "reproduce",
+        ])
+        .args(args)
+        .status()?;
+    anyhow::ensure!(status.success(), "dynode reproduce failed ({status})");
+    Ok(())
 }
 
 /// The workspace root: the parent of this crate's manifest directory.

@@ -10,8 +10,23 @@ pub fn run(root: &Path) -> Result<()> {
     for dir in ["crates", "xtask", "tests"] {
         collect_rs(&root.join(dir), &mut files)?;
     }
+    // Fragments pulled in with `include!("...")` are not modules: they cannot hold `//!`.
+    let mut included = Vec::new();
+    for file in &files {
+        let text = fs::read_to_string(file)?;
+        for (i, _) in text.match_indices("include!(\"") {
+            let rest = &text[i + "include!(\"".len()..];
+            if let Some(end) = rest.find('"') {
+                let dir = file.parent().unwrap_or(root);
+                included.push(dir.join(&rest[..end]));
+            }
+        }
+    }
     let mut bad = Vec::new();
     for file in &files {
+        if included.iter().any(|inc| same_file(inc, file)) {
+            continue;
+        }
         let text = fs::read_to_string(file)?;
         if !starts_with_module_doc(&text) {
             bad.push(
@@ -50,6 +65,13 @@ fn collect_rs(dir: &Path, out: &mut Vec<PathBuf>) -> Result<()> {
     }
     out.sort();
     Ok(())
+}
+
+fn same_file(a: &Path, b: &Path) -> bool {
+    match (a.canonicalize(), b.canonicalize()) {
+        (Ok(a), Ok(b)) => a == b,
+        _ => false,
+    }
 }
 
 /// True when the first non-blank line is a `//!` inner doc comment.

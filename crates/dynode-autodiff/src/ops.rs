@@ -125,15 +125,27 @@ impl<'t, T: Scalar> Var<'t, T> {
         let rg = self.requires_grad() || w.requires_grad() || b.requires_grad();
         let (x, wi, bi) = (self.id, w.id, b.id);
         let shape = (sx.0, sw.1);
-        Ok(self.tape.push(Op::Linear { x, w: wi, b: bi }, shape, rg, |v, out| {
-            T::gemm(out, false, v.get(x), sx, false, v.get(wi), sw, false, T::ONE);
-            let bias = v.get(bi);
-            for row in out.chunks_exact_mut(shape.1) {
-                for (o, &c) in row.iter_mut().zip(bias) {
-                    *o += c;
+        Ok(self
+            .tape
+            .push(Op::Linear { x, w: wi, b: bi }, shape, rg, |v, out| {
+                T::gemm(
+                    out,
+                    false,
+                    v.get(x),
+                    sx,
+                    false,
+                    v.get(wi),
+                    sw,
+                    false,
+                    T::ONE,
+                );
+                let bias = v.get(bi);
+                for row in out.chunks_exact_mut(shape.1) {
+                    for (o, &c) in row.iter_mut().zip(bias) {
+                        *o += c;
+                    }
                 }
-            }
-        }))
+            }))
     }
 
     // ----- elementwise binary ---------------------------------------------------------------

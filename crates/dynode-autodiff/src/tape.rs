@@ -981,11 +981,31 @@ fn backward_node<T: Scalar>(inner: &mut Inner<T>, i: NodeId, g: &[T]) {
             let (sx, sw) = (shapes[x], shapes[w]);
             if rg[x] {
                 let (dst, first) = sink.target(ops, shapes, x);
-                T::gemm(dst, !first, g, out_shape, false, val.get(w), sw, true, T::ONE);
+                T::gemm(
+                    dst,
+                    !first,
+                    g,
+                    out_shape,
+                    false,
+                    val.get(w),
+                    sw,
+                    true,
+                    T::ONE,
+                );
             }
             if rg[w] {
                 let (dst, first) = sink.target(ops, shapes, w);
-                T::gemm(dst, !first, val.get(x), sx, true, g, out_shape, false, T::ONE);
+                T::gemm(
+                    dst,
+                    !first,
+                    val.get(x),
+                    sx,
+                    true,
+                    g,
+                    out_shape,
+                    false,
+                    T::ONE,
+                );
             }
             if rg[b] {
                 let (dst, first) = sink.target(ops, shapes, b);

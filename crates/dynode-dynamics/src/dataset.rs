@@ -62,6 +62,20 @@ pub struct Windows {
 }
 
 impl Windows {
+    /// A batch of `batch` windows of `horizon` steps with every value 0, to fill in.
+    pub fn zeros(batch: usize, horizon: usize, obs_dim: usize, act_dim: usize) -> Self {
+        Windows {
+            batch,
+            horizon,
+            obs_dim,
+            act_dim,
+            start: vec![0.0; batch * obs_dim],
+            actions: vec![0.0; horizon * batch * act_dim],
+            targets: vec![0.0; horizon * batch * obs_dim],
+            rewards: vec![0.0; horizon * batch],
+        }
+    }
+
     /// Actions of step `k`, `[batch, act_dim]`.
     pub fn actions_at(&self, k: usize) -> &[f64] {
         let n = self.batch * self.act_dim;
@@ -201,16 +215,7 @@ impl Dataset {
             )));
         }
         let (o, a) = (self.obs_dim, self.act_dim);
-        let mut w = Windows {
-            batch,
-            horizon,
-            obs_dim: o,
-            act_dim: a,
-            start: vec![0.0; batch * o],
-            actions: vec![0.0; horizon * batch * a],
-            targets: vec![0.0; horizon * batch * o],
-            rewards: vec![0.0; horizon * batch],
-        };
+        let mut w = Windows::zeros(batch, horizon, o, a);
         for b in 0..batch {
             let (r, t) = self.window_at(rng.random_range(0..total), horizon);
             let ro = &self.rollouts[r];

@@ -12,22 +12,9 @@ fn main() -> ExitCode {
         eprintln!("usage: replay FILE...   (reference trajectory JSON files)");
         return ExitCode::from(2);
     }
-    let mut ok = true;
-    for path in &files {
-        let report = std::fs::read_to_string(path)
-            .map_err(|e| e.to_string())
-            .and_then(|json| dynode_envs::reference::replay_json(&json).map_err(|e| e.to_string()));
-        match report {
-            Ok(r) => {
-                println!("{path}\n{r}");
-                ok &= r.passed();
-            }
-            Err(e) => {
-                eprintln!("{path}: {e}");
-                ok = false;
-            }
-        }
-    }
+    let ok = dynode_envs::reference::replay_files_cli(&files, |json| {
+        dynode_envs::reference::replay_json(json).map_err(|e| e.to_string())
+    });
     if ok {
         ExitCode::SUCCESS
     } else {

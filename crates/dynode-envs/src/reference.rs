@@ -448,3 +448,29 @@ pub fn replay_json(json: &str) -> Result<FileReport, ReferenceError> {
     let layout = layout_for(task).expect("every task has a layout");
     replay_file(env.as_mut(), &layout, &file, Tolerance::for_task(task))
 }
+
+/// The command-line driver shared by the `replay` examples (this crate's and dynode-mujoco's):
+/// reads each file, replays its JSON with `replay`, prints the path and the report (errors to
+/// stderr). Returns whether every file was read, replayed and passed.
+pub fn replay_files_cli(
+    paths: &[String],
+    mut replay: impl FnMut(&str) -> Result<FileReport, String>,
+) -> bool {
+    let mut ok = true;
+    for path in paths {
+        let report = std::fs::read_to_string(path)
+            .map_err(|e| e.to_string())
+            .and_then(|json| replay(&json));
+        match report {
+            Ok(r) => {
+                println!("{path}\n{r}");
+                ok &= r.passed();
+            }
+            Err(e) => {
+                eprintln!("{path}: {e}");
+                ok = false;
+            }
+        }
+    }
+    ok
+}

@@ -6,6 +6,7 @@
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
+use dynode_envs::Env;
 use dynode_envs::rollout::uniform_action;
 
 use super::{Measurement, Workload, steps_per_second};
@@ -44,8 +45,9 @@ fn peer(task: &str) -> (&'static str, f64) {
     }
 }
 
-fn run(task: &str, secs: f64) -> Measurement {
-    let mut env = dynode_envs::make(task).expect("registered task");
+/// Steps `env` with uniform random actions for about `secs` seconds, resetting at the end of
+/// each episode: (steps/s, episodes finished, reward sum). Shared with the MuJoCo workloads.
+pub fn random_steps(env: &mut dyn Env, secs: f64) -> (f64, u64, f64) {
     let spec = env.action_spec().clone();
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let mut action = vec![0.0; spec.dim()];
@@ -61,6 +63,12 @@ fn run(task: &str, secs: f64) -> Measurement {
             episodes += 1;
         }
     });
+    (sps, episodes, reward_sum)
+}
+
+fn run(task: &str, secs: f64) -> Measurement {
+    let mut env = dynode_envs::make(task).expect("registered task");
+    let (sps, episodes, reward_sum) = random_steps(env.as_mut(), secs);
     let (name, peer_sps) = peer(task);
     Measurement {
         steps_per_s: sps,

@@ -6,8 +6,11 @@
 //! Each crate's workloads live in the module named after it.
 
 mod autodiff;
+mod dynamics;
 mod envs;
+mod mujoco;
 mod ode;
+mod rl;
 
 use std::process::Command;
 use std::time::Instant;
@@ -48,8 +51,11 @@ pub struct Measurement {
 fn workloads() -> Vec<Workload> {
     let mut all = Vec::new();
     all.extend(autodiff::workloads());
+    all.extend(dynamics::workloads());
     all.extend(envs::workloads());
+    all.extend(mujoco::workloads());
     all.extend(ode::workloads());
+    all.extend(rl::workloads());
     all
 }
 

@@ -1,0 +1,591 @@
+//! The `dynode` command-line interface (clap). [`main_with_args`] runs it in-process (the
+//! binary and the end-to-end tests both call it).
+
+use std::ffi::OsString;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use dynode_dynamics::{ModelConfig, evaluate, load_model};
+
+use crate::config::{DataConfig, EvalConfig, ModelAccuracyConfig, OutputConfig, parse_ron, to_ron};
+use crate::run::{self, RunOptions, RunOutcome, RunSpec, files, write_atomic};
+use crate::{data, report, sweep};
+
+/// The message of every command that needs the RL crate.
+pub const NEEDS_RL: &str = "needs dynode-rl (SAC, MVE-SAC, DyNODE-SAC): not available in this \
+                            build yet";
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "dynode",
+    version,
+    about = "Neural-ODE dynamics models for continuous control: reproduce the DyNODE paper",
+    long_about = "Collect data, train and evaluate dynamics models, run sweeps, build reports \
+                  and reproduce the DyNODE paper's tables and figures. Every run writes its own \
+                  directory (config.ron, metrics.csv, checkpoint.json, recording.rrd, \
+                  summary.json); open recordings with the Rerun viewer (see docs/guide.md)."
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Collect random-policy rollouts of a task and write them as JSON.
+    Collect(CollectArgs),
+    /// Train one dynamics model (one run: task, model, samples, seed) into its own directory.
+    TrainModel(TrainModelArgs),
+    /// Evaluate a run's checkpoint on held-out random-policy sequences (MPE).
+    Evaluate(EvaluateArgs),
+    /// Train an RL agent (SAC, MVE-SAC, DyNODE-SAC).
+    TrainAgent(TrainAgentArgs),
+    /// Run every run of an experiment config (worker pool), or write a Slurm job-array script.
+    Sweep(SweepArgs),
+    /// Aggregate run directories into Table 1 (markdown), runs.csv and the figure PNGs.
+    Report(ReportArgs),
+    /// Reproduce a table or figure of the paper: sweep + report under --out.
+    Reproduce(ReproduceArgs),
+    /// List the available tasks.
+    Tasks,
+}
+
+#[derive(Args, Debug)]
+struct CollectArgs {
+    /// Task name (see `dynode tasks`).
+    #[arg(long)]
+    task: String,
+    /// Number of transitions to collect.
+    #[arg(long, default_value_t = 1000)]
+    samples: usize,
+    /// Longest rollout.
+    #[arg(long, default_value_t = 200)]
+    max_len: usize,
+    /// Seed (combined with the task name, as for training data).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Output JSON file.
+    #[arg(long)]
+    out: PathBuf,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum ModelPreset {
+    /// The NN baseline (one-step MLP).
+    Nn,
+    /// DyNODE with Euler, H = 20.
+    DynodeEuler,
+    /// DyNODE with RK4, H = 7.
+    DynodeRk4,
+}
+
+#[derive(Args, Debug)]
+struct TrainModelArgs {
+    /// A run config (RON, e.g. a run directory's config.ron); other flags are then ignored.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Task name.
+    #[arg(long, default_value = "cartpole-swingup")]
+    task: String,
+    /// Model preset.
+    #[arg(long, value_enum, default_value = "dynode-rk4")]
+    model: ModelPreset,
+    /// A model config file (RON `ModelConfig`), instead of a preset.
+    #[arg(long)]
+    model_config: Option<PathBuf>,
+    /// Training transitions.
+    #[arg(long, default_value_t = 1000)]
+    samples: usize,
+    /// Seed.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Training iterations (overrides the model config).
+    #[arg(long)]
+    iterations: Option<u64>,
+    /// Hidden widths, comma-separated (overrides the model config).
+    #[arg(long, value_delimiter = ',')]
+    hidden: Option<Vec<usize>>,
+    /// Run directory.
+    #[arg(long)]
+    out: PathBuf,
+    /// Stop after this many iterations (with a checkpoint), as if interrupted.
+    #[arg(long)]
+    stop_after: Option<u64>,
+}
+
+#[derive(Args, Debug)]
+struct EvaluateArgs {
+    /// A run directory (holding config.ron and checkpoint.json).
+    run: PathBuf,
+    /// Held-out sequences (default: the run's protocol).
+    #[arg(long)]
+    sequences: Option<usize>,
+    /// Sequence length (default: the run's protocol).
+    #[arg(long)]
+    horizon: Option<usize>,
+    /// Evaluation seed (default: the run's protocol).
+    #[arg(long)]
+    eval_seed: Option<u64>,
+    /// Write the evaluation report here as JSON.
+    #[arg(long)]
+    out: Option<PathBuf>,
+}
+
+#[derive(Args, Debug)]
+struct TrainAgentArgs {
+    /// Agent config (RON).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Output directory.
+    #[arg(long)]
+    out: Option<PathBuf>,
+}
+
+#[derive(Args, Debug)]
+struct SweepArgs {
+    /// Experiment config (RON), e.g. configs/table1.ron.
+    config: PathBuf,
+    /// Output directory (runs go to DIR/runs/<task>/<model>/n<samples>/seed<seed>).
+    #[arg(long)]
+    out: PathBuf,
+    /// Parallel runs (default: the number of cores).
+    #[arg(long)]
+    jobs: Option<usize>,
+    /// Write a Slurm job-array script to this file instead of running.
+    #[arg(long)]
+    slurm: Option<PathBuf>,
+    /// Run only the run with this index (0-based; used by the Slurm script).
+    #[arg(long)]
+    index: Option<usize>,
+    /// Stop every run after this many iterations (with a checkpoint), as if interrupted.
+    #[arg(long)]
+    stop_after: Option<u64>,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
+}
+
+#[derive(Args, Debug)]
+struct ReportArgs {
+    /// Run directories, or directories containing them (searched recursively).
+    #[arg(required = true)]
+    runs: Vec<PathBuf>,
+    /// Output directory for table1.md, runs.csv and the PNGs.
+    #[arg(long)]
+    out: PathBuf,
+    /// Training-set size of Figure 4 (the closest present is used).
+    #[arg(long, default_value_t = 1000)]
+    fig4_samples: usize,
+}
+
+/// What `reproduce` can reproduce.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum Target {
+    /// Table 1: MPE at 200/500/3000 samples, 4 tasks x 3 models x 5 seeds.
+    Table1,
+    /// Figure 2: MPE vs training samples.
+    Fig2,
+    /// Figure 3: MountainCar phase space (needs a SAC policy: dynode-rl).
+    Fig3,
+    /// Figure 4: prediction error vs horizon, 1000 samples.
+    Fig4,
+    /// Figure 8: SAC vs MVE-SAC vs DyNODE-SAC (needs dynode-rl).
+    Fig8,
+}
+
+impl Target {
+    fn name(self) -> &'static str {
+        match self {
+            Target::Table1 => "table1",
+            Target::Fig2 => "fig2",
+            Target::Fig3 => "fig3",
+            Target::Fig4 => "fig4",
+            Target::Fig8 => "fig8",
+        }
+    }
+}
+
+#[derive(Args, Debug)]
+struct ReproduceArgs {
+    /// Which table or figure.
+    #[arg(value_enum)]
+    target: Target,
+    /// The quick profile (fewer tasks, seeds and iterations; minutes instead of an hour).
+    #[arg(long)]
+    quick: bool,
+    /// Output directory: everything the command writes goes under it.
+    #[arg(long)]
+    out: PathBuf,
+    /// Parallel runs (default: the number of cores).
+    #[arg(long)]
+    jobs: Option<usize>,
+    /// Use this experiment config instead of the shipped one.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
+}
+
+/// The shipped config of a target: (its path for messages, its text), embedded at build time.
+pub fn shipped_config(target: Target, quick: bool) -> Option<(&'static str, &'static str)> {
+    Some(match (target, quick) {
+        (Target::Table1, false) => (
+            "configs/table1.ron",
+            include_str!("../../../configs/table1.ron"),
+        ),
+        (Target::Table1, true) => (
+            "configs/quick/table1.ron",
+            include_str!("../../../configs/quick/table1.ron"),
+        ),
+        (Target::Fig2, false) => (
+            "configs/fig2.ron",
+            include_str!("../../../configs/fig2.ron"),
+        ),
+        (Target::Fig2, true) => (
+            "configs/quick/fig2.ron",
+            include_str!("../../../configs/quick/fig2.ron"),
+        ),
+        (Target::Fig4, false) => (
+            "configs/fig4.ron",
+            include_str!("../../../configs/fig4.ron"),
+        ),
+        (Target::Fig4, true) => (
+            "configs/quick/fig4.ron",
+            include_str!("../../../configs/quick/fig4.ron"),
+        ),
+        (Target::Fig3 | Target::Fig8, _) => return None,
+    })
+}
+
+/// Runs the CLI on `args` (the first one is the program name). Returns the process's result.
+pub fn main_with_args<I, T>(args: I) -> Result<()>
+where
+    I: IntoIterator<Item = T>,
+    T: Into<OsString> + Clone,
+{
+    let cli = match Cli::try_parse_from(args) {
+        Ok(c) => c,
+        Err(e) => {
+            if matches!(
+                e.kind(),
+                clap::error::ErrorKind::DisplayHelp | clap::error::ErrorKind::DisplayVersion
+            ) {
+                print!("{e}");
+                return Ok(());
+            }
+            bail!("{e}");
+        }
+    };
+    match cli.command {
+        Command::Collect(a) => collect(a),
+        Command::TrainModel(a) => train_model(a),
+        Command::Evaluate(a) => evaluate_cmd(a),
+        Command::TrainAgent(_) => bail!("dynode train-agent {NEEDS_RL}"),
+        Command::Sweep(a) => sweep_cmd(a),
+        Command::Report(a) => report_cmd(a),
+        Command::Reproduce(a) => reproduce(a).map(|_| ()),
+        Command::Tasks => {
+            for t in dynode_envs::list() {
+                println!(
+                    "{:24} obs {} act {} dt {} s, {} steps  ({})",
+                    t.name,
+                    t.observation_spec.dim(),
+                    t.action_spec.dim(),
+                    t.control_timestep,
+                    t.max_episode_steps,
+                    t.peer
+                );
+            }
+            println!("cheetah-run, walker-walk: not available yet (need dynode-mujoco)");
+            Ok(())
+        }
+    }
+}
+
+fn collect(a: CollectArgs) -> Result<()> {
+    let mut env = dynode_envs::make(&a.task)?;
+    let name = dynode_envs::task_info(&a.task)?.name;
+    let trajs = data::training_data(env.as_mut(), name, a.samples, a.max_len, a.seed)?;
+    if let Some(p) = a.out.parent()
+        && !p.as_os_str().is_empty()
+    {
+        std::fs::create_dir_all(p).with_context(|| format!("creating {}", p.display()))?;
+    }
+    let json = serde_json::to_vec(&trajs).context("serialising trajectories")?;
+    write_atomic(&a.out, &json)?;
+    println!(
+        "{} rollouts, {} transitions of {name} -> {}",
+        trajs.len(),
+        trajs.iter().map(|t| t.len()).sum::<usize>(),
+        a.out.display()
+    );
+    Ok(())
+}
+
+fn train_model(a: TrainModelArgs) -> Result<()> {
+    let spec: RunSpec = if let Some(path) = &a.config {
+        let text =
+            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        let spec: RunSpec = parse_ron(&text, path)?;
+        // Validate through the experiment-config rules (names the file and field).
+        experiment_of(&spec).validate(path)?;
+        spec
+    } else {
+        let mut model = match &a.model_config {
+            Some(path) => {
+                let text = std::fs::read_to_string(path)
+                    .with_context(|| format!("reading {}", path.display()))?;
+                parse_ron::<ModelConfig>(&text, path)?
+            }
+            None => match a.model {
+                ModelPreset::Nn => ModelConfig::nn(),
+                ModelPreset::DynodeEuler => ModelConfig::dynode_euler(),
+                ModelPreset::DynodeRk4 => ModelConfig::dynode_rk4(),
+            },
+        };
+        if let Some(it) = a.iterations {
+            model.iterations = it;
+        }
+        if let Some(h) = a.hidden.clone() {
+            model.hidden = h;
+        }
+        model.seed = a.seed;
+        let exp = ModelAccuracyConfig {
+            name: "train-model".into(),
+            tasks: vec![a.task.clone()],
+            models: vec![model],
+            samples: vec![a.samples],
+            seeds: vec![a.seed],
+            data: DataConfig::default(),
+            eval: EvalConfig::default(),
+            output: OutputConfig::default(),
+        };
+        exp.validate(Path::new("<command line>"))?;
+        exp.runs().remove(0)
+    };
+    let t = Instant::now();
+    let opts = RunOptions {
+        stop_after: a.stop_after,
+    };
+    match run::execute(&spec, &a.out, &opts)? {
+        RunOutcome::Finished(s) | RunOutcome::Skipped(s) => {
+            println!(
+                "{}: MPE {:.4} (normalized {:.4}, no-change {:.4}), {:.1} s -> {}",
+                spec.label(),
+                s.eval.mpe,
+                s.eval.normalized_mpe,
+                s.no_change_mpe,
+                t.elapsed().as_secs_f64(),
+                a.out.display()
+            );
+        }
+        RunOutcome::Stopped(it) => println!(
+            "{}: stopped at iteration {it}; run the same command again to resume",
+            spec.label()
+        ),
+    }
+    Ok(())
+}
+
+/// A one-run experiment config equivalent to `spec` (for validation).
+fn experiment_of(spec: &RunSpec) -> ModelAccuracyConfig {
+    ModelAccuracyConfig {
+        name: spec.experiment.clone(),
+        tasks: vec![spec.task.clone()],
+        models: vec![spec.model.clone()],
+        samples: vec![spec.samples],
+        seeds: vec![spec.seed],
+        data: spec.data.clone(),
+        eval: spec.eval.clone(),
+        output: spec.output.clone(),
+    }
+}
+
+fn evaluate_cmd(a: EvaluateArgs) -> Result<()> {
+    let spec = run::read_spec(&a.run)?;
+    let ck_path = a.run.join(files::CHECKPOINT);
+    let ck = run::load_checkpoint(&ck_path)?;
+    let model = load_model(&ck.model)
+        .with_context(|| format!("restoring checkpoint {}", ck_path.display()))?;
+    let mut eval = spec.eval.clone();
+    if let Some(s) = a.sequences {
+        eval.sequences = s;
+    }
+    if let Some(h) = a.horizon {
+        eval.horizon = h;
+    }
+    if let Some(s) = a.eval_seed {
+        eval.seed = s;
+    }
+    if eval.sequences == 0 || eval.horizon == 0 {
+        bail!("--sequences and --horizon must be at least 1");
+    }
+    let mut env = dynode_envs::make(&spec.task)?;
+    let trajs = data::eval_trajectories(
+        env.as_mut(),
+        &spec.task,
+        eval.sequences,
+        eval.horizon,
+        eval.seed,
+    )?;
+    let set = data::eval_set(&trajs, eval.horizon)?;
+    let rep = evaluate(model.as_ref(), &set)?;
+    println!(
+        "{} (iteration {}): MPE {:.4}, normalized MPE {:.4} over {} x {} steps",
+        spec.label(),
+        model.iteration(),
+        rep.mpe,
+        rep.normalized_mpe,
+        eval.sequences,
+        eval.horizon
+    );
+    if let Some(out) = a.out {
+        write_atomic(&out, &serde_json::to_vec_pretty(&rep)?)?;
+    }
+    Ok(())
+}
+
+fn load_experiment(path: &Path) -> Result<ModelAccuracyConfig> {
+    Ok(ModelAccuracyConfig::load(path)?)
+}
+
+fn sweep_cmd(a: SweepArgs) -> Result<()> {
+    let config = load_experiment(&a.config)?;
+    let mut specs = config.runs();
+    if let Some(file) = &a.slurm {
+        let exe = std::env::current_exe().unwrap_or_else(|_| PathBuf::from("dynode"));
+        let script = sweep::slurm_script(&config.name, &a.config, &a.out, specs.len(), &exe);
+        write_atomic(file, script.as_bytes())?;
+        println!(
+            "wrote {} ({} array tasks); submit with `sbatch {}`",
+            file.display(),
+            specs.len(),
+            file.display()
+        );
+        return Ok(());
+    }
+    if let Some(i) = a.index {
+        if i >= specs.len() {
+            bail!(
+                "--index {i}: the config has {} runs (0..{})",
+                specs.len(),
+                specs.len()
+            );
+        }
+        specs = vec![specs.swap_remove(i)];
+    }
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let opts = RunOptions {
+        stop_after: a.stop_after,
+    };
+    let results = sweep::run_sweep(
+        &specs,
+        &a.out,
+        a.jobs.unwrap_or_else(sweep::default_jobs),
+        &opts,
+        !a.quiet,
+    );
+    finish_sweep(&results)
+}
+
+fn finish_sweep(results: &[sweep::SweepResult]) -> Result<()> {
+    let failed: Vec<_> = results.iter().filter(|r| r.outcome.is_err()).collect();
+    for r in &failed {
+        if let Err(e) = &r.outcome {
+            eprintln!("error: {e:#}");
+        }
+    }
+    if !failed.is_empty() {
+        bail!(
+            "{} of {} runs failed (see above); the others are kept",
+            failed.len(),
+            results.len()
+        );
+    }
+    Ok(())
+}
+
+fn report_cmd(a: ReportArgs) -> Result<()> {
+    let c = report::collect(&a.runs)?;
+    let files = report::write_report(&c, &a.out, a.fig4_samples)?;
+    print_report(&files);
+    Ok(())
+}
+
+fn print_report(f: &report::ReportFiles) {
+    println!("table:  {}", f.table.display());
+    println!("runs:   {}", f.csv.display());
+    for p in &f.plots {
+        println!("plot:   {}", p.display());
+    }
+}
+
+/// What `reproduce` produced.
+#[derive(Debug)]
+pub struct Reproduction {
+    /// The report files.
+    pub report: report::ReportFiles,
+    /// Wall-clock seconds of the whole command.
+    pub seconds: f64,
+}
+
+fn reproduce(a: ReproduceArgs) -> Result<Reproduction> {
+    let t = Instant::now();
+    let (label, config) = match &a.config {
+        Some(p) => (p.display().to_string(), load_experiment(p)?),
+        None => {
+            let Some((path, text)) = shipped_config(a.target, a.quick) else {
+                bail!("dynode reproduce {} {NEEDS_RL}", a.target.name());
+            };
+            let label = format!("{path} (built into this binary)");
+            (
+                label.clone(),
+                ModelAccuracyConfig::from_ron(text, Path::new(&label))?,
+            )
+        }
+    };
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    write_atomic(&a.out.join("config.ron"), to_ron(&config).as_bytes())?;
+    let specs = config.runs();
+    eprintln!(
+        "reproduce {}{}: {} runs from {label} -> {}",
+        a.target.name(),
+        if a.quick { " (quick)" } else { "" },
+        specs.len(),
+        a.out.display()
+    );
+    let results = sweep::run_sweep(
+        &specs,
+        &a.out,
+        a.jobs.unwrap_or_else(sweep::default_jobs),
+        &RunOptions::default(),
+        !a.quiet,
+    );
+    let sweep_result = finish_sweep(&results);
+    let c = report::collect(&[a.out.join("runs")])?;
+    let rep = report::write_report(&c, &a.out, 1000)?;
+    sweep_result?;
+    let seconds = t.elapsed().as_secs_f64();
+    let timing = format!(
+        "reproduce {}{}: {} runs in {:.1} s with {} jobs\n",
+        a.target.name(),
+        if a.quick { " --quick" } else { "" },
+        specs.len(),
+        seconds,
+        a.jobs.unwrap_or_else(sweep::default_jobs)
+    );
+    write_atomic(&a.out.join("timing.txt"), timing.as_bytes())?;
+    print_report(&rep);
+    println!(
+        "recordings: {}/runs/<task>/<model>/n<samples>/seed<seed>/recording.rrd (open with `rerun FILE`)",
+        a.out.display()
+    );
+    print!("{timing}");
+    Ok(Reproduction {
+        report: rep,
+        seconds,
+    })
+}

@@ -1,0 +1,430 @@
+//! Experiment configs: RON files in `configs/`, parsed strictly (unknown fields and wrong types
+//! are errors with the file, line and column) and validated (impossible values are errors that
+//! name the field and the reason).
+//!
+//! A [`ModelAccuracyConfig`] describes the model-accuracy experiments of the paper (Table 1,
+//! Figures 2 and 4): every combination of task x model x sample size x seed is one run.
+
+use std::collections::BTreeSet;
+use std::path::{Path, PathBuf};
+
+use dynode_dynamics::ModelConfig;
+use serde::{Deserialize, Serialize};
+
+/// A config that could not be read, parsed or validated. The message names the file, the
+/// position or field, and the reason.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("{path}: cannot read config: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The IO error.
+        source: std::io::Error,
+    },
+    /// RON syntax, an unknown field, a missing field or a wrong type.
+    #[error("{path}:{line}:{col}: {reason}")]
+    Parse {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line.
+        line: usize,
+        /// 1-based column.
+        col: usize,
+        /// What ron reported.
+        reason: String,
+    },
+    /// A value that parses but is impossible (H = 0, negative noise, unknown task, ...).
+    #[error("{path}: field `{field}`: {reason}")]
+    Invalid {
+        /// The file.
+        path: PathBuf,
+        /// The field, e.g. `models[1].kind.horizon` or `eval.horizon`.
+        field: String,
+        /// Why it is invalid.
+        reason: String,
+    },
+}
+
+/// How training data is collected: a uniform random policy from fresh resets.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DataConfig {
+    /// Longest rollout, in transitions (the data set is several rollouts of at most this many
+    /// steps, cut at the sample budget).
+    #[serde(default = "default_max_len")]
+    pub max_len: usize,
+}
+
+fn default_max_len() -> usize {
+    200
+}
+
+impl Default for DataConfig {
+    fn default() -> Self {
+        DataConfig {
+            max_len: default_max_len(),
+        }
+    }
+}
+
+/// The evaluation protocol: held-out random-policy sequences from fresh resets, the same for all
+/// models and training seeds of a task.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EvalConfig {
+    /// Number of held-out sequences (paper: 10).
+    #[serde(default = "default_sequences")]
+    pub sequences: usize,
+    /// Length of each sequence, the open-loop horizon (paper: 200).
+    #[serde(default = "default_horizon")]
+    pub horizon: usize,
+    /// Seed of the held-out sequences (kept apart from the training seeds; combined with the
+    /// task name so that every task has its own fixed set).
+    #[serde(default = "default_eval_seed")]
+    pub seed: u64,
+}
+
+fn default_sequences() -> usize {
+    10
+}
+fn default_horizon() -> usize {
+    200
+}
+fn default_eval_seed() -> u64 {
+    1_000_003
+}
+
+impl Default for EvalConfig {
+    fn default() -> Self {
+        EvalConfig {
+            sequences: default_sequences(),
+            horizon: default_horizon(),
+            seed: default_eval_seed(),
+        }
+    }
+}
+
+/// What each run writes besides its metrics and summary.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OutputConfig {
+    /// Write a checkpoint every this many iterations (0: only at the end).
+    #[serde(default = "default_checkpoint_every")]
+    pub checkpoint_every: u64,
+    /// Append a metrics row every this many iterations (and at the last one).
+    #[serde(default = "default_log_every")]
+    pub log_every: u64,
+    /// Write a Rerun recording (`recording.rrd`) per run.
+    #[serde(default = "default_true")]
+    pub recording: bool,
+}
+
+fn default_checkpoint_every() -> u64 {
+    500
+}
+fn default_log_every() -> u64 {
+    10
+}
+fn default_true() -> bool {
+    true
+}
+
+impl Default for OutputConfig {
+    fn default() -> Self {
+        OutputConfig {
+            checkpoint_every: default_checkpoint_every(),
+            log_every: default_log_every(),
+            recording: true,
+        }
+    }
+}
+
+/// A model-accuracy experiment (Table 1, Figures 2 and 4): every task x model x samples x seed
+/// combination is one run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelAccuracyConfig {
+    /// A name for the experiment (used in reports).
+    pub name: String,
+    /// Task names from `dynode_envs::TASKS`.
+    pub tasks: Vec<String>,
+    /// The models; their names (`nn`, `dynode-euler`, `dynode-rk4`, ...) must be distinct.
+    pub models: Vec<ModelConfig>,
+    /// Training-set sizes, in transitions.
+    pub samples: Vec<usize>,
+    /// Training seeds (data collection and model initialisation).
+    pub seeds: Vec<u64>,
+    /// Data collection.
+    #[serde(default)]
+    pub data: DataConfig,
+    /// Evaluation protocol.
+    #[serde(default)]
+    pub eval: EvalConfig,
+    /// Checkpoints, metrics and recording.
+    #[serde(default)]
+    pub output: OutputConfig,
+}
+
+/// Parses a RON text of type `T` strictly; errors name `path`, the line and column.
+pub fn parse_ron<T: serde::de::DeserializeOwned>(
+    text: &str,
+    path: &Path,
+) -> Result<T, ConfigError> {
+    ron::Options::default()
+        .from_str::<T>(text)
+        .map_err(|e| ConfigError::Parse {
+            path: path.to_path_buf(),
+            line: e.position.line,
+            col: e.position.col,
+            reason: e.code.to_string(),
+        })
+}
+
+/// Serialises a value as pretty RON (the form written into run directories).
+pub fn to_ron<T: Serialize>(value: &T) -> String {
+    let pretty = ron::ser::PrettyConfig::new()
+        .depth_limit(6)
+        .struct_names(false)
+        .separate_tuple_members(false);
+    let mut s = ron::ser::to_string_pretty(value, pretty).expect("config types serialise");
+    s.push('\n');
+    s
+}
+
+impl ModelAccuracyConfig {
+    /// Reads, parses and validates a config file.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::from_ron(&text, path)
+    }
+
+    /// Parses and validates a RON text; `path` is only used in messages.
+    pub fn from_ron(text: &str, path: &Path) -> Result<Self, ConfigError> {
+        let config: Self = parse_ron(text, path)?;
+        config.validate(path)?;
+        Ok(config)
+    }
+
+    /// Checks every value; errors name `path` and the field.
+    pub fn validate(&self, path: &Path) -> Result<(), ConfigError> {
+        let bad = |field: String, reason: String| {
+            Err(ConfigError::Invalid {
+                path: path.to_path_buf(),
+                field,
+                reason,
+            })
+        };
+        if self.name.trim().is_empty() || self.name.contains(['/', '\\']) {
+            return bad(
+                "name".into(),
+                format!("{:?}: must be a non-empty name without slashes", self.name),
+            );
+        }
+        if self.tasks.is_empty() {
+            return bad("tasks".into(), "need at least one task".into());
+        }
+        let mut seen = BTreeSet::new();
+        for (i, t) in self.tasks.iter().enumerate() {
+            match dynode_envs::task_info(t) {
+                Ok(info) => {
+                    if !seen.insert(info.name) {
+                        return bad(format!("tasks[{i}]"), format!("{t:?} is listed twice"));
+                    }
+                }
+                Err(e) => return bad(format!("tasks[{i}]"), e.to_string()),
+            }
+        }
+        if self.models.is_empty() {
+            return bad("models".into(), "need at least one model".into());
+        }
+        let mut names = BTreeSet::new();
+        for (i, m) in self.models.iter().enumerate() {
+            if let Err(e) = m.validate() {
+                let (field, reason) = match e {
+                    dynode_dynamics::DynamicsError::Config { field, why } => {
+                        (field.to_string(), why)
+                    }
+                    other => (String::new(), other.to_string()),
+                };
+                let field = if field.is_empty() {
+                    format!("models[{i}]")
+                } else {
+                    format!("models[{i}].{field}")
+                };
+                return bad(field, reason);
+            }
+            if m.iterations == 0 {
+                return bad(
+                    format!("models[{i}].iterations"),
+                    "must be at least 1".into(),
+                );
+            }
+            if !names.insert(m.name()) {
+                return bad(
+                    format!("models[{i}]"),
+                    format!(
+                        "a second `{}` model: model names must be distinct",
+                        m.name()
+                    ),
+                );
+            }
+        }
+        if self.samples.is_empty() {
+            return bad("samples".into(), "need at least one sample size".into());
+        }
+        let max_h = self.models.iter().map(|m| m.horizon()).max().unwrap_or(1);
+        for (i, &n) in self.samples.iter().enumerate() {
+            if n == 0 {
+                return bad(format!("samples[{i}]"), "must be at least 1".into());
+            }
+            if n < max_h {
+                return bad(
+                    format!("samples[{i}]"),
+                    format!("{n} transitions cannot hold one training window of {max_h} steps"),
+                );
+            }
+        }
+        if BTreeSet::from_iter(&self.samples).len() != self.samples.len() {
+            return bad("samples".into(), "sample sizes must be distinct".into());
+        }
+        if self.seeds.is_empty() {
+            return bad("seeds".into(), "need at least one seed".into());
+        }
+        if BTreeSet::from_iter(&self.seeds).len() != self.seeds.len() {
+            return bad("seeds".into(), "seeds must be distinct".into());
+        }
+        if self.data.max_len < max_h {
+            return bad(
+                "data.max_len".into(),
+                format!(
+                    "{}: rollouts must be at least as long as the longest training window ({max_h})",
+                    self.data.max_len
+                ),
+            );
+        }
+        if self.eval.sequences == 0 {
+            return bad("eval.sequences".into(), "must be at least 1".into());
+        }
+        if self.eval.horizon == 0 {
+            return bad(
+                "eval.horizon".into(),
+                "must be at least 1 (paper: 200)".into(),
+            );
+        }
+        if self.seeds.contains(&self.eval.seed) {
+            return bad(
+                "eval.seed".into(),
+                format!(
+                    "{} is also a training seed: keep the held-out data apart",
+                    self.eval.seed
+                ),
+            );
+        }
+        if self.output.log_every == 0 {
+            return bad("output.log_every".into(), "must be at least 1".into());
+        }
+        Ok(())
+    }
+
+    /// Every run of the experiment, in a fixed order (task, samples, model, seed).
+    pub fn runs(&self) -> Vec<crate::run::RunSpec> {
+        let mut out = Vec::new();
+        for task in &self.tasks {
+            let task = dynode_envs::task_info(task)
+                .map(|i| i.name.to_string())
+                .unwrap_or_else(|_| task.clone());
+            for &samples in &self.samples {
+                for model in &self.models {
+                    for &seed in &self.seeds {
+                        let mut model = model.clone();
+                        model.seed = seed;
+                        out.push(crate::run::RunSpec {
+                            experiment: self.name.clone(),
+                            task: task.clone(),
+                            model,
+                            samples,
+                            seed,
+                            data: self.data.clone(),
+                            eval: self.eval.clone(),
+                            output: self.output.clone(),
+                        });
+                    }
+                }
+            }
+        }
+        out
+    }
+}
+
+/// The directory holding the shipped configs (`configs/` at the workspace root), as built.
+pub fn configs_dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../configs")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const GOOD: &str = r#"(
+        name: "t",
+        tasks: ["cartpole-swingup"],
+        models: [(kind: Nn, iterations: 10)],
+        samples: [200],
+        seeds: [0],
+    )"#;
+
+    #[test]
+    fn good_config_parses_with_defaults() {
+        let c = ModelAccuracyConfig::from_ron(GOOD, Path::new("good.ron")).unwrap();
+        assert_eq!(c.eval.horizon, 200);
+        assert_eq!(c.runs().len(), 1);
+        let again = ModelAccuracyConfig::from_ron(&to_ron(&c), Path::new("x.ron")).unwrap();
+        assert_eq!(again, c);
+    }
+
+    #[test]
+    fn errors_name_file_position_field() {
+        let unknown = GOOD.replace("seeds: [0],", "seeds: [0],\n        colour: 3,");
+        let e = ModelAccuracyConfig::from_ron(&unknown, Path::new("a.ron"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("a.ron:7:"), "{e}");
+        assert!(e.contains("colour"), "{e}");
+        let wrong = GOOD.replace("samples: [200]", "samples: [\"many\"]");
+        let e = ModelAccuracyConfig::from_ron(&wrong, Path::new("b.ron"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("b.ron:5:"), "{e}");
+        let task = GOOD.replace("cartpole-swingup", "pendulum");
+        let e = ModelAccuracyConfig::from_ron(&task, Path::new("c.ron"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("c.ron: field `tasks[0]`") && e.contains("pendulum"),
+            "{e}"
+        );
+        let h0 = GOOD.replace(
+            "(kind: Nn, iterations: 10)",
+            "(kind: DyNode(solver: Euler, horizon: 0, substeps: 1))",
+        );
+        let e = ModelAccuracyConfig::from_ron(&h0, Path::new("d.ron"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("models[0].kind.horizon"), "{e}");
+        let noise = GOOD.replace("iterations: 10", "iterations: 10, state_noise_std: -0.5");
+        let e = ModelAccuracyConfig::from_ron(&noise, Path::new("e.ron"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("models[0].state_noise_std"), "{e}");
+        let eval = GOOD.replace("seeds: [0],", "seeds: [0], eval: (horizon: 0),");
+        let e = ModelAccuracyConfig::from_ron(&eval, Path::new("f.ron"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("eval.horizon"), "{e}");
+    }
+}

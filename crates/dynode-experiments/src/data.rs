@@ -1,0 +1,157 @@
+//! Data for the model-accuracy experiments: random-policy training sets and the held-out
+//! evaluation sequences, with every seed derived deterministically from (task, seed).
+
+use anyhow::{Context, Result};
+use dynode_dynamics::{Dataset, EvalSet, Rollout};
+use dynode_envs::{Budget, Env, Trajectory, random_rollouts};
+
+/// The dynamics crate's view of an env trajectory (observations, actions, rewards). This is the
+/// one place the conversion lives.
+pub fn to_rollout(t: &Trajectory) -> Rollout {
+    Rollout {
+        observations: t.observations.clone(),
+        actions: t.actions.clone(),
+        rewards: t.rewards.clone(),
+    }
+}
+
+/// A stable 64-bit hash of a task name (FNV-1a), so that seeds do not depend on the order or
+/// the number of tasks in a config.
+pub fn task_hash(task: &str) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in task.as_bytes() {
+        h ^= u64::from(*b);
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    h
+}
+
+/// SplitMix64 finaliser: decorrelates nearby seeds.
+fn mix(mut z: u64) -> u64 {
+    z = z.wrapping_add(0x9e37_79b9_7f4a_7c15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
+}
+
+/// Seed of the training-data collection of `(task, seed)`. It does not depend on the model or
+/// the sample size: smaller training sets are prefixes of larger ones.
+pub fn data_seed(task: &str, seed: u64) -> u64 {
+    mix(task_hash(task) ^ mix(seed))
+}
+
+/// Seed of the held-out evaluation sequences of a task (the same for every model and seed).
+pub fn eval_seed(task: &str, eval_seed: u64) -> u64 {
+    mix(task_hash(task).rotate_left(17) ^ mix(eval_seed ^ 0x5eed_e7a1))
+}
+
+/// Collects `samples` transitions of a uniform random policy in rollouts of at most `max_len`.
+pub fn collect_trajectories(
+    env: &mut dyn Env,
+    samples: usize,
+    max_len: usize,
+    seed: u64,
+) -> Result<Vec<Trajectory>> {
+    random_rollouts(env, Budget::Transitions(samples), max_len, seed)
+        .with_context(|| format!("collecting {samples} random-policy transitions"))
+}
+
+/// A dataset of trajectories.
+pub fn to_dataset(trajs: &[Trajectory]) -> Result<Dataset> {
+    let first = trajs.first().context("no trajectories")?;
+    let mut data = Dataset::new(first.obs_dim, first.action_dim);
+    for t in trajs {
+        data.push(to_rollout(t)).context("building the dataset")?;
+    }
+    Ok(data)
+}
+
+/// The training trajectories of a run: `samples` transitions for `(task, seed)`.
+pub fn training_data(
+    env: &mut dyn Env,
+    task: &str,
+    samples: usize,
+    max_len: usize,
+    seed: u64,
+) -> Result<Vec<Trajectory>> {
+    collect_trajectories(env, samples, max_len, data_seed(task, seed))
+}
+
+/// The held-out evaluation trajectories of a task: `sequences` episodes of `horizon` steps
+/// from fresh resets. Episodes that end early (termination) are skipped, so each has the full
+/// horizon.
+pub fn eval_trajectories(
+    env: &mut dyn Env,
+    task: &str,
+    sequences: usize,
+    horizon: usize,
+    seed: u64,
+) -> Result<Vec<Trajectory>> {
+    let base = eval_seed(task, seed);
+    let mut out = Vec::with_capacity(sequences);
+    let mut attempt = 0u64;
+    while out.len() < sequences {
+        if attempt > 100 * sequences as u64 + 100 {
+            anyhow::bail!(
+                "{task}: could not collect {sequences} evaluation episodes of {horizon} steps \
+                 (episodes end earlier)"
+            );
+        }
+        let t = random_rollouts(
+            env,
+            Budget::Episodes(1),
+            horizon,
+            base.wrapping_add(attempt),
+        )
+        .context("collecting evaluation sequences")?;
+        attempt += 1;
+        if let Some(t) = t.into_iter().next()
+            && t.len() == horizon
+        {
+            out.push(t);
+        }
+    }
+    Ok(out)
+}
+
+/// The [`EvalSet`] of evaluation trajectories.
+pub fn eval_set(trajs: &[Trajectory], horizon: usize) -> Result<EvalSet> {
+    let first = trajs.first().context("no evaluation trajectories")?;
+    let rollouts: Vec<Rollout> = trajs.iter().map(to_rollout).collect();
+    EvalSet::from_rollouts(&rollouts, first.obs_dim, first.action_dim, horizon)
+        .context("building the evaluation set")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn seeds_are_stable_and_distinct() {
+        assert_eq!(task_hash("cartpole-swingup"), task_hash("cartpole-swingup"));
+        assert_ne!(
+            data_seed("cartpole-swingup", 0),
+            data_seed("cartpole-swingup", 1)
+        );
+        assert_ne!(
+            data_seed("cartpole-swingup", 0),
+            data_seed("cartpole-balance", 0)
+        );
+        assert_ne!(
+            data_seed("cartpole-swingup", 0),
+            eval_seed("cartpole-swingup", 0)
+        );
+    }
+
+    #[test]
+    fn smaller_training_sets_are_prefixes() {
+        let mut env = dynode_envs::make("mountaincar-continuous").unwrap();
+        let small = training_data(env.as_mut(), "mountaincar-continuous", 150, 100, 3).unwrap();
+        let big = training_data(env.as_mut(), "mountaincar-continuous", 300, 100, 3).unwrap();
+        assert_eq!(small[0], big[0]);
+        let eval = eval_trajectories(env.as_mut(), "mountaincar-continuous", 3, 50, 9).unwrap();
+        assert_eq!(eval.len(), 3);
+        assert!(eval.iter().all(|t| t.len() == 50));
+        assert_ne!(eval[0].observations, big[0].observations);
+    }
+}

@@ -1,0 +1,298 @@
+//! PNG plots of the paper's figures with plotters (bitmap backend; text rendered with an
+//! embedded DejaVu Sans Mono font through `ab_glyph`, so no system font libraries are needed).
+
+use std::path::Path;
+use std::sync::Once;
+
+use anyhow::{Result, anyhow};
+use plotters::prelude::*;
+use plotters::style::FontStyle;
+
+use crate::report::{Collection, mean_std};
+
+static FONT: &[u8] = include_bytes!("../assets/DejaVuSansMono.ttf");
+
+/// Registers the embedded font as "sans-serif" (once).
+fn init_font() {
+    static ONCE: Once = Once::new();
+    ONCE.call_once(|| {
+        for style in [FontStyle::Normal, FontStyle::Bold] {
+            // The embedded font is a valid TTF; failure would only lose text, not the plot.
+            let _ = plotters::style::register_font("sans-serif", style, FONT);
+        }
+    });
+}
+
+/// Colour of a model's curves.
+fn model_color(model: &str, k: usize) -> RGBColor {
+    match model {
+        "nn" => RGBColor(31, 119, 180),
+        "dynode-euler" => RGBColor(255, 127, 14),
+        "dynode-rk4" => RGBColor(44, 160, 44),
+        _ => {
+            let c = Palette99::pick(k + 3).to_rgba();
+            RGBColor(c.0, c.1, c.2)
+        }
+    }
+}
+
+/// One curve: x values, mean, std (band).
+struct Curve {
+    label: String,
+    color: RGBColor,
+    x: Vec<f64>,
+    mean: Vec<f64>,
+    std: Vec<f64>,
+}
+
+fn panel_grid(n: usize) -> (usize, usize) {
+    let cols = n.clamp(1, 2);
+    (n.div_ceil(cols), cols)
+}
+
+/// Draws panels of curves with std bands into a PNG.
+fn draw_panels(
+    path: &Path,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    log_x: bool,
+    panels: &[(String, Vec<Curve>)],
+) -> Result<()> {
+    init_font();
+    let (rows, cols) = panel_grid(panels.len());
+    let size = (560 * cols as u32, 80 + 400 * rows as u32);
+    let root = BitMapBackend::new(path, size).into_drawing_area();
+    let err = |e: &dyn std::fmt::Display| anyhow!("plotting {}: {e}", path.display());
+    root.fill(&WHITE).map_err(|e| err(&e))?;
+    let root = root
+        .titled(title, ("sans-serif", 26).into_font())
+        .map_err(|e| err(&e))?;
+    let areas = root.split_evenly((rows, cols));
+    for ((name, curves), area) in panels.iter().zip(areas) {
+        let xs = curves.iter().flat_map(|c| c.x.iter().copied());
+        let (mut x0, mut x1) = xs.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
+            (a.min(x), b.max(x))
+        });
+        let mut y1 = curves
+            .iter()
+            .flat_map(|c| c.mean.iter().zip(&c.std).map(|(m, s)| m + s))
+            .fold(0.0f64, f64::max);
+        if !x0.is_finite() {
+            (x0, x1) = (1.0, 2.0);
+        }
+        if x1 <= x0 {
+            x1 = x0 + 1.0;
+        }
+        if !(y1.is_finite() && y1 > 0.0) {
+            y1 = 1.0;
+        }
+        y1 *= 1.08;
+        let mut builder = ChartBuilder::on(&area);
+        builder
+            .caption(name, ("sans-serif", 20).into_font())
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(60);
+        macro_rules! body {
+            ($chart:ident) => {{
+                $chart
+                    .configure_mesh()
+                    .x_desc(x_label)
+                    .y_desc(y_label)
+                    .label_style(("sans-serif", 13))
+                    .draw()
+                    .map_err(|e| err(&e))?;
+                for c in curves {
+                    let band: Vec<(f64, f64)> =
+                        c.x.iter()
+                            .zip(c.mean.iter().zip(&c.std))
+                            .map(|(&x, (&m, &s))| (x, m + s))
+                            .chain(
+                                c.x.iter()
+                                    .zip(c.mean.iter().zip(&c.std))
+                                    .rev()
+                                    .map(|(&x, (&m, &s))| (x, (m - s).max(0.0))),
+                            )
+                            .collect();
+                    $chart
+                        .draw_series(std::iter::once(Polygon::new(band, c.color.mix(0.2))))
+                        .map_err(|e| err(&e))?;
+                    let color = c.color;
+                    $chart
+                        .draw_series(LineSeries::new(
+                            c.x.iter().copied().zip(c.mean.iter().copied()),
+                            color.stroke_width(2),
+                        ))
+                        .map_err(|e| err(&e))?
+                        .label(c.label.clone())
+                        .legend(move |(x, y)| {
+                            PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+                        });
+                    if c.x.len() < 20 {
+                        $chart
+                            .draw_series(
+                                c.x.iter()
+                                    .zip(&c.mean)
+                                    .map(|(&x, &m)| Circle::new((x, m), 3, color.filled())),
+                            )
+                            .map_err(|e| err(&e))?;
+                    }
+                }
+                $chart
+                    .configure_series_labels()
+                    .background_style(WHITE.mix(0.8))
+                    .border_style(BLACK)
+                    .label_font(("sans-serif", 13))
+                    .draw()
+                    .map_err(|e| err(&e))?;
+            }};
+        }
+        if log_x {
+            let mut chart = builder
+                .build_cartesian_2d((x0 * 0.9..x1 * 1.1).log_scale(), 0.0..y1)
+                .map_err(|e| err(&e))?;
+            body!(chart);
+        } else {
+            let mut chart = builder
+                .build_cartesian_2d(x0..x1, 0.0..y1)
+                .map_err(|e| err(&e))?;
+            body!(chart);
+        }
+    }
+    root.present().map_err(|e| err(&e))?;
+    Ok(())
+}
+
+/// Figure 2: MPE vs number of training samples, one panel per task, one curve per model (mean
+/// over seeds, std band).
+pub fn fig2(c: &Collection, path: &Path) -> Result<()> {
+    let samples = c.samples();
+    let panels: Vec<(String, Vec<Curve>)> = c
+        .tasks()
+        .into_iter()
+        .map(|task| {
+            let curves = c
+                .models()
+                .iter()
+                .enumerate()
+                .filter_map(|(k, m)| {
+                    let pts: Vec<(f64, f64, f64)> = samples
+                        .iter()
+                        .filter_map(|&n| c.mpe(&task, m, n).map(|(mu, s, _)| (n as f64, mu, s)))
+                        .collect();
+                    (!pts.is_empty()).then(|| Curve {
+                        label: m.clone(),
+                        color: model_color(m, k),
+                        x: pts.iter().map(|p| p.0).collect(),
+                        mean: pts.iter().map(|p| p.1).collect(),
+                        std: pts.iter().map(|p| p.2).collect(),
+                    })
+                })
+                .collect();
+            (task, curves)
+        })
+        .collect();
+    draw_panels(
+        path,
+        "Fig. 2: MPE vs training samples (mean ± std over seeds)",
+        "training samples (transitions)",
+        "MPE",
+        true,
+        &panels,
+    )
+}
+
+/// Figure 4: cumulative prediction error (MPE over the first h steps) vs horizon h, models
+/// trained on `samples` transitions; one panel per task.
+pub fn fig4(c: &Collection, samples: usize, path: &Path) -> Result<()> {
+    let panels: Vec<(String, Vec<Curve>)> = c
+        .tasks()
+        .into_iter()
+        .map(|task| {
+            let curves = c
+                .models()
+                .iter()
+                .enumerate()
+                .filter_map(|(k, m)| {
+                    let g = c.groups.get(&(task.clone(), m.clone(), samples))?;
+                    let h = g.iter().map(|s| s.eval.mpe_up_to.len()).min()?;
+                    let (mut mean, mut std) = (Vec::with_capacity(h), Vec::with_capacity(h));
+                    for i in 0..h {
+                        let xs: Vec<f64> = g.iter().map(|s| s.eval.mpe_up_to[i]).collect();
+                        let (mu, s) = mean_std(&xs);
+                        mean.push(mu);
+                        std.push(s);
+                    }
+                    Some(Curve {
+                        label: m.clone(),
+                        color: model_color(m, k),
+                        x: (1..=h).map(|i| i as f64).collect(),
+                        mean,
+                        std,
+                    })
+                })
+                .collect();
+            (task, curves)
+        })
+        .collect();
+    draw_panels(
+        path,
+        &format!("Fig. 4: prediction error vs horizon ({samples} training samples)"),
+        "horizon (steps)",
+        "MPE up to horizon",
+        false,
+        &panels,
+    )
+}
+
+/// A MountainCar phase-space plot (Figure 3 style): training points, a true trajectory and its
+/// reconstructions.
+pub fn phase_space(
+    path: &Path,
+    title: &str,
+    training: &[(f64, f64)],
+    lines: &[(String, Vec<(f64, f64)>)],
+) -> Result<()> {
+    init_font();
+    let root = BitMapBackend::new(path, (800, 600)).into_drawing_area();
+    let err = |e: &dyn std::fmt::Display| anyhow!("plotting {}: {e}", path.display());
+    root.fill(&WHITE).map_err(|e| err(&e))?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 22).into_font())
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(70)
+        .build_cartesian_2d(-1.25..0.65, -0.075..0.075)
+        .map_err(|e| err(&e))?;
+    chart
+        .configure_mesh()
+        .x_desc("position")
+        .y_desc("velocity")
+        .draw()
+        .map_err(|e| err(&e))?;
+    chart
+        .draw_series(
+            training
+                .iter()
+                .map(|&(x, v)| Circle::new((x, v), 2, RGBColor(150, 150, 150).mix(0.5).filled())),
+        )
+        .map_err(|e| err(&e))?;
+    for (k, (label, pts)) in lines.iter().enumerate() {
+        let color = Palette99::pick(k);
+        let style = color.stroke_width(2);
+        chart
+            .draw_series(LineSeries::new(pts.iter().copied(), style))
+            .map_err(|e| err(&e))?
+            .label(label.clone())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], style));
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|e| err(&e))?;
+    root.present().map_err(|e| err(&e))?;
+    Ok(())
+}

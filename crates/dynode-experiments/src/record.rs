@@ -1,0 +1,285 @@
+//! Rerun recordings (`recording.rrd`, written with the `rerun` crate 0.36.3; open with the
+//! Rerun viewer 0.36 or newer, e.g. `pip install rerun-sdk==0.41.*` then `rerun FILE`).
+//!
+//! Entity layout of a run's recording:
+//! - `train/loss`, `train/grad_norm`: scalars on the `step` timeline (training iteration);
+//! - `eval/mpe_up_to`, `eval/error_per_step`: MPE vs horizon on the `horizon` timeline;
+//! - `eval/seq<i>/<dim>/true` and `.../pred`: true vs predicted observation per state dimension
+//!   for each held-out sequence, on the `eval_step` timeline;
+//! - `real/...` and `imagined/...`: the env drawing of the true sequence 0 and of the model's
+//!   open-loop prediction of it, side by side, on `eval_step`;
+//! - mountain car only: `phase_space/training` (the training points), `phase_space/true` and
+//!   `phase_space/reconstructed` (sequence 0), position on x and velocity x 10 on y;
+//! - `config`: the run's config as a text document.
+
+use std::path::Path;
+
+use anyhow::{Context, Result};
+use dynode_dynamics::EvalSet;
+use dynode_envs::{Drawing, Shape, Trajectory};
+use rerun::{Color, LineStrips2D, Points2D, RecordingStream, Scalars, TextDocument};
+
+use crate::config::to_ron;
+use crate::run::{MetricsRow, RunSpec, RunSummary};
+
+/// Velocity is scaled by this in the MountainCar phase-space view, so both axes are visible.
+pub const PHASE_VELOCITY_SCALE: f64 = 10.0;
+
+fn color(c: dynode_envs::Color) -> Color {
+    let [r, g, b, a] = c.0;
+    Color::from_unmultiplied_rgba(r, g, b, a)
+}
+
+/// Logs a [`Drawing`] under `root`, one entity per shape.
+pub fn log_drawing(rec: &RecordingStream, root: &str, d: &Drawing) -> Result<()> {
+    for (i, s) in d.shapes.iter().enumerate() {
+        match s {
+            Shape::Line {
+                from,
+                to,
+                width,
+                color: c,
+                label,
+            } => rec.log(
+                format!("{root}/{i}_{label}"),
+                &LineStrips2D::new([[
+                    [from[0] as f32, from[1] as f32],
+                    [to[0] as f32, to[1] as f32],
+                ]])
+                .with_radii([(*width as f32) / 2.0])
+                .with_colors([color(*c)]),
+            )?,
+            Shape::Rect {
+                center,
+                half_size,
+                angle,
+                color: c,
+                label,
+            } => {
+                let (sn, cs) = angle.sin_cos();
+                let corner = |sx: f64, sy: f64| {
+                    let (x, y) = (sx * half_size[0], sy * half_size[1]);
+                    [
+                        (center[0] + cs * x - sn * y) as f32,
+                        (center[1] + sn * x + cs * y) as f32,
+                    ]
+                };
+                let pts = [
+                    corner(-1.0, -1.0),
+                    corner(1.0, -1.0),
+                    corner(1.0, 1.0),
+                    corner(-1.0, 1.0),
+                    corner(-1.0, -1.0),
+                ];
+                rec.log(
+                    format!("{root}/{i}_{label}"),
+                    &LineStrips2D::new([pts]).with_colors([color(*c)]),
+                )?
+            }
+            Shape::Circle {
+                center,
+                radius,
+                color: c,
+                label,
+            } => rec.log(
+                format!("{root}/{i}_{label}"),
+                &Points2D::new([[center[0] as f32, center[1] as f32]])
+                    .with_radii([*radius as f32])
+                    .with_colors([color(*c)]),
+            )?,
+            Shape::Polyline {
+                points,
+                width,
+                color: c,
+                label,
+            } => rec.log(
+                format!("{root}/{i}_{label}"),
+                &LineStrips2D::new([points
+                    .iter()
+                    .map(|p| [p[0] as f32, p[1] as f32])
+                    .collect::<Vec<_>>()])
+                .with_radii([(*width as f32) / 2.0])
+                .with_colors([color(*c)]),
+            )?,
+        }
+    }
+    Ok(())
+}
+
+/// Observation `k` (after action `k`) of sequence `i` of an eval set's layout
+/// (`horizon x [sequences, obs_dim]`).
+fn obs_at<'a>(flat: &'a [f64], set: &EvalSet, k: usize, i: usize) -> &'a [f64] {
+    let o = set.obs_dim;
+    let at = (k * set.sequences + i) * o;
+    &flat[at..at + o]
+}
+
+/// Writes a run's recording to `path` (atomically: a temporary file, then a rename).
+pub fn write_run_recording(
+    path: &Path,
+    spec: &RunSpec,
+    metrics: &[MetricsRow],
+    summary: &RunSummary,
+    set: &EvalSet,
+    pred: &[f64],
+    train: &[Trajectory],
+) -> Result<()> {
+    let tmp = path.with_extension("rrd.tmp");
+    let rec = rerun::RecordingStreamBuilder::new("dynode")
+        .recording_id(format!(
+            "{}-{}-n{}-seed{}",
+            spec.task,
+            spec.model.name(),
+            spec.samples,
+            spec.seed
+        ))
+        .save(&tmp)
+        .with_context(|| format!("creating Rerun recording {}", tmp.display()))?;
+    log_run(&rec, spec, metrics, summary, set, pred, train)
+        .with_context(|| format!("logging to {}", tmp.display()))?;
+    rec.flush_blocking()
+        .with_context(|| format!("flushing {}", tmp.display()))?;
+    drop(rec);
+    std::fs::rename(&tmp, path)
+        .with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))
+}
+
+fn log_run(
+    rec: &RecordingStream,
+    spec: &RunSpec,
+    metrics: &[MetricsRow],
+    summary: &RunSummary,
+    set: &EvalSet,
+    pred: &[f64],
+    train: &[Trajectory],
+) -> Result<()> {
+    rec.log_static("config", &TextDocument::new(to_ron(spec)))?;
+    for r in metrics {
+        rec.set_time_sequence("step", r.iteration as i64);
+        rec.log("train/loss", &Scalars::single(r.loss))?;
+        rec.log("train/grad_norm", &Scalars::single(r.grad_norm))?;
+    }
+    rec.reset_time();
+    for (h, (cum, per)) in summary
+        .eval
+        .mpe_up_to
+        .iter()
+        .zip(&summary.eval.per_step)
+        .enumerate()
+    {
+        rec.set_time_sequence("horizon", (h + 1) as i64);
+        rec.log("eval/mpe_up_to", &Scalars::single(*cum))?;
+        rec.log("eval/error_per_step", &Scalars::single(*per))?;
+    }
+    rec.reset_time();
+    let info = dynode_envs::task_info(&spec.task)?;
+    let names = &info.observation_spec.names;
+    let dim_name = |d: usize| names.get(d).cloned().unwrap_or_else(|| format!("dim{d}"));
+    for i in 0..set.sequences {
+        for k in 0..=set.horizon {
+            rec.set_time_sequence("eval_step", k as i64);
+            let (t, p): (&[f64], &[f64]) = if k == 0 {
+                let s = &set.start[i * set.obs_dim..(i + 1) * set.obs_dim];
+                (s, s)
+            } else {
+                (
+                    obs_at(&set.observations, set, k - 1, i),
+                    obs_at(pred, set, k - 1, i),
+                )
+            };
+            for d in 0..set.obs_dim {
+                let base = format!("eval/seq{i}/{}", dim_name(d));
+                rec.log(format!("{base}/true"), &Scalars::single(t[d]))?;
+                rec.log(format!("{base}/pred"), &Scalars::single(p[d]))?;
+            }
+        }
+    }
+    // Drawings of the real and imagined sequence 0.
+    let env = dynode_envs::make(&spec.task)?;
+    for k in 0..=set.horizon {
+        rec.set_time_sequence("eval_step", k as i64);
+        let (t, p): (&[f64], &[f64]) = if k == 0 {
+            (&set.start[..set.obs_dim], &set.start[..set.obs_dim])
+        } else {
+            (
+                obs_at(&set.observations, set, k - 1, 0),
+                obs_at(pred, set, k - 1, 0),
+            )
+        };
+        log_drawing(rec, "real", &env.draw_observation(t)?)?;
+        // A diverged prediction cannot be drawn: skip the frame rather than fail the run.
+        if let Ok(d) = env.draw_observation(p) {
+            log_drawing(rec, "imagined", &d)?;
+        }
+    }
+    rec.reset_time();
+    if spec.task == "mountaincar-continuous" {
+        let scale = |o: &[f64]| [o[0] as f32, (o[1] * PHASE_VELOCITY_SCALE) as f32];
+        let pts: Vec<[f32; 2]> = train
+            .iter()
+            .flat_map(|t| t.observations.chunks(t.obs_dim).map(scale))
+            .collect();
+        rec.log_static(
+            "phase_space/training",
+            &Points2D::new(pts)
+                .with_radii([0.004])
+                .with_colors([Color::from_unmultiplied_rgba(120, 120, 120, 90)]),
+        )?;
+        let seq = |flat: &[f64]| -> Vec<[f32; 2]> {
+            std::iter::once(scale(&set.start[..set.obs_dim]))
+                .chain((0..set.horizon).map(|k| scale(obs_at(flat, set, k, 0))))
+                .collect()
+        };
+        rec.log_static(
+            "phase_space/true",
+            &LineStrips2D::new([seq(&set.observations)]).with_colors([Color::from_rgb(30, 30, 30)]),
+        )?;
+        rec.log_static(
+            "phase_space/reconstructed",
+            &LineStrips2D::new([seq(pred)]).with_colors([Color::from_rgb(220, 60, 30)]),
+        )?;
+    }
+    Ok(())
+}
+
+/// Decodes the scalars of a recording: for each entity path with [`Scalars`], its
+/// `(time on timeline, value)` pairs, in file order. Used by tests to check that logged values
+/// come back, and usable to post-process recordings without the viewer.
+pub fn read_scalars(
+    path: &Path,
+    timeline: &str,
+) -> Result<std::collections::BTreeMap<String, Vec<(i64, f64)>>> {
+    use rerun::external::re_log_encoding::DecoderApp;
+    let file = std::fs::File::open(path).with_context(|| format!("opening {}", path.display()))?;
+    let decoder = DecoderApp::decode_eager(std::io::BufReader::new(file))
+        .with_context(|| format!("{} is not a Rerun recording", path.display()))?;
+    let component = Scalars::descriptor_scalars().component;
+    let timeline = rerun::TimelineName::try_new(timeline)
+        .map_err(|e| anyhow::anyhow!("timeline {timeline:?}: {e}"))?;
+    let mut out: std::collections::BTreeMap<String, Vec<(i64, f64)>> = Default::default();
+    for msg in decoder {
+        let msg = msg.with_context(|| format!("decoding {}", path.display()))?;
+        let rerun::log::LogMsg::ArrowMsg(_, arrow) = msg else {
+            continue;
+        };
+        let chunk = rerun::log::Chunk::from_arrow_msg(&arrow)
+            .with_context(|| format!("decoding a chunk of {}", path.display()))?;
+        if chunk.components().get_array(component).is_none() {
+            continue;
+        }
+        let entity = chunk.entity_path().to_string();
+        let entity = entity.trim_start_matches('/').to_string();
+        let times: Vec<i64> = chunk
+            .iter_indices(&timeline)
+            .map(|(t, _)| t.as_i64())
+            .collect();
+        let values: Vec<&[f64]> = chunk.iter_slices::<f64>(component).collect();
+        let entry = out.entry(entity).or_default();
+        for (t, v) in times.iter().zip(values) {
+            for x in v {
+                entry.push((*t, *x));
+            }
+        }
+    }
+    Ok(out)
+}

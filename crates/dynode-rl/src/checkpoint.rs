@@ -1,0 +1,97 @@
+//! Checkpoints: everything needed to resume a run exactly — networks, optimisers, the replay
+//! buffer, the dynamics model (with its optimiser and RNG), every RNG stream, the counters and
+//! the environment's episode in progress (its reset seed and physics state).
+//!
+//! A [`Checkpoint`] is plain serde data; the experiments crate chooses the file format. Use a
+//! lossless one for bitwise resumes (e.g. `serde_json` with its `float_roundtrip` feature, or
+//! a binary format): the in-memory value restores bit for bit.
+
+use dynode_dynamics::ModelCheckpoint;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::config::RlConfig;
+use crate::replay::ReplayBuffer;
+use crate::sac::SacState;
+
+/// The checkpoint format's name.
+pub const CHECKPOINT_FORMAT: &str = "dynode-rl";
+/// Version of [`Checkpoint`]'s format.
+pub const CHECKPOINT_VERSION: u32 = 1;
+
+/// The run's RNG streams (all ChaCha8, seeded from the run seed on separate streams).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RngStreams {
+    /// Exploration: random initial actions and the policy's action noise.
+    pub explore: ChaCha8Rng,
+    /// SAC minibatch sampling.
+    pub batch: ChaCha8Rng,
+    /// Reset seeds of the training episodes.
+    pub episodes: ChaCha8Rng,
+    /// The model's training windows.
+    pub model: ChaCha8Rng,
+}
+
+/// The training episode in progress.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeState {
+    /// Episode index (0-based).
+    pub id: u64,
+    /// The seed it was reset with.
+    pub seed: u64,
+    /// Steps taken in it.
+    pub steps: u64,
+    /// Return so far.
+    pub ret: f64,
+    /// The current observation.
+    pub obs: Vec<f64>,
+    /// The env's physics state (in checkpoints; empty while running).
+    pub physics: Vec<f64>,
+}
+
+/// One evaluation: the step and the returns of its episodes.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EvalRecord {
+    /// Environment steps when it ran.
+    pub step: u64,
+    /// Return of each evaluation episode.
+    pub returns: Vec<f64>,
+}
+
+impl EvalRecord {
+    /// Mean return.
+    pub fn mean(&self) -> f64 {
+        self.returns.iter().sum::<f64>() / self.returns.len().max(1) as f64
+    }
+}
+
+/// A run's full state. Restore with [`Trainer::from_checkpoint`](crate::Trainer::from_checkpoint).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Checkpoint {
+    /// Always [`CHECKPOINT_FORMAT`].
+    pub format: String,
+    /// [`CHECKPOINT_VERSION`] when written.
+    pub version: u32,
+    /// The run's config.
+    pub config: RlConfig,
+    /// The env's task name.
+    pub env_name: String,
+    /// Environment steps done.
+    pub step: u64,
+    /// Finished training episodes.
+    pub episodes_done: u64,
+    /// The SAC agent.
+    pub sac: SacState,
+    /// The replay buffer.
+    pub replay: ReplayBuffer,
+    /// The dynamics model, for `mve-sac` / `dynode-sac`.
+    pub model: Option<ModelCheckpoint>,
+    /// Whether the model's normaliser is fitted and its warm-up done.
+    pub model_ready: bool,
+    /// The RNG streams.
+    pub rngs: RngStreams,
+    /// The episode in progress.
+    pub episode: EpisodeState,
+    /// Evaluations so far.
+    pub evals: Vec<EvalRecord>,
+}

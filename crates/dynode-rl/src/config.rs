@@ -1,0 +1,430 @@
+//! Run configuration: the algorithm, SAC's hyper-parameters, value expansion, the model and its
+//! training schedule. Serialisable (`deny_unknown_fields`, every field optional with the
+//! reference code's default) and validated with errors naming the field.
+
+use dynode_autodiff::Activation;
+use dynode_dynamics::{ModelConfig, ModelKind, RewardHeadConfig};
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Result, RlError};
+
+/// Which algorithm a run uses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Algorithm {
+    /// Soft actor-critic, model-free.
+    Sac,
+    /// SAC with model-based value expansion, the model being the one-step NN baseline.
+    MveSac,
+    /// SAC with model-based value expansion, the model being DyNODE.
+    DynodeSac,
+}
+
+impl Algorithm {
+    /// `sac`, `mve-sac` or `dynode-sac`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Algorithm::Sac => "sac",
+            Algorithm::MveSac => "mve-sac",
+            Algorithm::DynodeSac => "dynode-sac",
+        }
+    }
+
+    /// Parses `sac`, `mve-sac` or `dynode-sac` (also with `_`).
+    pub fn parse(name: &str) -> Result<Self> {
+        match name.trim().to_ascii_lowercase().replace('_', "-").as_str() {
+            "sac" => Ok(Algorithm::Sac),
+            "mve-sac" => Ok(Algorithm::MveSac),
+            "dynode-sac" => Ok(Algorithm::DynodeSac),
+            other => Err(RlError::Config {
+                field: "algorithm",
+                why: format!("unknown algorithm {other:?}; known: sac, mve-sac, dynode-sac"),
+            }),
+        }
+    }
+
+    /// Whether the algorithm learns a dynamics model and expands values with it.
+    pub fn uses_model(self) -> bool {
+        self != Algorithm::Sac
+    }
+}
+
+/// SAC's networks and update (defaults: the DyNODE reference code).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SacConfig {
+    /// Hidden widths of the actor and of each critic (2 x 256).
+    pub hidden: Vec<usize>,
+    /// Hidden activation (ReLU).
+    pub activation: Activation,
+    /// Transitions per update (128).
+    pub batch_size: usize,
+    /// Actor learning rate (1e-3).
+    pub actor_lr: f64,
+    /// Critic learning rate (1e-3).
+    pub critic_lr: f64,
+    /// Temperature learning rate (1e-4).
+    pub alpha_lr: f64,
+    /// Adam's beta1 for the temperature (0.5).
+    pub alpha_beta1: f64,
+    /// Polyak rate of the target critics (0.01).
+    pub tau: f64,
+    /// Discount (0.99).
+    pub gamma: f64,
+    /// Initial temperature alpha (0.1).
+    pub init_temperature: f64,
+    /// Learn the temperature (optimise log alpha) towards the target entropy (true).
+    pub learn_temperature: bool,
+    /// Target entropy; `None`: `-|A|`.
+    pub target_entropy: Option<f64>,
+    /// Lower bound of the actor's log-std (-10).
+    pub log_std_min: f64,
+    /// Upper bound of the actor's log-std (2).
+    pub log_std_max: f64,
+    /// Update the actor and temperature every this many critic updates (1).
+    pub actor_update_every: u64,
+    /// Polyak-update the targets every this many critic updates (1).
+    pub target_update_every: u64,
+}
+
+impl Default for SacConfig {
+    fn default() -> Self {
+        SacConfig {
+            hidden: vec![256, 256],
+            activation: Activation::Relu,
+            batch_size: 128,
+            actor_lr: 1e-3,
+            critic_lr: 1e-3,
+            alpha_lr: 1e-4,
+            alpha_beta1: 0.5,
+            tau: 0.01,
+            gamma: 0.99,
+            init_temperature: 0.1,
+            learn_temperature: true,
+            target_entropy: None,
+            log_std_min: -10.0,
+            log_std_max: 2.0,
+            actor_update_every: 1,
+            target_update_every: 1,
+        }
+    }
+}
+
+/// Where imagined transitions get their rewards.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RewardSource {
+    /// The environment's reward function [`Env::reward_batch`](dynode_envs::Env::reward_batch)
+    /// evaluated on the imagined observations.
+    Env,
+    /// The model's learned reward head (the reference code); the model config gets the
+    /// default [`RewardHeadConfig`] when it has none.
+    Learned,
+}
+
+/// Model-based value expansion (Feinberg et al. 2018).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MveConfig {
+    /// Imagined steps `H` (10).
+    pub horizon: usize,
+    /// Environment steps before value expansion starts (the model's warm-up, 5000); before
+    /// that, the critic trains with plain SAC targets.
+    pub start_step: u64,
+    /// Rewards of imagined steps (learned head, as the reference code).
+    pub reward: RewardSource,
+    /// Stop imagined trajectories at states the env's [`Env::terminal`](dynode_envs::Env::terminal)
+    /// calls terminal (true; no effect on envs without terminal states).
+    pub imagined_termination: bool,
+}
+
+impl Default for MveConfig {
+    fn default() -> Self {
+        MveConfig {
+            horizon: 10,
+            start_step: 5000,
+            reward: RewardSource::Learned,
+            imagined_termination: true,
+        }
+    }
+}
+
+/// When the dynamics model trains on the replay buffer.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ModelTrainingConfig {
+    /// Train every this many environment steps (250).
+    pub every: u64,
+    /// Gradient steps each time (125).
+    pub steps: usize,
+    /// Gradient steps of the first training, when learning starts (1000). The normaliser is
+    /// fitted on the replay buffer just before it.
+    pub warmup_steps: usize,
+}
+
+impl Default for ModelTrainingConfig {
+    fn default() -> Self {
+        ModelTrainingConfig {
+            every: 250,
+            steps: 125,
+            warmup_steps: 1000,
+        }
+    }
+}
+
+/// Evaluation episodes (deterministic policy `tanh(mean)`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EvalConfig {
+    /// Evaluate every this many environment steps (10,000; 0: never during training).
+    pub every: u64,
+    /// Episodes per evaluation (5).
+    pub episodes: usize,
+    /// Seed of the evaluation episodes' initial states (the same set every time).
+    pub seed: u64,
+}
+
+impl Default for EvalConfig {
+    fn default() -> Self {
+        EvalConfig {
+            every: 10_000,
+            episodes: 5,
+            seed: 1_000_003,
+        }
+    }
+}
+
+/// A whole run's configuration. Defaults follow the DyNODE reference code.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RlConfig {
+    /// `sac`, `mve-sac` or `dynode-sac`.
+    pub algorithm: Algorithm,
+    /// Seed of everything (network init, exploration, sampling, episodes).
+    pub seed: u64,
+    /// Environment steps of a run ([`Trainer::train`](crate::Trainer::train)), 100,000.
+    pub total_steps: u64,
+    /// Replay buffer capacity in transitions (100,000).
+    pub replay_capacity: usize,
+    /// Uniform random actions for this many first steps (1000).
+    pub initial_random_steps: u64,
+    /// Updates start after this many steps (1000).
+    pub learning_starts: u64,
+    /// SAC updates per environment step, the update-to-data ratio (1).
+    pub updates_per_step: usize,
+    /// Record training metrics every this many updates (1: every update).
+    pub log_every: u64,
+    /// SAC.
+    pub sac: SacConfig,
+    /// Value expansion (ignored by `sac`).
+    pub mve: MveConfig,
+    /// The dynamics model; `None`: [`ModelConfig::nn`] for `mve-sac`,
+    /// [`ModelConfig::dynode_rk4`] for `dynode-sac` (ignored by `sac`).
+    pub model: Option<ModelConfig>,
+    /// The model's training schedule.
+    pub model_training: ModelTrainingConfig,
+    /// Evaluation.
+    pub eval: EvalConfig,
+}
+
+impl Default for RlConfig {
+    fn default() -> Self {
+        RlConfig {
+            algorithm: Algorithm::Sac,
+            seed: 0,
+            total_steps: 100_000,
+            replay_capacity: 100_000,
+            initial_random_steps: 1000,
+            learning_starts: 1000,
+            updates_per_step: 1,
+            log_every: 1,
+            sac: SacConfig::default(),
+            mve: MveConfig::default(),
+            model: None,
+            model_training: ModelTrainingConfig::default(),
+            eval: EvalConfig::default(),
+        }
+    }
+}
+
+impl RlConfig {
+    /// The defaults for `algorithm`.
+    pub fn new(algorithm: Algorithm) -> Self {
+        RlConfig {
+            algorithm,
+            ..Self::default()
+        }
+    }
+
+    /// The model config in effect (`None` for `sac`): the configured one or the algorithm's
+    /// preset, with a reward head added when rewards are learned.
+    pub fn model_config(&self) -> Option<ModelConfig> {
+        let mut m = match (self.algorithm, &self.model) {
+            (Algorithm::Sac, _) => return None,
+            (_, Some(m)) => m.clone(),
+            (Algorithm::MveSac, None) => ModelConfig::nn(),
+            (Algorithm::DynodeSac, None) => ModelConfig::dynode_rk4(),
+        };
+        if self.mve.reward == RewardSource::Learned && m.reward_head.is_none() {
+            m.reward_head = Some(RewardHeadConfig::default());
+        }
+        if self.model.is_none() {
+            m.seed = self.seed.wrapping_add(17);
+        }
+        Some(m)
+    }
+
+    /// Checks every value; the error names the field.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |field: &'static str, why: String| Err(RlError::Config { field, why });
+        let s = &self.sac;
+        if s.hidden.is_empty() || s.hidden.contains(&0) {
+            return bad(
+                "sac.hidden",
+                format!("{:?}: need at least one layer, none of width 0", s.hidden),
+            );
+        }
+        if s.batch_size == 0 {
+            return bad("sac.batch_size", "must be at least 1".into());
+        }
+        for (field, v) in [
+            ("sac.actor_lr", s.actor_lr),
+            ("sac.critic_lr", s.critic_lr),
+            ("sac.alpha_lr", s.alpha_lr),
+            ("sac.init_temperature", s.init_temperature),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return bad(field, format!("{v}: must be finite and > 0"));
+            }
+        }
+        if !(0.0..1.0).contains(&s.alpha_beta1) {
+            return bad(
+                "sac.alpha_beta1",
+                format!("{}: must be in [0, 1)", s.alpha_beta1),
+            );
+        }
+        if !(s.tau > 0.0 && s.tau <= 1.0) {
+            return bad("sac.tau", format!("{}: must be in (0, 1]", s.tau));
+        }
+        if !(s.gamma >= 0.0 && s.gamma <= 1.0) {
+            return bad("sac.gamma", format!("{}: must be in [0, 1]", s.gamma));
+        }
+        if let Some(h) = s.target_entropy
+            && !h.is_finite()
+        {
+            return bad("sac.target_entropy", format!("{h}: must be finite"));
+        }
+        if !(s.log_std_min.is_finite()
+            && s.log_std_max.is_finite()
+            && s.log_std_min < s.log_std_max)
+        {
+            return bad(
+                "sac.log_std_min",
+                format!(
+                    "[{}, {}]: need finite log_std_min < log_std_max",
+                    s.log_std_min, s.log_std_max
+                ),
+            );
+        }
+        if s.actor_update_every == 0 {
+            return bad("sac.actor_update_every", "must be at least 1".into());
+        }
+        if s.target_update_every == 0 {
+            return bad("sac.target_update_every", "must be at least 1".into());
+        }
+        if self.replay_capacity < s.batch_size {
+            return bad(
+                "replay_capacity",
+                format!(
+                    "{}: must hold at least one batch ({})",
+                    self.replay_capacity, s.batch_size
+                ),
+            );
+        }
+        if self.learning_starts == 0 {
+            return bad(
+                "learning_starts",
+                "must be at least 1 (the first update needs data)".into(),
+            );
+        }
+        if self.log_every == 0 {
+            return bad("log_every", "must be at least 1".into());
+        }
+        if self.eval.every > 0 && self.eval.episodes == 0 {
+            return bad(
+                "eval.episodes",
+                "must be at least 1 when eval.every > 0".into(),
+            );
+        }
+        if let Some(m) = self.model_config() {
+            match (self.algorithm, &m.kind) {
+                (Algorithm::MveSac, ModelKind::DyNode { .. }) => {
+                    return bad(
+                        "model.kind",
+                        "mve-sac uses the NN baseline (kind Nn); use dynode-sac for DyNODE".into(),
+                    );
+                }
+                (Algorithm::DynodeSac, ModelKind::Nn) => {
+                    return bad(
+                        "model.kind",
+                        "dynode-sac uses a DyNODE model (kind DyNode); use mve-sac for the NN"
+                            .into(),
+                    );
+                }
+                _ => {}
+            }
+            m.validate().map_err(|e| RlError::Config {
+                field: "model",
+                why: e.to_string(),
+            })?;
+            if self.model_training.every == 0 {
+                return bad("model_training.every", "must be at least 1".into());
+            }
+            if self.mve.horizon == 0 {
+                return bad(
+                    "mve.horizon",
+                    "must be at least 1 (use algorithm sac for no expansion)".into(),
+                );
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_are_the_reference_settings() {
+        let c = RlConfig::default();
+        c.validate().unwrap();
+        assert_eq!(c.sac.hidden, vec![256, 256]);
+        assert_eq!(c.sac.batch_size, 128);
+        assert_eq!((c.sac.tau, c.sac.gamma), (0.01, 0.99));
+        assert_eq!((c.sac.alpha_lr, c.sac.alpha_beta1), (1e-4, 0.5));
+        assert_eq!(c.replay_capacity, 100_000);
+        assert_eq!(c.initial_random_steps, 1000);
+        assert_eq!(c.mve.horizon, 10);
+        for a in [Algorithm::MveSac, Algorithm::DynodeSac] {
+            let c = RlConfig::new(a);
+            c.validate().unwrap();
+            assert!(c.model_config().unwrap().reward_head.is_some());
+        }
+    }
+
+    #[test]
+    fn bad_values_name_the_field() {
+        let mut c = RlConfig::default();
+        c.sac.tau = 0.0;
+        assert!(c.validate().unwrap_err().to_string().contains("sac.tau"));
+        let mut c = RlConfig::new(Algorithm::MveSac);
+        c.model = Some(ModelConfig::dynode_euler());
+        assert!(c.validate().unwrap_err().to_string().contains("model.kind"));
+        assert!(Algorithm::parse("ppo").is_err());
+        assert_eq!(
+            Algorithm::parse("dynode_sac").unwrap(),
+            Algorithm::DynodeSac
+        );
+    }
+}

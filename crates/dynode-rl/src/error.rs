@@ -1,0 +1,63 @@
+//! Errors of the RL crate: bad configs (naming the field), bad data from the environment,
+//! failures of the networks, the dynamics model or the environment, bad checkpoints.
+
+use thiserror::Error;
+
+/// Everything that can go wrong when building, running, checkpointing or restoring an agent.
+#[derive(Debug, Error)]
+pub enum RlError {
+    /// A config value is impossible; names the field (e.g. `sac.tau`).
+    #[error("invalid RL config: `{field}`: {why}")]
+    Config {
+        /// The field, dotted path from the top of [`RlConfig`](crate::RlConfig).
+        field: &'static str,
+        /// Why it is invalid.
+        why: String,
+    },
+    /// The environment does not fit the agent (unbounded actions, wrong dimensions, ...).
+    #[error("environment `{env}`: {why}")]
+    EnvMismatch {
+        /// The env's name.
+        env: String,
+        /// What does not fit.
+        why: String,
+    },
+    /// The environment returned a NaN or infinite observation or reward.
+    #[error("environment returned a non-finite {what} at step {step} (index {index}: {value})")]
+    NonFiniteEnv {
+        /// `"observation"` or `"reward"`.
+        what: &'static str,
+        /// The global environment step.
+        step: u64,
+        /// Index of the first bad component.
+        index: usize,
+        /// Its value.
+        value: f64,
+    },
+    /// An input slice of the wrong size (observation or action dims).
+    #[error("bad input: {0}")]
+    Input(String),
+    /// A training quantity became non-finite (loss, target, imagined state).
+    #[error("non-finite {what} at update {update}")]
+    NonFinite {
+        /// What it was.
+        what: String,
+        /// The update counter.
+        update: u64,
+    },
+    /// An environment error.
+    #[error(transparent)]
+    Env(#[from] dynode_envs::EnvError),
+    /// A dynamics-model error.
+    #[error(transparent)]
+    Dynamics(#[from] dynode_dynamics::DynamicsError),
+    /// A tensor or optimiser error.
+    #[error(transparent)]
+    Autodiff(#[from] dynode_autodiff::AutodiffError),
+    /// A checkpoint that does not fit this config or environment.
+    #[error("checkpoint: {0}")]
+    Checkpoint(String),
+}
+
+/// Shorthand for results of this crate.
+pub type Result<T, E = RlError> = std::result::Result<T, E>;

@@ -1,0 +1,79 @@
+//! # dynode-rl
+//!
+//! Soft actor-critic and model-based value expansion, as in the DyNODE paper's second
+//! result (Martinez Alvarez et al.): a DyNODE dynamics model used for model-based value
+//! expansion (MVE, Feinberg et al. 2018) makes SAC more sample efficient.
+//!
+//! - [`Algorithm::Sac`]: twin Q critics with Polyak-averaged targets ([`critic`]), a
+//!   tanh-squashed Gaussian actor with bounded log-std and a numerically stable
+//!   log-probability ([`actor`]), a learned temperature (`log α`, target entropy `-|A|`),
+//!   the update in [`sac`].
+//! - [`Algorithm::MveSac`] and [`Algorithm::DynodeSac`]: SAC whose critic trains with the
+//!   TD-k trick on `H`-step imagined targets ([`value_expansion`]) from a dynamics model
+//!   (`dynode-dynamics`: the NN baseline or DyNODE) trained online from the [`replay`]
+//!   buffer; imagined rewards from the env's reward function or a learned reward head.
+//! - [`Trainer`]: the loop (random initial steps, update-to-data ratio, model schedule,
+//!   deterministic evaluation), generic over any [`dynode_envs::Env`]; metrics through a
+//!   [`MetricsSink`]; exact [`Checkpoint`]s (a resumed run equals an uninterrupted one bit
+//!   for bit).
+//! - [`RlConfig`]: every setting, defaults from the reference code, serde with
+//!   `deny_unknown_fields`, validated with errors naming the field.
+//!
+//! Observations and actions are `f64` at the env boundary and `f32` inside the networks;
+//! the policy acts in `[-1, 1]^A`, scaled to the env's action bounds.
+//!
+//! ## Example: a short SAC run on cartpole-swingup
+//!
+//! ```
+//! use dynode_rl::{Algorithm, RlConfig, Trainer, VecSink};
+//!
+//! let mut config = RlConfig::new(Algorithm::Sac);
+//! config.total_steps = 300;
+//! config.initial_random_steps = 200;
+//! config.learning_starts = 200;
+//! config.sac.hidden = vec![32, 32];
+//! config.sac.batch_size = 32;
+//! config.eval.episodes = 1;
+//! let env = dynode_envs::make("cartpole-swingup").unwrap();
+//! let mut trainer = Trainer::new(config, env).unwrap();
+//! let mut sink = VecSink::new();
+//! let summary = trainer.train(&mut sink).unwrap();
+//! assert_eq!(summary.steps, 300);
+//! assert_eq!(trainer.agent().updates(), 101);
+//! assert!(summary.final_eval_return().unwrap().is_finite());
+//! assert!(sink.last("train/critic_loss").unwrap().is_finite());
+//!
+//! // Resume exactly: checkpoint, restore on a fresh env, continue.
+//! let ckpt = trainer.checkpoint();
+//! let env = dynode_envs::make("cartpole-swingup").unwrap();
+//! let resumed = Trainer::from_checkpoint(&ckpt, env).unwrap();
+//! assert_eq!(resumed.step_count(), 300);
+//! ```
+
+pub mod actor;
+pub mod checkpoint;
+pub mod config;
+pub mod critic;
+mod error;
+pub mod metrics;
+pub mod replay;
+pub mod sac;
+pub mod trainer;
+pub mod value_expansion;
+
+pub use checkpoint::{Checkpoint, EpisodeState, EvalRecord, RngStreams};
+pub use config::{
+    Algorithm, EvalConfig, ModelTrainingConfig, MveConfig, RewardSource, RlConfig, SacConfig,
+};
+pub use error::{Result, RlError};
+pub use metrics::{MetricsSink, NullSink, VecSink};
+pub use replay::{ActionScale, Batch, ReplayBuffer};
+pub use sac::{ActorStats, CriticTargets, Sac, SacState, UpdateStats};
+pub use trainer::{RunSummary, Trainer};
+
+/// Runs `config` on the registered task `task` (see [`dynode_envs::TASKS`]) for
+/// `config.total_steps` steps and returns the evaluations.
+pub fn run_task(config: RlConfig, task: &str, sink: &mut dyn MetricsSink) -> Result<RunSummary> {
+    let env = dynode_envs::make(task)?;
+    Trainer::new(config, env)?.train(sink)
+}

@@ -1,0 +1,182 @@
+//! Model-based value expansion (Feinberg et al. 2018) for SAC, with the TD-k trick.
+//!
+//! From each real transition `(s_0, a_0, r_0, s_1)` of a minibatch, imagine `H` steps with
+//! the dynamics model and the current policy: `a_k ~ π(s_k)`, `s_{k+1} = f(s_k, a_k)`,
+//! `r_k = r(s_k, a_k, s_{k+1})` for `k = 1..H` (the whole minibatch per model call). The soft
+//! targets, for `t = 0..H`, are
+//!
+//! `y_t = r_t + γ c_{t+1} W_{t+1}`, with `W_k = y_k − α log π(a_k|s_k)` for `k = 1..H` and the
+//! bootstrap `W_{H+1} = min Q'(s_{H+1}, a_{H+1}) − α log π(a_{H+1}|s_{H+1})`,
+//!
+//! i.e. discounted imagined rewards and entropy bonuses plus a discounted bootstrap from the
+//! target critics; `c_k` is 0 after a terminal state (real or, optionally, imagined) and 1
+//! otherwise. The critic trains on all `H + 1` pairs `(s_t, a_t)` towards their own `y_t`
+//! (TD-k), pairs after a terminal state weighted 0. With `H = 0` this is SAC's target.
+
+use dynode_dynamics::DynamicsModel;
+use dynode_envs::Env;
+
+use crate::config::{MveConfig, RewardSource};
+use crate::error::{Result, RlError};
+use crate::replay::{ActionScale, Batch};
+use crate::sac::{CriticTargets, Sac};
+
+/// The TD-k targets and weights from the quantities of an expansion, for `b` samples and
+/// horizon `h`; all arrays step-major (`[step][sample]`):
+///
+/// - `rewards`: `(h + 1) x b`, `r_0` (real) .. `r_h` (imagined);
+/// - `log_probs`: `(h + 1) x b`, `log π(a_k|s_k)` for `k = 1..h+1`;
+/// - `alive`: `(h + 1) x b`, `c_k` for `k = 1..h+1` (1: not after a terminal state);
+/// - `bootstrap_q`: `b`, `min Q'(s_{h+1}, a_{h+1})`.
+///
+/// Writes `targets` (`(h + 1) x b`, `y_0..y_h`) and `weights` (`1` for `t = 0`, `c_t` after).
+pub fn td_k_targets(
+    h: usize,
+    b: usize,
+    rewards: &[f32],
+    log_probs: &[f32],
+    alive: &[f32],
+    bootstrap_q: &[f32],
+    alpha: f32,
+    gamma: f32,
+    targets: &mut Vec<f32>,
+    weights: &mut Vec<f32>,
+) {
+    let n = (h + 1) * b;
+    assert!(
+        rewards.len() == n && log_probs.len() == n && alive.len() == n && bootstrap_q.len() == b,
+        "td_k_targets: sizes"
+    );
+    targets.clear();
+    targets.resize(n, 0.0);
+    weights.clear();
+    weights.resize(n, 1.0);
+    for i in 0..b {
+        let mut w = bootstrap_q[i] - alpha * log_probs[h * b + i];
+        for t in (0..=h).rev() {
+            let y = rewards[t * b + i] + gamma * alive[t * b + i] * w;
+            targets[t * b + i] = y;
+            if t >= 1 {
+                w = y - alpha * log_probs[(t - 1) * b + i];
+                weights[t * b + i] = alive[(t - 1) * b + i];
+            }
+        }
+    }
+}
+
+/// Reusable buffers of [`expand`].
+#[derive(Default)]
+pub struct ExpansionBuffers {
+    state: Vec<f64>,
+    state32: Vec<f32>,
+    actions: Vec<f32>,
+    log_prob: Vec<f32>,
+    env_actions: Vec<f64>,
+    reward: Vec<f64>,
+    rewards: Vec<f32>,
+    log_probs: Vec<f32>,
+    alive: Vec<f32>,
+    bootstrap: Vec<f32>,
+}
+
+/// Imagines `cfg.horizon` steps from every transition of `batch` and writes the TD-k critic
+/// rows and targets into `out` (`(H + 1) x batch` rows, real first).
+///
+/// `env` provides the true reward function (when `cfg.reward` is [`RewardSource::Env`]) and
+/// the terminal-state test; `scale` maps policy actions to env actions for the model.
+pub fn expand(
+    sac: &mut Sac,
+    model: &dyn DynamicsModel,
+    env: &dyn Env,
+    cfg: &MveConfig,
+    scale: &ActionScale,
+    batch: &Batch,
+    buf: &mut ExpansionBuffers,
+    out: &mut CriticTargets,
+) -> Result<()> {
+    let (h, b) = (cfg.horizon, batch.size);
+    let (od, ad) = (sac.obs_dim(), sac.act_dim());
+    if model.obs_dim() != od || model.act_dim() != ad {
+        return Err(RlError::Input(format!(
+            "expand: model for obs {} / act {}, agent for obs {od} / act {ad}",
+            model.obs_dim(),
+            model.act_dim()
+        )));
+    }
+    let update = sac.updates();
+    out.rows = (h + 1) * b;
+    out.obs.clear();
+    out.obs.extend(batch.obs.iter().map(|&v| v as f32));
+    out.actions.clear();
+    out.actions.extend(batch.actions.iter().map(|&v| v as f32));
+    buf.rewards.clear();
+    buf.rewards.extend(batch.rewards.iter().map(|&r| r as f32));
+    buf.log_probs.clear();
+    buf.alive.clear();
+    buf.alive
+        .extend(batch.terminated.iter().map(|&d| if d { 0.0 } else { 1.0 }));
+    buf.state.clone_from(&batch.next_obs);
+    for k in 1..=h + 1 {
+        buf.state32.clear();
+        buf.state32.extend(buf.state.iter().map(|&v| v as f32));
+        sac.sample_policy(&buf.state32, b, &mut buf.actions, &mut buf.log_prob);
+        buf.log_probs.extend_from_slice(&buf.log_prob);
+        if k == h + 1 {
+            break;
+        }
+        out.obs.extend_from_slice(&buf.state32);
+        out.actions.extend_from_slice(&buf.actions);
+        scale.to_env_f32(&buf.actions, &mut buf.env_actions);
+        let next = model.predict(&buf.state, &buf.env_actions, b)?;
+        if let Some(i) = next.iter().position(|v| !v.is_finite()) {
+            return Err(RlError::NonFinite {
+                what: format!("imagined state (step {k}, element {i})"),
+                update,
+            });
+        }
+        match cfg.reward {
+            RewardSource::Env => {
+                buf.reward.clear();
+                buf.reward.resize(b, 0.0);
+                env.reward_batch(&buf.state, &buf.env_actions, &next, &mut buf.reward)?;
+            }
+            RewardSource::Learned => {
+                buf.reward = model
+                    .predict_reward(&buf.state, &buf.env_actions, b)?
+                    .ok_or_else(|| {
+                        RlError::Input("learned rewards need a model with a reward head".into())
+                    })?;
+            }
+        }
+        if let Some(i) = buf.reward.iter().position(|v| !v.is_finite()) {
+            return Err(RlError::NonFinite {
+                what: format!("imagined reward (step {k}, sample {i})"),
+                update,
+            });
+        }
+        buf.rewards.extend(buf.reward.iter().map(|&r| r as f32));
+        let prev = (k - 1) * b;
+        for i in 0..b {
+            let mut c = buf.alive[prev + i];
+            if cfg.imagined_termination && c > 0.0 && env.terminal(&next[i * od..(i + 1) * od])? {
+                c = 0.0;
+            }
+            buf.alive.push(c);
+        }
+        buf.state = next;
+    }
+    sac.target_q(&buf.state32, &buf.actions, b, &mut buf.bootstrap);
+    td_k_targets(
+        h,
+        b,
+        &buf.rewards,
+        &buf.log_probs,
+        &buf.alive,
+        &buf.bootstrap,
+        sac.alpha() as f32,
+        sac.config().gamma as f32,
+        &mut out.targets,
+        &mut out.weights,
+    );
+    Ok(())
+}

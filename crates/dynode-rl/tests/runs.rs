@@ -1,0 +1,188 @@
+//! End-to-end runs with small budgets: DyNODE-SAC and MVE-SAC on cartpole-swingup without
+//! non-finite values, bitwise determinism, and a resumed run (checkpoint mid-episode,
+//! restore on a fresh env, continue) equal to an uninterrupted one bit for bit.
+
+use dynode_dynamics::ModelConfig;
+use dynode_rl::{
+    Algorithm, Checkpoint, MetricsSink, RewardSource, RlConfig, RlError, Sac, SacConfig, Trainer,
+    VecSink,
+};
+
+/// A small, fast config: networks and model shrunk, every phase (random steps, SAC, model
+/// warm-up, value expansion, evaluation) reached within `steps`.
+fn small(algorithm: Algorithm, steps: u64) -> RlConfig {
+    let mut c = RlConfig::new(algorithm);
+    c.seed = 7;
+    c.total_steps = steps;
+    c.initial_random_steps = 150;
+    c.learning_starts = 150;
+    c.sac.hidden = vec![32, 32];
+    c.sac.batch_size = 32;
+    c.eval.every = 200;
+    c.eval.episodes = 1;
+    c.mve.horizon = 3;
+    c.mve.start_step = 200;
+    c.model_training.every = 50;
+    c.model_training.steps = 5;
+    c.model_training.warmup_steps = 20;
+    if algorithm.uses_model() {
+        let mut m = c.model_config().unwrap();
+        m.hidden = vec![32, 32];
+        m.batch_size = 16;
+        if let dynode_dynamics::ModelKind::DyNode { horizon, .. } = &mut m.kind {
+            *horizon = 4;
+        }
+        if let Some(r) = &mut m.reward_head {
+            r.hidden = vec![32];
+        }
+        c.model = Some(m);
+    }
+    c
+}
+
+fn all_finite(sink: &VecSink) {
+    for (step, name, v) in &sink.records {
+        assert!(v.is_finite(), "{name} at step {step} is {v}");
+    }
+}
+
+#[test]
+fn dynode_sac_runs_end_to_end_on_swingup() {
+    let config = small(Algorithm::DynodeSac, 400);
+    let env = dynode_envs::make("cartpole-swingup").unwrap();
+    let mut trainer = Trainer::new(config, env).unwrap();
+    let mut sink = VecSink::new();
+    let summary = trainer.train(&mut sink).unwrap();
+    assert_eq!(summary.steps, 400);
+    assert_eq!(trainer.agent().updates(), 251);
+    all_finite(&sink);
+    for name in [
+        "train/critic_loss",
+        "train/actor_loss",
+        "train/alpha",
+        "train/q",
+        "model/loss",
+        "model/reward_loss",
+        "eval/return",
+    ] {
+        assert!(sink.last(name).is_some(), "no {name}");
+    }
+    // Value expansion ran: the critic targets' mean uses (H + 1) x batch rows from step 200.
+    assert_eq!(summary.evals.len(), 2);
+    assert!(trainer.model().unwrap().iteration() >= 20 + 4 * 5);
+}
+
+#[test]
+fn mve_sac_with_the_true_reward_runs() {
+    let mut config = small(Algorithm::MveSac, 300);
+    config.mve.reward = RewardSource::Env;
+    let mut m = ModelConfig::nn();
+    m.hidden = vec![32, 32];
+    m.batch_size = 32;
+    config.model = Some(m);
+    let env = dynode_envs::make("cartpole-swingup").unwrap();
+    let mut sink = VecSink::new();
+    let summary = Trainer::new(config, env).unwrap().train(&mut sink).unwrap();
+    all_finite(&sink);
+    assert!(sink.last("model/reward_loss").is_none());
+    assert!(summary.final_eval_return().unwrap().is_finite());
+}
+
+/// Records only after a given step (the part a resumed run repeats).
+struct After(u64, VecSink);
+impl MetricsSink for After {
+    fn record(&mut self, step: u64, name: &str, value: f64) {
+        if step > self.0 {
+            self.1.record(step, name, value);
+        }
+    }
+}
+
+fn resume_equals_uninterrupted(config: RlConfig, cut: u64, through_json: bool) {
+    let total = config.total_steps;
+    let make = || dynode_envs::make("cartpole-swingup").unwrap();
+    let mut a = Trainer::new(config.clone(), make()).unwrap();
+    let mut sink_a = After(cut, VecSink::new());
+    a.run_until(total, &mut sink_a).unwrap();
+
+    let mut b = Trainer::new(config, make()).unwrap();
+    b.run_until(cut, &mut VecSink::new()).unwrap();
+    let mut ckpt = b.checkpoint();
+    drop(b);
+    if through_json {
+        let text = serde_json::to_string(&ckpt).unwrap();
+        let back: Checkpoint = serde_json::from_str(&text).unwrap();
+        // serde_json without its `float_roundtrip` feature may round an f64 in the last bit;
+        // the shapes and counters must survive exactly.
+        assert_eq!(back.step, ckpt.step);
+        assert_eq!(back.replay.len(), ckpt.replay.len());
+        assert_eq!(back.rngs, ckpt.rngs);
+        ckpt = back;
+        let mut c = Trainer::from_checkpoint(&ckpt, make()).unwrap();
+        c.run_until(total, &mut VecSink::new()).unwrap();
+        return;
+    }
+    let mut c = Trainer::from_checkpoint(&ckpt, make()).unwrap();
+    let mut sink_c = After(cut, VecSink::new());
+    c.run_until(total, &mut sink_c).unwrap();
+    assert!(!sink_a.1.records.is_empty());
+    assert_eq!(sink_a.1, sink_c.1, "metrics after the cut differ");
+    assert!(a.checkpoint() == c.checkpoint(), "final states differ");
+}
+
+#[test]
+fn resumed_sac_run_equals_uninterrupted() {
+    // Cut at 230: mid-episode, after learning started and after an evaluation.
+    resume_equals_uninterrupted(small(Algorithm::Sac, 330), 230, false);
+}
+
+#[test]
+fn resumed_dynode_sac_run_equals_uninterrupted() {
+    resume_equals_uninterrupted(small(Algorithm::DynodeSac, 320), 260, false);
+}
+
+#[test]
+fn checkpoint_survives_json() {
+    resume_equals_uninterrupted(small(Algorithm::DynodeSac, 260), 230, true);
+}
+
+#[test]
+fn same_seed_same_bits() {
+    let run = || {
+        let env = dynode_envs::make("cartpole-swingup").unwrap();
+        let mut t = Trainer::new(small(Algorithm::Sac, 220), env).unwrap();
+        let mut sink = VecSink::new();
+        t.train(&mut sink).unwrap();
+        (sink, t.checkpoint())
+    };
+    let (s1, c1) = run();
+    let (s2, c2) = run();
+    assert_eq!(s1, s2);
+    assert!(c1 == c2);
+}
+
+#[test]
+fn bad_input_is_an_error() {
+    let mut c = RlConfig::default();
+    c.sac.gamma = 1.5;
+    let env = dynode_envs::make("cartpole-swingup").unwrap();
+    match Trainer::new(c, env) {
+        Err(RlError::Config { field, .. }) => assert_eq!(field, "sac.gamma"),
+        Err(e) => panic!("wrong error {e}"),
+        Ok(_) => panic!("accepted gamma 1.5"),
+    }
+    let sac = Sac::new(5, 1, &SacConfig::default(), 0).unwrap();
+    let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(0);
+    let mut out = [0.0; 1];
+    assert!(sac.act(&[0.0; 4], true, &mut rng, &mut out).is_err());
+    assert!(sac.act(&[0.0; 5], true, &mut rng, &mut [0.0; 2]).is_err());
+    // A checkpoint restores only onto the same task.
+    let env = dynode_envs::make("cartpole-swingup").unwrap();
+    let t = Trainer::new(small(Algorithm::Sac, 10), env).unwrap();
+    let other = dynode_envs::make("cartpole-balance").unwrap();
+    assert!(Trainer::from_checkpoint(&t.checkpoint(), other).is_err());
+    // Unknown config fields are rejected.
+    assert!(serde_json::from_str::<RlConfig>(r#"{"sac": {"tua": 0.1}}"#).is_err());
+    let parsed: RlConfig = serde_json::from_str(r#"{"algorithm": "dynode-sac"}"#).unwrap();
+    assert_eq!(parsed.algorithm, Algorithm::DynodeSac);
+}

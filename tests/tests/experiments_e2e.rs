@@ -1,0 +1,368 @@
+//! End-to-end tests of the `dynode` CLI (run in-process through
+//! `dynode_experiments::cli::main_with_args`): a small reproduction profile produces its table,
+//! plots and recordings and gives identical metrics when run again; an interrupted run resumes
+//! bit for bit; corrupt configs and checkpoints give clear errors and leave earlier results
+//! untouched; a written `.rrd` decodes back to the logged values.
+
+use std::path::{Path, PathBuf};
+
+use dynode_experiments::cli::main_with_args;
+use dynode_experiments::record::read_scalars;
+use dynode_experiments::run::{RunSummary, read_metrics, read_summary};
+
+/// A profile even smaller than `configs/quick/table1.ron`, to keep the test fast: two tasks,
+/// three small models, two sample sizes, one seed, a short evaluation.
+const TEST_PROFILE: &str = r#"(
+    name: "e2e",
+    tasks: ["cartpole-swingup", "mountaincar-continuous"],
+    models: [
+        (kind: Nn, hidden: [32, 32], iterations: 60),
+        (kind: DyNode(solver: Euler, horizon: 10, substeps: 1), hidden: [32, 32], iterations: 30),
+        (kind: DyNode(solver: Rk4, horizon: 5, substeps: 1), hidden: [32, 32], iterations: 30),
+    ],
+    samples: [200, 400],
+    seeds: [0],
+    data: (max_len: 100),
+    eval: (sequences: 3, horizon: 40, seed: 77),
+    output: (checkpoint_every: 10, log_every: 5, recording: true),
+)
+"#;
+
+fn tmp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("dynode-e2e-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn dynode(args: &[&str]) -> anyhow::Result<()> {
+    let mut all = vec!["dynode"];
+    all.extend_from_slice(args);
+    main_with_args(all)
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// All run directories under `out/runs`, sorted.
+fn run_dirs(out: &Path) -> Vec<PathBuf> {
+    fn walk(p: &Path, acc: &mut Vec<PathBuf>) {
+        if p.join("config.ron").exists() {
+            acc.push(p.to_path_buf());
+            return;
+        }
+        let mut es: Vec<_> = std::fs::read_dir(p)
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .filter(|p| p.is_dir())
+            .collect();
+        es.sort();
+        for e in es {
+            walk(&e, acc);
+        }
+    }
+    let mut acc = Vec::new();
+    walk(&out.join("runs"), &mut acc);
+    acc
+}
+
+/// A summary without its wall-clock timings (which differ between identical runs).
+fn results(dir: &Path) -> RunSummary {
+    let mut s = read_summary(dir).unwrap();
+    s.timing.train_seconds = 0.0;
+    s.timing.eval_seconds = 0.0;
+    s
+}
+
+#[test]
+fn test_profile_produces_outputs_and_reruns_identically() {
+    let root = tmp("profile");
+    let config = root.join("e2e.ron");
+    std::fs::write(&config, TEST_PROFILE).unwrap();
+    let (a, b) = (root.join("a"), root.join("b"));
+    for out in [&a, &b] {
+        dynode(&[
+            "reproduce",
+            "table1",
+            "--config",
+            s(&config),
+            "--out",
+            s(out),
+            "--jobs",
+            "2",
+            "--quiet",
+        ])
+        .unwrap();
+    }
+    // Table, plots, recordings, config copy.
+    let table = std::fs::read_to_string(a.join("table1.md")).unwrap();
+    assert!(table.contains("| 200 | CartPole-Swingup |"), "{table}");
+    assert!(table.contains("| 200 | MountainCar |"), "{table}");
+    assert!(
+        table.contains("Cheetah-Run | not available yet (needs dynode-mujoco)"),
+        "{table}"
+    );
+    assert!(
+        table.contains("0.371 ± 0.065"),
+        "paper value missing:\n{table}"
+    );
+    for png in ["fig2.png", "fig4.png"] {
+        let bytes = std::fs::read(a.join(png)).unwrap();
+        assert!(bytes.starts_with(b"\x89PNG"), "{png}");
+        assert!(bytes.len() > 10_000, "{png} is suspiciously small");
+    }
+    assert!(a.join("config.ron").exists());
+    let dirs_a = run_dirs(&a);
+    assert_eq!(dirs_a.len(), 2 * 3 * 2);
+    for d in &dirs_a {
+        for f in [
+            "config.ron",
+            "metrics.csv",
+            "checkpoint.json",
+            "summary.json",
+            "recording.rrd",
+        ] {
+            assert!(d.join(f).exists(), "{} missing in {}", f, d.display());
+        }
+        let s = read_summary(d).unwrap();
+        assert!(s.eval.mpe.is_finite() && s.eval.mpe > 0.0);
+        assert_eq!(s.eval.per_step.len(), 40);
+    }
+    // The second, independent run gives identical metrics and results.
+    let dirs_b = run_dirs(&b);
+    assert_eq!(dirs_a.len(), dirs_b.len());
+    for (da, db) in dirs_a.iter().zip(&dirs_b) {
+        assert_eq!(
+            std::fs::read(da.join("metrics.csv")).unwrap(),
+            std::fs::read(db.join("metrics.csv")).unwrap(),
+            "{}",
+            da.display()
+        );
+        assert_eq!(results(da), results(db), "{}", da.display());
+    }
+    // Re-running into an existing output skips finished runs and leaves them as they were.
+    let before = std::fs::read(dirs_a[0].join("summary.json")).unwrap();
+    dynode(&[
+        "reproduce",
+        "table1",
+        "--config",
+        s(&config),
+        "--out",
+        s(&a),
+        "--quiet",
+    ])
+    .unwrap();
+    assert_eq!(
+        before,
+        std::fs::read(dirs_a[0].join("summary.json")).unwrap()
+    );
+
+    // The recording decodes back to the logged values.
+    let d = dirs_a
+        .iter()
+        .find(|d| d.ends_with("runs/mountaincar-continuous/dynode-rk4/n200/seed0"))
+        .unwrap();
+    let rrd = d.join("recording.rrd");
+    let step = read_scalars(&rrd, "step").unwrap();
+    let metrics = read_metrics(&d.join("metrics.csv")).unwrap();
+    let logged: Vec<(i64, f64)> = metrics
+        .iter()
+        .map(|r| (r.iteration as i64, r.loss))
+        .collect();
+    assert_eq!(step["train/loss"], logged);
+    let horizon = read_scalars(&rrd, "horizon").unwrap();
+    let summary = read_summary(d).unwrap();
+    let curve: Vec<f64> = horizon["eval/mpe_up_to"].iter().map(|p| p.1).collect();
+    assert_eq!(curve, summary.eval.mpe_up_to);
+    let eval = read_scalars(&rrd, "eval_step").unwrap();
+    assert_eq!(eval["eval/seq0/position/true"].len(), 41);
+    assert!(eval.contains_key("eval/seq2/velocity/pred"));
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+#[test]
+fn interrupted_run_resumes_bit_for_bit() {
+    let root = tmp("resume");
+    let (full, cut) = (root.join("full"), root.join("cut"));
+    let common = [
+        "train-model",
+        "--task",
+        "mountaincar-continuous",
+        "--model",
+        "dynode-euler",
+        "--samples",
+        "300",
+        "--seed",
+        "3",
+        "--iterations",
+        "40",
+        "--hidden",
+        "24,24",
+    ];
+    let with = |out: &Path, extra: &[&str]| {
+        let mut v: Vec<String> = common.iter().map(|s| s.to_string()).collect();
+        v.extend(["--out".to_string(), s(out).to_string()]);
+        v.extend(extra.iter().map(|s| s.to_string()));
+        v
+    };
+    let run = |v: Vec<String>| {
+        let mut all = vec!["dynode".to_string()];
+        all.extend(v);
+        main_with_args(all)
+    };
+    run(with(&full, &[])).unwrap();
+    run(with(&cut, &["--stop-after", "17"])).unwrap();
+    assert!(cut.join("checkpoint.json").exists());
+    assert!(
+        !cut.join("summary.json").exists(),
+        "a stopped run is not finished"
+    );
+    run(with(&cut, &[])).unwrap();
+    assert_eq!(
+        std::fs::read(full.join("metrics.csv")).unwrap(),
+        std::fs::read(cut.join("metrics.csv")).unwrap()
+    );
+    assert_eq!(results(&full), results(&cut));
+    // `evaluate` on the finished run reproduces the summary's MPE.
+    let report = root.join("eval.json");
+    dynode(&["evaluate", s(&full), "--out", s(&report)]).unwrap();
+    let rep: dynode_dynamics::EvalReport =
+        serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
+    assert_eq!(rep.mpe, results(&full).eval.mpe);
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+#[test]
+fn corrupt_config_and_checkpoint_give_clear_errors_and_keep_results() {
+    let root = tmp("corrupt");
+    let good = root.join("good.ron");
+    let small = TEST_PROFILE
+        .replace(
+            r#"tasks: ["cartpole-swingup", "mountaincar-continuous"]"#,
+            r#"tasks: ["mountaincar-continuous"]"#,
+        )
+        .replace("samples: [200, 400]", "samples: [200]");
+    std::fs::write(&good, &small).unwrap();
+    let out = root.join("out");
+    dynode(&[
+        "reproduce",
+        "table1",
+        "--config",
+        s(&good),
+        "--out",
+        s(&out),
+        "--quiet",
+    ])
+    .unwrap();
+    let table_before = std::fs::read(out.join("table1.md")).unwrap();
+    let dirs = run_dirs(&out);
+    let summaries_before: Vec<Vec<u8>> = dirs
+        .iter()
+        .map(|d| std::fs::read(d.join("summary.json")).unwrap())
+        .collect();
+
+    // Unknown field: file, line, field.
+    let bad = root.join("bad.ron");
+    std::fs::write(
+        &bad,
+        small.replace("seeds: [0],", "seeds: [0],\n    sedes: [1],"),
+    )
+    .unwrap();
+    let e = dynode(&[
+        "reproduce",
+        "table1",
+        "--config",
+        s(&bad),
+        "--out",
+        s(&out),
+        "--quiet",
+    ])
+    .unwrap_err();
+    let msg = format!("{e:#}");
+    assert!(msg.contains("bad.ron:11:"), "{msg}");
+    assert!(msg.contains("sedes"), "{msg}");
+    // Wrong type.
+    std::fs::write(&bad, small.replace("seeds: [0]", "seeds: [\"zero\"]")).unwrap();
+    let msg = format!(
+        "{:#}",
+        dynode(&["sweep", s(&bad), "--out", s(&out)]).unwrap_err()
+    );
+    assert!(msg.contains("bad.ron:10:"), "{msg}");
+    // Impossible values name the field.
+    for (from, to, field) in [
+        ("horizon: 40", "horizon: 0", "eval.horizon"),
+        ("horizon: 10,", "horizon: 0,", "models[1].kind.horizon"),
+        (
+            "iterations: 60)",
+            "iterations: 60, state_noise_std: -1.0)",
+            "models[0].state_noise_std",
+        ),
+        ("mountaincar-continuous", "mountaincar-discrete", "tasks[0]"),
+    ] {
+        std::fs::write(&bad, small.replace(from, to)).unwrap();
+        let msg = format!(
+            "{:#}",
+            dynode(&["sweep", s(&bad), "--out", s(&out)]).unwrap_err()
+        );
+        assert!(
+            msg.contains("bad.ron") && msg.contains(field),
+            "{field}: {msg}"
+        );
+    }
+    assert_eq!(table_before, std::fs::read(out.join("table1.md")).unwrap());
+
+    // A corrupt checkpoint of an interrupted run: a clear error naming the file; finished runs
+    // and the corrupt file itself are left alone.
+    let more = root.join("more.ron");
+    std::fs::write(
+        &more,
+        small.replace("samples: [200]", "samples: [200, 300]"),
+    )
+    .unwrap();
+    dynode(&[
+        "sweep",
+        s(&more),
+        "--out",
+        s(&out),
+        "--stop-after",
+        "10",
+        "--quiet",
+    ])
+    .unwrap();
+    let stopped = out.join("runs/mountaincar-continuous/dynode-euler/n300/seed0");
+    let ck = stopped.join("checkpoint.json");
+    assert!(ck.exists() && !stopped.join("summary.json").exists());
+    std::fs::write(&ck, b"{\"model\": {\"format\": \"dynode-model\", trunc").unwrap();
+    let msg = format!(
+        "{:#}",
+        dynode(&["sweep", s(&more), "--out", s(&out), "--quiet"]).unwrap_err()
+    );
+    assert!(msg.contains("1 of 6 runs failed"), "{msg}");
+    let msg = format!(
+        "{:#}",
+        dynode(&[
+            "train-model",
+            "--config",
+            s(&stopped.join("config.ron")),
+            "--out",
+            s(&stopped),
+        ])
+        .unwrap_err()
+    );
+    assert!(
+        msg.contains("checkpoint.json") && msg.contains("corrupt"),
+        "{msg}"
+    );
+    assert_eq!(
+        std::fs::read(&ck).unwrap(),
+        b"{\"model\": {\"format\": \"dynode-model\", trunc"
+    );
+    for (d, before) in dirs.iter().zip(&summaries_before) {
+        assert_eq!(&std::fs::read(d.join("summary.json")).unwrap(), before);
+    }
+    // The other interrupted runs were resumed and finished.
+    let other = out.join("runs/mountaincar-continuous/nn/n300/seed0");
+    assert!(other.join("summary.json").exists());
+    let _ = std::fs::remove_dir_all(&root);
+}
