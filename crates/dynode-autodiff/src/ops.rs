@@ -38,10 +38,22 @@ impl<'t, T: Scalar> Var<'t, T> {
         }
         let rg = self.requires_grad() || rhs.requires_grad();
         let (a, b) = (self.id, rhs.id);
+        let threads = self.tape.matmul_threads();
         Ok(self
             .tape
             .push(Op::MatMul { a, b, ta, tb }, (m, n), rg, |v, out| {
-                T::gemm(out, false, v.get(a), sa, ta, v.get(b), sb, tb, T::ONE)
+                T::gemm(
+                    out,
+                    false,
+                    v.get(a),
+                    sa,
+                    ta,
+                    v.get(b),
+                    sb,
+                    tb,
+                    T::ONE,
+                    threads,
+                )
             }))
     }
 
@@ -125,6 +137,7 @@ impl<'t, T: Scalar> Var<'t, T> {
         let rg = self.requires_grad() || w.requires_grad() || b.requires_grad();
         let (x, wi, bi) = (self.id, w.id, b.id);
         let shape = (sx.0, sw.1);
+        let threads = self.tape.matmul_threads();
         Ok(self
             .tape
             .push(Op::Linear { x, w: wi, b: bi }, shape, rg, |v, out| {
@@ -138,6 +151,7 @@ impl<'t, T: Scalar> Var<'t, T> {
                     sw,
                     false,
                     T::ONE,
+                    threads,
                 );
                 let bias = v.get(bi);
                 for row in out.chunks_exact_mut(shape.1) {

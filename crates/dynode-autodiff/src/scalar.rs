@@ -72,6 +72,7 @@ pub trait Scalar:
 
     /// `dst = alpha op(a) op(b)` (or `dst += ...` when `accumulate`), all row-major; `op(x)` is
     /// `x` or its transpose. `a` is `[a_rows, a_cols]` as stored. Shapes are checked by the caller.
+    /// Products of at least [`PARALLEL_MIN_MACS`] multiply-adds run on `threads` threads.
     #[doc(hidden)]
     fn gemm(
         dst: &mut [Self],
@@ -83,8 +84,14 @@ pub trait Scalar:
         b_shape: (usize, usize),
         transpose_b: bool,
         alpha: Self,
+        threads: usize,
     );
 }
+
+/// Multiply-adds from which a product is split over threads (see `Tape::set_matmul_threads`):
+/// 64 x 200 x 200 (2.6M) gains ~1.6x on 2 cores, 128 x 6 x 200 (0.15M) would lose.
+#[doc(hidden)]
+pub const PARALLEL_MIN_MACS: usize = 1 << 20;
 
 macro_rules! impl_gemm {
     () => {
@@ -98,6 +105,7 @@ macro_rules! impl_gemm {
             b_shape: (usize, usize),
             transpose_b: bool,
             alpha: Self,
+            threads: usize,
         ) {
             let a = MatRef::from_row_major_slice(a, a_shape.0, a_shape.1);
             let b = MatRef::from_row_major_slice(b, b_shape.0, b_shape.1);
@@ -109,7 +117,13 @@ macro_rules! impl_gemm {
             } else {
                 Accum::Replace
             };
-            matmul(dst, accum, a, b, alpha, Par::Seq);
+            let macs = a.nrows() * a.ncols() * b.ncols();
+            let par = if threads > 1 && macs >= PARALLEL_MIN_MACS {
+                Par::rayon(threads)
+            } else {
+                Par::Seq
+            };
+            matmul(dst, accum, a, b, alpha, par);
         }
     };
 }

@@ -210,6 +210,8 @@ pub(crate) struct Inner<T> {
     pub(crate) params: ParamStore<T>,
     next_stamp: u32,
     no_grad_depth: u32,
+    /// Threads for large matrix products (1: all on the calling thread).
+    pub(crate) matmul_threads: usize,
 }
 
 /// Records operations on 2-D tensors and computes gradients of a scalar loss with respect to
@@ -322,8 +324,31 @@ impl<T: Scalar> Tape<T> {
                 params: ParamStore::default(),
                 next_stamp: 0,
                 no_grad_depth: 0,
+                matmul_threads: 1,
             }),
         }
+    }
+
+    /// Runs the large matrix products of this tape (forward and backward) on `threads` threads
+    /// of rayon's global pool; `1` (the default) keeps everything on the calling thread.
+    ///
+    /// Worth it for a single run on an otherwise idle machine: on 2 cores the 64-256 x 200-256
+    /// products of the paper's networks run ~1.4-1.6x faster (docs/results.md). Products below
+    /// ~1M multiply-adds stay sequential (splitting them costs more than it saves). Results are
+    /// bitwise identical for every thread count: the products are split over output blocks,
+    /// never along the summation. Leave it at 1 when runs already occupy every core (sweeps).
+    ///
+    /// # Panics
+    /// When `threads` is 0.
+    #[track_caller]
+    pub fn set_matmul_threads(&self, threads: usize) {
+        assert!(threads >= 1, "set_matmul_threads: threads must be >= 1");
+        self.inner.borrow_mut().matmul_threads = threads;
+    }
+
+    /// The thread count set by [`Tape::set_matmul_threads`].
+    pub fn matmul_threads(&self) -> usize {
+        self.inner.borrow().matmul_threads
     }
 
     /// Forgets every node (not the parameters), keeping all buffers for reuse.
@@ -917,6 +942,7 @@ impl<T: Scalar> Sink<'_, T> {
 
 /// Propagates the gradient `g` of node `i` to its inputs: the one backward match.
 fn backward_node<T: Scalar>(inner: &mut Inner<T>, i: NodeId, g: &[T]) {
+    let threads = inner.matmul_threads;
     let ops = &inner.ops;
     let shapes = &inner.shapes;
     let rg = &inner.requires_grad;
@@ -940,7 +966,18 @@ fn backward_node<T: Scalar>(inner: &mut Inner<T>, i: NodeId, g: &[T]) {
                 let (dst, first) = sink.target(ops, shapes, a);
                 if ta {
                     // A stored [k, m]: dA = op(B) g^T.
-                    T::gemm(dst, !first, val.get(b), sb, tb, g, out_shape, true, T::ONE);
+                    T::gemm(
+                        dst,
+                        !first,
+                        val.get(b),
+                        sb,
+                        tb,
+                        g,
+                        out_shape,
+                        true,
+                        T::ONE,
+                        threads,
+                    );
                 } else {
                     // dA = g op(B)^T.
                     T::gemm(
@@ -953,6 +990,7 @@ fn backward_node<T: Scalar>(inner: &mut Inner<T>, i: NodeId, g: &[T]) {
                         sb,
                         !tb,
                         T::ONE,
+                        threads,
                     );
                 }
             }
@@ -960,7 +998,18 @@ fn backward_node<T: Scalar>(inner: &mut Inner<T>, i: NodeId, g: &[T]) {
                 let (dst, first) = sink.target(ops, shapes, b);
                 if tb {
                     // B stored [n, k]: dB = g^T op(A).
-                    T::gemm(dst, !first, g, out_shape, true, val.get(a), sa, ta, T::ONE);
+                    T::gemm(
+                        dst,
+                        !first,
+                        g,
+                        out_shape,
+                        true,
+                        val.get(a),
+                        sa,
+                        ta,
+                        T::ONE,
+                        threads,
+                    );
                 } else {
                     // dB = op(A)^T g.
                     T::gemm(
@@ -973,6 +1022,7 @@ fn backward_node<T: Scalar>(inner: &mut Inner<T>, i: NodeId, g: &[T]) {
                         out_shape,
                         false,
                         T::ONE,
+                        threads,
                     );
                 }
             }
@@ -991,6 +1041,7 @@ fn backward_node<T: Scalar>(inner: &mut Inner<T>, i: NodeId, g: &[T]) {
                     sw,
                     true,
                     T::ONE,
+                    threads,
                 );
             }
             if rg[w] {
@@ -1005,6 +1056,7 @@ fn backward_node<T: Scalar>(inner: &mut Inner<T>, i: NodeId, g: &[T]) {
                     out_shape,
                     false,
                     T::ONE,
+                    threads,
                 );
             }
             if rg[b] {

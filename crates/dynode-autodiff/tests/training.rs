@@ -291,3 +291,44 @@ fn same_seed_same_training_bitwise() {
     };
     assert_eq!(run(), run());
 }
+
+/// Training with the large products split over threads gives bitwise the same parameters as
+/// on one thread (faer splits over output blocks, never along the summation).
+#[test]
+fn matmul_threads_do_not_change_results() {
+    fn train(threads: usize) -> Vec<f32> {
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let mut tape = Tape::<f32>::new();
+        tape.set_matmul_threads(threads);
+        assert_eq!(tape.matmul_threads(), threads);
+        // 128 x 256 x 256 products: above the threshold from which products are split.
+        let cfg = MlpConfig::new(6, &[256; 2], 5, Activation::Silu, Activation::Identity);
+        let net = Mlp::new(&tape, "net", &cfg, &mut rng);
+        let mut adam = Adam::new(&tape, net.params(), AdamConfig::with_lr(1e-3));
+        let xs: Vec<f32> = (0..128 * 6)
+            .map(|i| ((i * 37 % 101) as f32) / 50.0 - 1.0)
+            .collect();
+        let ys: Vec<f32> = (0..128 * 5)
+            .map(|i| ((i * 11 % 29) as f32) / 14.0 - 1.0)
+            .collect();
+        for _ in 0..5 {
+            tape.reset();
+            let x = tape.constant(&xs, 128, 6);
+            let y = tape.constant(&ys, 128, 5);
+            let loss = (net.forward(x) - y).abs().mean();
+            tape.backward(loss).unwrap();
+            adam.step(&tape).unwrap();
+        }
+        net.params()
+            .iter()
+            .flat_map(|&p| tape.param_value(p).to_vec())
+            .collect()
+    }
+    let one = train(1);
+    let two = train(2);
+    assert!(
+        one.iter()
+            .zip(&two)
+            .all(|(a, b)| a.to_bits() == b.to_bits())
+    );
+}

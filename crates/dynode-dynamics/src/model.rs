@@ -81,6 +81,12 @@ pub trait DynamicsModel<T: Scalar = f32>: Send {
     fn checkpoint(&self) -> ModelCheckpoint<T>;
     /// Restores a checkpoint of a model with the same config and sizes.
     fn restore(&mut self, checkpoint: &ModelCheckpoint<T>) -> Result<()>;
+    /// Runs the model's large matrix products on `threads` threads
+    /// ([`Tape::set_matmul_threads`](dynode_autodiff::Tape::set_matmul_threads); bitwise the
+    /// same results). A no-op for models without a tape.
+    fn set_matmul_threads(&self, threads: usize) {
+        let _ = threads;
+    }
 }
 
 const CHECKPOINT_FORMAT: &str = "dynode-model";
@@ -607,6 +613,9 @@ macro_rules! impl_dynamics_model {
         impl<T: dynode_autodiff::Scalar> $crate::model::DynamicsModel<T> for $ty<T> {
             fn config(&self) -> &$crate::config::ModelConfig {
                 &self.core.config
+            }
+            fn set_matmul_threads(&self, threads: usize) {
+                self.core.tape.set_matmul_threads(threads);
             }
             fn obs_dim(&self) -> usize {
                 self.core.obs_dim

@@ -10,9 +10,10 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 
+use crate::check;
 use crate::dmc::{Sigmoid, SoftLimit, tolerance};
 use crate::draw::{Color, Drawing};
-use crate::env::{BoxSpec, Env, EnvError, StepOutcome, check_action, check_len, check_state};
+use crate::env::{BoxSpec, Env, EnvError, StepOutcome};
 
 /// Physics (= control) timestep.
 pub const TIMESTEP: f64 = 0.01;
@@ -213,7 +214,7 @@ impl Env for Cartpole {
     }
 
     fn step(&mut self, action: &[f64]) -> Result<StepOutcome<'_>, EnvError> {
-        check_action(action, 1)?;
+        check::action(action, 1)?;
         let u = action[0];
         self.state = rk4_step(&self.state, GEAR * u.clamp(-1.0, 1.0), TIMESTEP);
         self.obs = observe(&self.state);
@@ -233,27 +234,20 @@ impl Env for Cartpole {
         &self.state
     }
     fn set_state(&mut self, state: &[f64]) -> Result<(), EnvError> {
-        check_state(state, 4)?;
+        check::state(state, 4)?;
         self.state.copy_from_slice(state);
         self.obs = observe(&self.state);
         Ok(())
     }
 
     fn reward(&self, obs: &[f64], action: &[f64], next_obs: &[f64]) -> Result<f64, EnvError> {
-        check_len(obs, 5, true)?;
-        check_len(next_obs, 5, true)?;
-        if action.len() != 1 {
-            return Err(EnvError::ActionLength {
-                expected: 1,
-                got: action.len(),
-            });
-        }
+        check::transition(obs, action, next_obs, 5, 1)?;
         let next: &[f64; 5] = next_obs.try_into().expect("length checked");
         Ok(reward_from_obs(next, action[0]))
     }
 
     fn draw_observation(&self, obs: &[f64]) -> Result<Drawing, EnvError> {
-        check_len(obs, 5, true)?;
+        check::observation_len(obs, 5)?;
         let (x, cs, sn) = (obs[0], obs[1], obs[2]);
         let mut d = Drawing::new([-2.4, -0.8], [2.4, 1.4]);
         let grey = Color::rgb(120, 120, 120);

@@ -1,5 +1,6 @@
 //! The [`Env`] trait (gymnasium / dm_env style), its specs, step outcome and errors.
 
+use crate::check;
 use crate::draw::Drawing;
 
 /// Errors of the environments. Every fallible call that returns one leaves the env unchanged.
@@ -146,7 +147,7 @@ pub trait Env: Send {
     fn reward(&self, obs: &[f64], action: &[f64], next_obs: &[f64]) -> Result<f64, EnvError>;
     /// Whether `next_obs` is a terminal observation (only mountain car has terminal states).
     fn terminal(&self, next_obs: &[f64]) -> Result<bool, EnvError> {
-        check_len(next_obs, self.observation_spec().dim(), true)?;
+        check::observation_len(next_obs, self.observation_spec().dim())?;
         Ok(false)
     }
     /// [`reward`](Env::reward) over a batch of row-major rows: `obs` and `next_obs` hold
@@ -200,44 +201,4 @@ impl Clone for Box<dyn Env> {
     fn clone(&self) -> Self {
         self.box_clone()
     }
-}
-
-/// Checks a slice's length: observation (`obs == true`) or physics state.
-pub(crate) fn check_len(x: &[f64], expected: usize, obs: bool) -> Result<(), EnvError> {
-    if x.len() == expected {
-        Ok(())
-    } else if obs {
-        Err(EnvError::ObservationLength {
-            expected,
-            got: x.len(),
-        })
-    } else {
-        Err(EnvError::StateLength {
-            expected,
-            got: x.len(),
-        })
-    }
-}
-
-/// Validates an action: length and finiteness.
-pub(crate) fn check_action(action: &[f64], expected: usize) -> Result<(), EnvError> {
-    if action.len() != expected {
-        return Err(EnvError::ActionLength {
-            expected,
-            got: action.len(),
-        });
-    }
-    if let Some((index, &value)) = action.iter().enumerate().find(|(_, a)| !a.is_finite()) {
-        return Err(EnvError::NonFiniteAction { index, value });
-    }
-    Ok(())
-}
-
-/// Validates a physics state: length and finiteness.
-pub(crate) fn check_state(state: &[f64], expected: usize) -> Result<(), EnvError> {
-    check_len(state, expected, false)?;
-    if let Some((index, &value)) = state.iter().enumerate().find(|(_, a)| !a.is_finite()) {
-        return Err(EnvError::NonFiniteState { index, value });
-    }
-    Ok(())
 }

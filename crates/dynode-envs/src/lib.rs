@@ -33,6 +33,7 @@
 //! ```
 
 pub mod cartpole;
+pub mod check;
 pub mod dmc;
 pub mod draw;
 mod env;

@@ -15,8 +15,9 @@
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+use crate::check;
 use crate::draw::{Color, Drawing};
-use crate::env::{BoxSpec, Env, EnvError, StepOutcome, check_action, check_len, check_state};
+use crate::env::{BoxSpec, Env, EnvError, StepOutcome};
 use crate::numpy_rng::NumpyPcg64;
 
 /// gymnasium's `TimeLimit` for this env: 999 steps.
@@ -259,7 +260,7 @@ impl Env for MountainCar {
     }
 
     fn step(&mut self, action: &[f64]) -> Result<StepOutcome<'_>, EnvError> {
-        check_action(action, 1)?;
+        check::action(action, 1)?;
         let (state, terminated) = gym_step(self.state, action[0] as f32);
         self.state = state;
         self.observe();
@@ -279,21 +280,14 @@ impl Env for MountainCar {
         &self.state
     }
     fn set_state(&mut self, state: &[f64]) -> Result<(), EnvError> {
-        check_state(state, 2)?;
+        check::state(state, 2)?;
         self.state.copy_from_slice(state);
         self.observe();
         Ok(())
     }
 
     fn reward(&self, obs: &[f64], action: &[f64], next_obs: &[f64]) -> Result<f64, EnvError> {
-        check_len(obs, 2, true)?;
-        check_len(next_obs, 2, true)?;
-        if action.len() != 1 {
-            return Err(EnvError::ActionLength {
-                expected: 1,
-                got: action.len(),
-            });
-        }
+        check::transition(obs, action, next_obs, 2, 1)?;
         Ok(reward_of(
             terminal_from_obs(&[next_obs[0], next_obs[1]]),
             action[0],
@@ -301,12 +295,12 @@ impl Env for MountainCar {
     }
 
     fn terminal(&self, next_obs: &[f64]) -> Result<bool, EnvError> {
-        check_len(next_obs, 2, true)?;
+        check::observation_len(next_obs, 2)?;
         Ok(terminal_from_obs(&[next_obs[0], next_obs[1]]))
     }
 
     fn draw_observation(&self, obs: &[f64]) -> Result<Drawing, EnvError> {
-        check_len(obs, 2, true)?;
+        check::observation_len(obs, 2)?;
         // gymnasium's rendering: height(p) = 0.45 sin(3p) + 0.55, car tilted by atan(dh/dp).
         let height = |p: f64| 0.45 * (3.0 * p).sin() + 0.55;
         let mut d = Drawing::new([MIN_POSITION - 0.05, -0.05], [MAX_POSITION + 0.05, 1.15]);

@@ -12,9 +12,10 @@
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+use crate::check;
 use crate::dmc::SoftLimit;
 use crate::draw::{Color, Drawing};
-use crate::env::{BoxSpec, Env, EnvError, StepOutcome, check_action, check_len, check_state};
+use crate::env::{BoxSpec, Env, EnvError, StepOutcome};
 
 /// Physics (= control) timestep.
 pub const TIMESTEP: f64 = 0.02;
@@ -218,7 +219,7 @@ impl Env for Reacher {
     }
 
     fn step(&mut self, action: &[f64]) -> Result<StepOutcome<'_>, EnvError> {
-        check_action(action, 2)?;
+        check::action(action, 2)?;
         let tau = [
             GEAR * action[0].clamp(-1.0, 1.0),
             GEAR * action[1].clamp(-1.0, 1.0),
@@ -243,27 +244,20 @@ impl Env for Reacher {
         &self.state
     }
     fn set_state(&mut self, state: &[f64]) -> Result<(), EnvError> {
-        check_state(state, 6)?;
+        check::state(state, 6)?;
         self.state.copy_from_slice(state);
         self.observe();
         Ok(())
     }
 
     fn reward(&self, obs: &[f64], action: &[f64], next_obs: &[f64]) -> Result<f64, EnvError> {
-        check_len(obs, 6, true)?;
-        check_len(next_obs, 6, true)?;
-        if action.len() != 2 {
-            return Err(EnvError::ActionLength {
-                expected: 2,
-                got: action.len(),
-            });
-        }
+        check::transition(obs, action, next_obs, 6, 2)?;
         let next: &[f64; 6] = next_obs.try_into().expect("length checked");
         Ok(reward_from_obs(next, self.target_size))
     }
 
     fn draw_observation(&self, obs: &[f64]) -> Result<Drawing, EnvError> {
-        check_len(obs, 6, true)?;
+        check::observation_len(obs, 6)?;
         let (q1, q2) = (obs[0], obs[1]);
         let f = finger_position(q1, q2);
         let target = [obs[2] + f[0], obs[3] + f[1]];

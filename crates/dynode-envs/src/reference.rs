@@ -450,17 +450,22 @@ pub fn replay_json(json: &str) -> Result<FileReport, ReferenceError> {
 }
 
 /// The command-line driver shared by the `replay` examples (this crate's and dynode-mujoco's):
-/// reads each file, replays its JSON with `replay`, prints the path and the report (errors to
-/// stderr). Returns whether every file was read, replayed and passed.
-pub fn replay_files_cli(
-    paths: &[String],
-    mut replay: impl FnMut(&str) -> Result<FileReport, String>,
-) -> bool {
+/// takes the file paths from the command line, replays each file's JSON with `replay`, prints
+/// the path and the report (errors to stderr). Exit code: 0 when every file was read, replayed
+/// and passed, 1 otherwise, 2 (with a usage line) without files.
+pub fn replay_cli<E: std::fmt::Display>(
+    mut replay: impl FnMut(&str) -> Result<FileReport, E>,
+) -> std::process::ExitCode {
+    let paths: Vec<String> = std::env::args().skip(1).collect();
+    if paths.is_empty() {
+        eprintln!("usage: replay FILE...   (reference trajectory JSON files)");
+        return std::process::ExitCode::from(2);
+    }
     let mut ok = true;
-    for path in paths {
+    for path in &paths {
         let report = std::fs::read_to_string(path)
             .map_err(|e| e.to_string())
-            .and_then(|json| replay(&json));
+            .and_then(|json| replay(&json).map_err(|e| e.to_string()));
         match report {
             Ok(r) => {
                 println!("{path}\n{r}");
@@ -472,5 +477,9 @@ pub fn replay_files_cli(
             }
         }
     }
-    ok
+    if ok {
+        std::process::ExitCode::SUCCESS
+    } else {
+        std::process::ExitCode::FAILURE
+    }
 }

@@ -74,12 +74,7 @@ pub enum Budget {
 
 /// Fills `out` with an action uniform over `spec`: `low + (high - low) u`, `u ~ U[0, 1)`.
 pub fn uniform_action(spec: &BoxSpec, rng: &mut impl Rng, out: &mut [f64]) -> Result<(), EnvError> {
-    if out.len() != spec.dim() {
-        return Err(EnvError::ActionLength {
-            expected: spec.dim(),
-            got: out.len(),
-        });
-    }
+    crate::check::action_len(out, spec.dim())?;
     for (i, o) in out.iter_mut().enumerate() {
         let (lo, hi) = (spec.low[i], spec.high[i]);
         if !(lo.is_finite() && hi.is_finite()) {

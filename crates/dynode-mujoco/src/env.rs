@@ -20,7 +20,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 
 use dynode_envs::dmc::{Sigmoid, tolerance};
-use dynode_envs::{BoxSpec, Color, Drawing, Env, EnvError, StepOutcome};
+use dynode_envs::{BoxSpec, Color, Drawing, Env, EnvError, StepOutcome, check};
 
 use crate::error::MujocoError;
 use crate::ffi::{JointKind, Object, Sim};
@@ -513,35 +513,6 @@ fn unbounded(names: Vec<String>) -> BoxSpec {
     }
 }
 
-fn check_len(x: &[f64], expected: usize, obs: bool) -> Result<(), EnvError> {
-    if x.len() == expected {
-        Ok(())
-    } else if obs {
-        Err(EnvError::ObservationLength {
-            expected,
-            got: x.len(),
-        })
-    } else {
-        Err(EnvError::StateLength {
-            expected,
-            got: x.len(),
-        })
-    }
-}
-
-fn check_action(action: &[f64], expected: usize) -> Result<(), EnvError> {
-    if action.len() != expected {
-        return Err(EnvError::ActionLength {
-            expected,
-            got: action.len(),
-        });
-    }
-    if let Some((index, &value)) = action.iter().enumerate().find(|(_, a)| !a.is_finite()) {
-        return Err(EnvError::NonFiniteAction { index, value });
-    }
-    Ok(())
-}
-
 impl Env for MujocoEnv {
     fn name(&self) -> &str {
         &self.name
@@ -599,7 +570,7 @@ impl Env for MujocoEnv {
     }
 
     fn step(&mut self, action: &[f64]) -> Result<StepOutcome<'_>, EnvError> {
-        check_action(action, self.act_spec.dim())?;
+        check::action(action, self.act_spec.dim())?;
         self.sim.ctrl_mut().copy_from_slice(action);
         self.sim.step_dm_control(self.n_sub_steps);
         self.steps += 1;
@@ -621,10 +592,7 @@ impl Env for MujocoEnv {
         &self.state
     }
     fn set_state(&mut self, state: &[f64]) -> Result<(), EnvError> {
-        check_len(state, self.state.len(), false)?;
-        if let Some((index, &value)) = state.iter().enumerate().find(|(_, a)| !a.is_finite()) {
-            return Err(EnvError::NonFiniteState { index, value });
-        }
+        check::state(state, self.state.len())?;
         let nq = self.sim.sizes().nq;
         self.sim.qpos_mut().copy_from_slice(&state[..nq]);
         self.sim.qvel_mut().copy_from_slice(&state[nq..]);
@@ -634,19 +602,18 @@ impl Env for MujocoEnv {
     }
 
     fn reward(&self, obs: &[f64], action: &[f64], next_obs: &[f64]) -> Result<f64, EnvError> {
-        check_len(obs, self.obs_spec.dim(), true)?;
-        check_len(next_obs, self.obs_spec.dim(), true)?;
-        if action.len() != self.act_spec.dim() {
-            return Err(EnvError::ActionLength {
-                expected: self.act_spec.dim(),
-                got: action.len(),
-            });
-        }
+        check::transition(
+            obs,
+            action,
+            next_obs,
+            self.obs_spec.dim(),
+            self.act_spec.dim(),
+        )?;
         Ok(self.reward_of(obs, action, next_obs))
     }
 
     fn draw_observation(&self, obs: &[f64]) -> Result<Drawing, EnvError> {
-        check_len(obs, self.obs_spec.dim(), true)?;
+        check::observation_len(obs, self.obs_spec.dim())?;
         let mut s = self.scratch.lock().unwrap_or_else(PoisonError::into_inner);
         self.scratch_from_obs(&mut s, obs);
         // The x-z plane: a line from each body's frame to its parent's, a dot per body.

@@ -225,6 +225,11 @@ pub struct RlConfig {
     pub model_training: ModelTrainingConfig,
     /// Evaluation.
     pub eval: EvalConfig,
+    /// Threads for the large matrix products of the agent and the model
+    /// ([`Tape::set_matmul_threads`](dynode_autodiff::Tape::set_matmul_threads)); results are
+    /// bitwise the same for every value. 1 (the default) when runs share the cores (sweeps);
+    /// 2 speeds up a lone run on a 2-core machine.
+    pub matmul_threads: usize,
 }
 
 impl Default for RlConfig {
@@ -243,6 +248,7 @@ impl Default for RlConfig {
             model: None,
             model_training: ModelTrainingConfig::default(),
             eval: EvalConfig::default(),
+            matmul_threads: 1,
         }
     }
 }
@@ -277,6 +283,9 @@ impl RlConfig {
     /// Checks every value; the error names the field.
     pub fn validate(&self) -> Result<()> {
         let bad = |field: &'static str, why: String| Err(RlError::Config { field, why });
+        if self.matmul_threads == 0 {
+            return bad("matmul_threads", "must be at least 1".into());
+        }
         let s = &self.sac;
         if s.hidden.is_empty() || s.hidden.contains(&0) {
             return bad(

@@ -86,6 +86,10 @@ impl Trainer {
             None => None,
             Some(m) => Some(build_model(&m, od, ad, env.control_timestep())?),
         };
+        sac.tape().set_matmul_threads(config.matmul_threads);
+        if let Some(m) = &model {
+            m.set_matmul_threads(config.matmul_threads);
+        }
         let mut rngs = RngStreams {
             explore: stream(config.seed, 1),
             batch: stream(config.seed, 2),

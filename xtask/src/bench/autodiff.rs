@@ -65,7 +65,8 @@ pub fn mlp_gemms(batch: usize, widths: &[usize], input_grad: bool) -> Vec<Gemm> 
     out
 }
 
-/// Seconds one pass over `gemms` takes with faer (f32, one core), and the GFLOP/s it reaches.
+/// Seconds one pass over `gemms` takes with faer (f32, on `--threads` threads like the
+/// workloads), and the GFLOP/s it reaches.
 pub fn time_gemms(gemms: &[Gemm], secs: f64) -> (f64, f64) {
     let bufs: Vec<(Vec<f32>, Vec<f32>, Vec<f32>)> = gemms
         .iter()
@@ -82,7 +83,7 @@ pub fn time_gemms(gemms: &[Gemm], secs: f64) -> (f64, f64) {
         for (g, (a, b, c)) in gemms.iter().zip(bufs.iter_mut()) {
             let sa = if g.ta { (g.k, g.m) } else { (g.m, g.k) };
             let sb = if g.tb { (g.n, g.k) } else { (g.k, g.n) };
-            f32::gemm(c, false, a, sa, g.ta, b, sb, g.tb, 1.0);
+            f32::gemm(c, false, a, sa, g.ta, b, sb, g.tb, 1.0, super::threads());
         }
         std::hint::black_box(&bufs);
     });
@@ -125,6 +126,7 @@ fn nn_onestep_b128(secs: f64) -> Measurement {
     const B: usize = 128;
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let mut tape = Tape::<f32>::new();
+    tape.set_matmul_threads(super::threads());
     let cfg = MlpConfig::new(6, &[200; 4], 5, Activation::Silu, Activation::Identity);
     let net = Mlp::new(&tape, "nn", &cfg, &mut rng);
     let mut adam = Adam::new(&tape, net.params(), AdamConfig::with_lr(1e-3));

@@ -39,6 +39,7 @@ fn dynode_step(solver: Solver, horizon: usize, secs: f64) -> Measurement {
     config.init = Init::TorchDefault;
     config.dt = Some(0.05);
     let mut model = DyNode::<f32>::new(&config, OBS, 1, 0.05).expect("valid config");
+    model.tape().set_matmul_threads(super::threads());
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let f64s = |v: Vec<f32>| v.into_iter().map(f64::from).collect::<Vec<f64>>();
     let batch = Windows {

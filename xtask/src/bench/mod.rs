@@ -13,6 +13,7 @@ mod ode;
 mod rl;
 
 use std::process::Command;
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
 use anyhow::{Result, bail};
@@ -29,6 +30,17 @@ pub struct BenchArgs {
     /// Seconds of timed steps per workload (after a warm-up), as in the reference scripts.
     #[arg(long, default_value_t = 4.0)]
     secs: f64,
+    /// Threads for the large matrix products of the training workloads
+    /// (`Tape::set_matmul_threads`); 1 is the single-core figure.
+    #[arg(long, default_value_t = 1)]
+    threads: usize,
+}
+
+static THREADS: AtomicUsize = AtomicUsize::new(1);
+
+/// The `--threads` of this run: workloads pass it to their tapes and to the roofline products.
+pub fn threads() -> usize {
+    THREADS.load(Ordering::Relaxed)
 }
 
 /// One benchmark workload.
@@ -73,6 +85,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
             "bench",
         ]);
         cmd.arg("--secs").arg(args.secs.to_string());
+        cmd.arg("--threads").arg(args.threads.to_string());
         cmd.args(&args.names);
         let status = cmd.status()?;
         if !status.success() {
@@ -80,6 +93,10 @@ pub fn run(args: BenchArgs) -> Result<()> {
         }
         return Ok(());
     }
+    if args.threads == 0 {
+        bail!("--threads must be at least 1");
+    }
+    THREADS.store(args.threads, Ordering::Relaxed);
     let all = workloads();
     if args.list {
         for w in &all {
@@ -102,6 +119,12 @@ pub fn run(args: BenchArgs) -> Result<()> {
         let m = (w.run)(args.secs);
         println!("{} {:.1}", w.name, m.steps_per_s);
         details.extend(m.details.into_iter().map(|d| format!("# {}: {d}", w.name)));
+    }
+    if args.threads > 1 {
+        println!(
+            "# matrix products of at least 2^20 multiply-adds on {} threads",
+            args.threads
+        );
     }
     for d in details {
         println!("{d}");

@@ -57,6 +57,7 @@ fn sac_update_b128_h256(secs: f64) -> Measurement {
     const B: usize = 128;
     let (obs, act) = (5, 1);
     let mut sac = Sac::new(obs, act, &SacConfig::default(), 0).expect("valid config");
+    sac.tape().set_matmul_threads(super::threads());
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let f64s = |v: Vec<f32>| v.into_iter().map(f64::from).collect::<Vec<f64>>();
     let batch = Batch {
@@ -82,6 +83,7 @@ fn sac_update_b128_h256(secs: f64) -> Measurement {
 /// that model-training rounds are amortised the same way every time).
 fn whole_run(mut config: RlConfig, budget: u64) -> Measurement {
     config.eval.every = 0;
+    config.matmul_threads = super::threads();
     config.total_steps = config.learning_starts + budget;
     let env = dynode_envs::make("cartpole-swingup").expect("registered task");
     let mut trainer = Trainer::new(config.clone(), env).expect("valid config");
