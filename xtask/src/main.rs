@@ -5,9 +5,11 @@
 //! - `bench [NAME...]`: the benchmark workloads, one line `<name> <steps_per_s>` each, in the
 //!   format of the PyTorch reference (`shared/bench/torch_reference.py`), then details.
 //! - `test [ARGS...]`: the README's test command: installs what the MuJoCo tests need
-//!   (`crates/dynode-mujoco/install-mujoco.sh`, idempotent), then `cargo test --workspace ARGS`.
-//! - `reproduce ARGS...`: `cargo run --release -p dynode-experiments -- reproduce ARGS...`
-//!   (e.g. `cargo xtask reproduce table1 --quick --out results/quick`).
+//!   (`crates/dynode-mujoco/install-mujoco.sh`, idempotent), then
+//!   `cargo test --workspace --features dynode-experiments/mujoco ARGS` (the experiments' MuJoCo
+//!   tasks are tested too).
+//! - `reproduce ARGS...`: `cargo run --release -p dynode-experiments --features mujoco --
+//!   reproduce ARGS...` (e.g. `cargo xtask reproduce table1 --quick --out results/quick`).
 
 mod bench;
 mod check_deps;
@@ -36,13 +38,15 @@ enum Command {
     Tidy,
     /// Run benchmark workloads (all, or those named) in release mode.
     Bench(bench::BenchArgs),
-    /// Install the MuJoCo wheels the tests need (idempotent), then `cargo test --workspace`.
+    /// Install the MuJoCo wheels the tests need (idempotent), then `cargo test --workspace
+    /// --features dynode-experiments/mujoco`.
     Test {
         /// Extra arguments for `cargo test` (e.g. `--locked`, or `-- --nocapture`).
         #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
         args: Vec<String>,
     },
-    /// Reproduce a table or figure: `dynode reproduce ARGS...` built in release mode.
+    /// Reproduce a table or figure: `dynode reproduce ARGS...` built in release mode, with the
+    /// MuJoCo tasks.
     Reproduce {
         /// Arguments of `dynode reproduce` (see `dynode reproduce --help`).
         #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
@@ -60,7 +64,8 @@ fn main() -> Result<()> {
     }
 }
 
-/// Installs MuJoCo for dynode-mujoco's tests, then runs every test of the workspace.
+/// Installs MuJoCo for dynode-mujoco's tests, then runs every test of the workspace, with the
+/// experiments' `mujoco` feature.
 fn test(args: &[String]) -> Result<()> {
     let root = workspace_root();
     let status = std::process::Command::new("bash")
@@ -74,7 +79,12 @@ fn test(args: &[String]) -> Result<()> {
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
     let status = std::process::Command::new(cargo)
         .current_dir(&root)
-        .args(["test", "--workspace"])
+        .args([
+            "test",
+            "--workspace",
+            "--features",
+            "dynode-experiments/mujoco",
+        ])
         .args(args)
         .status()?;
     anyhow::ensure!(status.success(), "cargo test failed ({status})");
@@ -91,6 +101,8 @@ fn reproduce(args: &[String]) -> Result<()> {
             "--release",
             "-p",
             "dynode-experiments",
+            "--features",
+            "mujoco",
             "--",
             "reproduce",
         ])

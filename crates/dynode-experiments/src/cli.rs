@@ -9,13 +9,11 @@ use anyhow::{Context, Result, bail};
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use dynode_dynamics::{ModelConfig, evaluate, load_model};
 
+use crate::agent::AgentConfig;
 use crate::config::{DataConfig, EvalConfig, ModelAccuracyConfig, OutputConfig, parse_ron, to_ron};
+use crate::fig3::Fig3Config;
 use crate::run::{self, RunOptions, RunOutcome, RunSpec, files, write_atomic};
 use crate::{data, report, sweep};
-
-/// The message of every command that needs the RL crate.
-pub const NEEDS_RL: &str = "needs dynode-rl (SAC, MVE-SAC, DyNODE-SAC): not available in this \
-                            build yet";
 
 #[derive(Parser, Debug)]
 #[command(
@@ -40,7 +38,7 @@ enum Command {
     TrainModel(TrainModelArgs),
     /// Evaluate a run's checkpoint on held-out random-policy sequences (MPE).
     Evaluate(EvaluateArgs),
-    /// Train an RL agent (SAC, MVE-SAC, DyNODE-SAC).
+    /// Train RL agents (SAC, MVE-SAC, DyNODE-SAC): every run of an agent config, each in its own directory.
     TrainAgent(TrainAgentArgs),
     /// Run every run of an experiment config (worker pool), or write a Slurm job-array script.
     Sweep(SweepArgs),
@@ -135,12 +133,22 @@ struct EvaluateArgs {
 
 #[derive(Args, Debug)]
 struct TrainAgentArgs {
-    /// Agent config (RON).
+    /// Agent config (RON: tasks, algorithms, seeds, rl, output), e.g. configs/quick/fig8.ron.
     #[arg(long)]
-    config: Option<PathBuf>,
-    /// Output directory.
+    config: PathBuf,
+    /// Output directory (runs go to DIR/runs/<task>/<algorithm>/seed<seed>).
     #[arg(long)]
-    out: Option<PathBuf>,
+    out: PathBuf,
+    /// Parallel runs (default: the number of cores).
+    #[arg(long)]
+    jobs: Option<usize>,
+    /// Stop every run at the first multiple of output.log_every env steps at or after this
+    /// many (with a checkpoint), as if interrupted.
+    #[arg(long)]
+    stop_after: Option<u64>,
+    /// No progress output.
+    #[arg(long)]
+    quiet: bool,
 }
 
 #[derive(Args, Debug)]
@@ -187,11 +195,11 @@ pub enum Target {
     Table1,
     /// Figure 2: MPE vs training samples.
     Fig2,
-    /// Figure 3: MountainCar phase space (needs a SAC policy: dynode-rl).
+    /// Figure 3: MountainCar phase space of a SAC policy's data, true and reconstructed.
     Fig3,
     /// Figure 4: prediction error vs horizon, 1000 samples.
     Fig4,
-    /// Figure 8: SAC vs MVE-SAC vs DyNODE-SAC (needs dynode-rl).
+    /// Figure 8: SAC vs MVE-SAC vs DyNODE-SAC learning curves.
     Fig8,
 }
 
@@ -230,8 +238,8 @@ struct ReproduceArgs {
 }
 
 /// The shipped config of a target: (its path for messages, its text), embedded at build time.
-pub fn shipped_config(target: Target, quick: bool) -> Option<(&'static str, &'static str)> {
-    Some(match (target, quick) {
+pub fn shipped_config(target: Target, quick: bool) -> (&'static str, &'static str) {
+    match (target, quick) {
         (Target::Table1, false) => (
             "configs/table1.ron",
             include_str!("../../../configs/table1.ron"),
@@ -256,8 +264,23 @@ pub fn shipped_config(target: Target, quick: bool) -> Option<(&'static str, &'st
             "configs/quick/fig4.ron",
             include_str!("../../../configs/quick/fig4.ron"),
         ),
-        (Target::Fig3 | Target::Fig8, _) => return None,
-    })
+        (Target::Fig3, false) => (
+            "configs/fig3.ron",
+            include_str!("../../../configs/fig3.ron"),
+        ),
+        (Target::Fig3, true) => (
+            "configs/quick/fig3.ron",
+            include_str!("../../../configs/quick/fig3.ron"),
+        ),
+        (Target::Fig8, false) => (
+            "configs/fig8.ron",
+            include_str!("../../../configs/fig8.ron"),
+        ),
+        (Target::Fig8, true) => (
+            "configs/quick/fig8.ron",
+            include_str!("../../../configs/quick/fig8.ron"),
+        ),
+    }
 }
 
 /// Runs the CLI on `args` (the first one is the program name). Returns the process's result.
@@ -283,31 +306,33 @@ where
         Command::Collect(a) => collect(a),
         Command::TrainModel(a) => train_model(a),
         Command::Evaluate(a) => evaluate_cmd(a),
-        Command::TrainAgent(_) => bail!("dynode train-agent {NEEDS_RL}"),
+        Command::TrainAgent(a) => train_agent(a),
         Command::Sweep(a) => sweep_cmd(a),
         Command::Report(a) => report_cmd(a),
         Command::Reproduce(a) => reproduce(a).map(|_| ()),
         Command::Tasks => {
-            for t in dynode_envs::list() {
-                println!(
-                    "{:24} obs {} act {} dt {} s, {} steps  ({})",
-                    t.name,
-                    t.observation_spec.dim(),
-                    t.action_spec.dim(),
-                    t.control_timestep,
-                    t.max_episode_steps,
-                    t.peer
-                );
+            for name in crate::tasks::all() {
+                match crate::tasks::task_info(name) {
+                    Ok(t) => println!(
+                        "{:24} obs {} act {} dt {} s, {} steps  ({})",
+                        t.name,
+                        t.observation_spec.dim(),
+                        t.action_spec.dim(),
+                        t.control_timestep,
+                        t.max_episode_steps,
+                        t.peer
+                    ),
+                    Err(e) => println!("{name:24} not available: {e}"),
+                }
             }
-            println!("cheetah-run, walker-walk: not available yet (need dynode-mujoco)");
             Ok(())
         }
     }
 }
 
 fn collect(a: CollectArgs) -> Result<()> {
-    let mut env = dynode_envs::make(&a.task)?;
-    let name = dynode_envs::task_info(&a.task)?.name;
+    let name = crate::tasks::canonical(&a.task)?;
+    let mut env = crate::tasks::make(name)?;
     let trajs = data::training_data(env.as_mut(), name, a.samples, a.max_len, a.seed)?;
     if let Some(p) = a.out.parent()
         && !p.as_os_str().is_empty()
@@ -423,7 +448,7 @@ fn evaluate_cmd(a: EvaluateArgs) -> Result<()> {
     if eval.sequences == 0 || eval.horizon == 0 {
         bail!("--sequences and --horizon must be at least 1");
     }
-    let mut env = dynode_envs::make(&spec.task)?;
+    let mut env = crate::tasks::make(&spec.task)?;
     let trajs = data::eval_trajectories(
         env.as_mut(),
         &spec.task,
@@ -491,16 +516,46 @@ fn sweep_cmd(a: SweepArgs) -> Result<()> {
     finish_sweep(&results)
 }
 
-fn finish_sweep(results: &[sweep::SweepResult]) -> Result<()> {
+fn train_agent(a: TrainAgentArgs) -> Result<()> {
+    let config = AgentConfig::load(&a.config)?;
+    let specs = config.runs();
+    for t in &config.tasks {
+        crate::tasks::check_available(t)?;
+    }
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let opts = RunOptions {
+        stop_after: a.stop_after,
+    };
+    let results = sweep::run_sweep(
+        &specs,
+        &a.out,
+        a.jobs.unwrap_or_else(sweep::default_jobs),
+        &opts,
+        !a.quiet,
+    );
+    finish_sweep(&results)?;
+    if !a.quiet {
+        println!(
+            "{} agent runs in {}/runs/<task>/<algorithm>/seed<seed>; aggregate with `dynode \
+             report {} --out DIR`",
+            specs.len(),
+            a.out.display(),
+            a.out.display()
+        );
+    }
+    Ok(())
+}
+
+fn finish_sweep<J: sweep::Job>(results: &[sweep::SweepResult<J>]) -> Result<()> {
     let failed: Vec<_> = results.iter().filter(|r| r.outcome.is_err()).collect();
     for r in &failed {
         if let Err(e) = &r.outcome {
             eprintln!("error: {e:#}");
         }
     }
-    if !failed.is_empty() {
+    if let Some(Err(first)) = failed.first().map(|r| &r.outcome) {
         bail!(
-            "{} of {} runs failed (see above); the others are kept",
+            "{} of {} runs failed (see above; the first: {first:#}); the others are kept",
             failed.len(),
             results.len()
         );
@@ -516,76 +571,196 @@ fn report_cmd(a: ReportArgs) -> Result<()> {
 }
 
 fn print_report(f: &report::ReportFiles) {
-    println!("table:  {}", f.table.display());
-    println!("runs:   {}", f.csv.display());
-    for p in &f.plots {
-        println!("plot:   {}", p.display());
+    for p in [&f.table, &f.csv, &f.agent_table, &f.agent_csv]
+        .into_iter()
+        .flatten()
+        .chain(&f.plots)
+    {
+        println!("wrote:  {}", p.display());
     }
 }
 
 /// What `reproduce` produced.
 #[derive(Debug)]
 pub struct Reproduction {
-    /// The report files.
-    pub report: report::ReportFiles,
+    /// The files written at the top of the output directory (tables, CSVs, plots, recordings).
+    pub files: Vec<PathBuf>,
+    /// Tasks left out because they cannot run here, with the reason.
+    pub unavailable: Vec<(String, String)>,
     /// Wall-clock seconds of the whole command.
     pub seconds: f64,
 }
 
+/// The config text of a reproduction: `--config FILE` or the shipped one, with a label for
+/// messages.
+fn reproduction_config(a: &ReproduceArgs) -> Result<(String, String)> {
+    Ok(match &a.config {
+        Some(p) => (
+            p.display().to_string(),
+            std::fs::read_to_string(p).map_err(|source| crate::config::ConfigError::Io {
+                path: p.clone(),
+                source,
+            })?,
+        ),
+        None => {
+            let (path, text) = shipped_config(a.target, a.quick);
+            (format!("{path} (built into this binary)"), text.to_string())
+        }
+    })
+}
+
+/// Splits `tasks` into those that can run here and those that cannot (with the reason);
+/// any other error (an unknown name) is returned.
+fn available_tasks(tasks: &[String]) -> Result<(Vec<String>, Vec<(String, String)>)> {
+    let (mut ok, mut missing) = (Vec::new(), Vec::new());
+    for t in tasks {
+        match crate::tasks::check_available(t) {
+            Ok(()) => ok.push(crate::tasks::canonical(t)?.to_string()),
+            Err(e) if e.is_unavailable() => {
+                missing.push((crate::tasks::canonical(t)?.to_string(), e.to_string()))
+            }
+            Err(e) => return Err(e.into()),
+        }
+    }
+    Ok((ok, missing))
+}
+
 fn reproduce(a: ReproduceArgs) -> Result<Reproduction> {
     let t = Instant::now();
-    let (label, config) = match &a.config {
-        Some(p) => (p.display().to_string(), load_experiment(p)?),
-        None => {
-            let Some((path, text)) = shipped_config(a.target, a.quick) else {
-                bail!("dynode reproduce {} {NEEDS_RL}", a.target.name());
-            };
-            let label = format!("{path} (built into this binary)");
-            (
-                label.clone(),
-                ModelAccuracyConfig::from_ron(text, Path::new(&label))?,
-            )
+    let (label, text) = reproduction_config(&a)?;
+    let path = PathBuf::from(&label);
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let jobs = a.jobs.unwrap_or_else(sweep::default_jobs);
+    let quick = if a.quick { " (quick)" } else { "" };
+    let (files, unavailable, runs) = match a.target {
+        Target::Table1 | Target::Fig2 | Target::Fig4 => {
+            let config = ModelAccuracyConfig::from_ron(&text, &path)?;
+            write_atomic(&a.out.join("config.ron"), to_ron(&config).as_bytes())?;
+            let (ok, missing) = available_tasks(&config.tasks)?;
+            let specs: Vec<RunSpec> = config
+                .runs()
+                .into_iter()
+                .filter(|s| ok.contains(&s.task))
+                .collect();
+            announce(&a, quick, specs.len(), &label, &missing);
+            let results = sweep::run_sweep(&specs, &a.out, jobs, &RunOptions::default(), !a.quiet);
+            let sweep_result = finish_sweep(&results);
+            let mut c = report::collect(&[a.out.join("runs")])?;
+            c.unavailable = missing.iter().cloned().collect();
+            let rep = report::write_report(&c, &a.out, 1000)?;
+            sweep_result?;
+            print_report(&rep);
+            println!(
+                "recordings: {}/runs/<task>/<model>/n<samples>/seed<seed>/recording.rrd (open with `rerun FILE`)",
+                a.out.display()
+            );
+            (report_files(&rep), missing, specs.len())
+        }
+        Target::Fig8 => {
+            let config = AgentConfig::from_ron(&text, &path)?;
+            write_atomic(&a.out.join("config.ron"), to_ron(&config).as_bytes())?;
+            let (ok, missing) = available_tasks(&config.tasks)?;
+            let specs: Vec<_> = config
+                .runs()
+                .into_iter()
+                .filter(|s| ok.contains(&s.task))
+                .collect();
+            announce(&a, quick, specs.len(), &label, &missing);
+            let results = sweep::run_sweep(&specs, &a.out, jobs, &RunOptions::default(), !a.quiet);
+            let sweep_result = finish_sweep(&results);
+            let mut c = report::collect(&[a.out.join("runs")])?;
+            c.unavailable = missing.iter().cloned().collect();
+            let rep = report::write_report(&c, &a.out, 1000)?;
+            sweep_result?;
+            print_report(&rep);
+            println!(
+                "recordings: {}/runs/<task>/<algorithm>/seed<seed>/recording.rrd (open with `rerun FILE`)",
+                a.out.display()
+            );
+            (report_files(&rep), missing, specs.len())
+        }
+        Target::Fig3 => {
+            let config = Fig3Config::from_ron(&text, &path)?;
+            write_atomic(&a.out.join("config.ron"), to_ron(&config).as_bytes())?;
+            announce(&a, quick, 1, &label, &[]);
+            let f = crate::fig3::reproduce(&config, &a.out, !a.quiet)?;
+            for p in [&f.table, &f.summary, &f.plot, &f.recording] {
+                println!("wrote:  {}", p.display());
+            }
+            (vec![f.table, f.summary, f.plot, f.recording], Vec::new(), 1)
         }
     };
-    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
-    write_atomic(&a.out.join("config.ron"), to_ron(&config).as_bytes())?;
-    let specs = config.runs();
-    eprintln!(
-        "reproduce {}{}: {} runs from {label} -> {}",
-        a.target.name(),
-        if a.quick { " (quick)" } else { "" },
-        specs.len(),
-        a.out.display()
-    );
-    let results = sweep::run_sweep(
-        &specs,
-        &a.out,
-        a.jobs.unwrap_or_else(sweep::default_jobs),
-        &RunOptions::default(),
-        !a.quiet,
-    );
-    let sweep_result = finish_sweep(&results);
-    let c = report::collect(&[a.out.join("runs")])?;
-    let rep = report::write_report(&c, &a.out, 1000)?;
-    sweep_result?;
     let seconds = t.elapsed().as_secs_f64();
     let timing = format!(
         "reproduce {}{}: {} runs in {:.1} s with {} jobs\n",
         a.target.name(),
         if a.quick { " --quick" } else { "" },
-        specs.len(),
+        runs,
         seconds,
-        a.jobs.unwrap_or_else(sweep::default_jobs)
+        jobs
     );
     write_atomic(&a.out.join("timing.txt"), timing.as_bytes())?;
-    print_report(&rep);
-    println!(
-        "recordings: {}/runs/<task>/<model>/n<samples>/seed<seed>/recording.rrd (open with `rerun FILE`)",
-        a.out.display()
-    );
     print!("{timing}");
     Ok(Reproduction {
-        report: rep,
+        files,
+        unavailable,
         seconds,
     })
+}
+
+fn report_files(r: &report::ReportFiles) -> Vec<PathBuf> {
+    [&r.table, &r.csv, &r.agent_table, &r.agent_csv]
+        .into_iter()
+        .flatten()
+        .chain(&r.plots)
+        .cloned()
+        .collect()
+}
+
+fn announce(
+    a: &ReproduceArgs,
+    quick: &str,
+    runs: usize,
+    label: &str,
+    missing: &[(String, String)],
+) {
+    eprintln!(
+        "reproduce {}{quick}: {runs} runs from {label} -> {}",
+        a.target.name(),
+        a.out.display()
+    );
+    for (t, why) in missing {
+        eprintln!("note: {t} left out (shown as n/a): {why}");
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shipped_configs_parse_and_validate() {
+        for quick in [false, true] {
+            for t in [
+                Target::Table1,
+                Target::Fig2,
+                Target::Fig3,
+                Target::Fig4,
+                Target::Fig8,
+            ] {
+                let (path, text) = shipped_config(t, quick);
+                let p = Path::new(path);
+                match t {
+                    Target::Fig3 => Fig3Config::from_ron(text, p).map(|_| ()),
+                    Target::Fig8 => AgentConfig::from_ron(text, p).map(|_| ()),
+                    _ => ModelAccuracyConfig::from_ron(text, p).map(|_| ()),
+                }
+                .unwrap_or_else(|e| panic!("{path}: {e}"));
+                // Quick profiles stay on pure-Rust tasks (the README's main job needs no MuJoCo).
+                if quick {
+                    assert!(!text.contains("cheetah-run") && !text.contains("walker-walk"));
+                }
+            }
+        }
+    }
 }

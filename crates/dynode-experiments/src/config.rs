@@ -148,7 +148,7 @@ impl Default for OutputConfig {
 pub struct ModelAccuracyConfig {
     /// A name for the experiment (used in reports).
     pub name: String,
-    /// Task names from `dynode_envs::TASKS`.
+    /// Task names (see [`crate::tasks`]; the MuJoCo ones need the `mujoco` feature to run).
     pub tasks: Vec<String>,
     /// The models; their names (`nn`, `dynode-euler`, `dynode-rk4`, ...) must be distinct.
     pub models: Vec<ModelConfig>,
@@ -230,9 +230,9 @@ impl ModelAccuracyConfig {
         }
         let mut seen = BTreeSet::new();
         for (i, t) in self.tasks.iter().enumerate() {
-            match dynode_envs::task_info(t) {
-                Ok(info) => {
-                    if !seen.insert(info.name) {
+            match crate::tasks::canonical(t) {
+                Ok(name) => {
+                    if !seen.insert(name) {
                         return bad(format!("tasks[{i}]"), format!("{t:?} is listed twice"));
                     }
                 }
@@ -335,8 +335,8 @@ impl ModelAccuracyConfig {
     pub fn runs(&self) -> Vec<crate::run::RunSpec> {
         let mut out = Vec::new();
         for task in &self.tasks {
-            let task = dynode_envs::task_info(task)
-                .map(|i| i.name.to_string())
+            let task = crate::tasks::canonical(task)
+                .map(str::to_string)
                 .unwrap_or_else(|_| task.clone());
             for &samples in &self.samples {
                 for model in &self.models {

@@ -50,13 +50,15 @@ fn panel_grid(n: usize) -> (usize, usize) {
     (n.div_ceil(cols), cols)
 }
 
-/// Draws panels of curves with std bands into a PNG.
+/// Draws panels of curves with std bands into a PNG. `nonneg`: the values cannot be negative
+/// (errors), so the y axis and the bands start at 0.
 fn draw_panels(
     path: &Path,
     title: &str,
     x_label: &str,
     y_label: &str,
     log_x: bool,
+    nonneg: bool,
     panels: &[(String, Vec<Curve>)],
 ) -> Result<()> {
     init_font();
@@ -84,10 +86,23 @@ fn draw_panels(
         if x1 <= x0 {
             x1 = x0 + 1.0;
         }
+        let mut y0 = if nonneg {
+            0.0
+        } else {
+            curves
+                .iter()
+                .flat_map(|c| c.mean.iter().zip(&c.std).map(|(m, s)| m - s))
+                .fold(0.0f64, f64::min)
+        };
         if !(y1.is_finite() && y1 > 0.0) {
             y1 = 1.0;
         }
+        if !y0.is_finite() {
+            y0 = 0.0;
+        }
         y1 *= 1.08;
+        y0 *= 1.08;
+        let lo = if nonneg { 0.0 } else { f64::NEG_INFINITY };
         let mut builder = ChartBuilder::on(&area);
         builder
             .caption(name, ("sans-serif", 20).into_font())
@@ -112,7 +127,7 @@ fn draw_panels(
                                 c.x.iter()
                                     .zip(c.mean.iter().zip(&c.std))
                                     .rev()
-                                    .map(|(&x, (&m, &s))| (x, (m - s).max(0.0))),
+                                    .map(|(&x, (&m, &s))| (x, (m - s).max(lo))),
                             )
                             .collect();
                     $chart
@@ -150,12 +165,12 @@ fn draw_panels(
         }
         if log_x {
             let mut chart = builder
-                .build_cartesian_2d((x0 * 0.9..x1 * 1.1).log_scale(), 0.0..y1)
+                .build_cartesian_2d((x0 * 0.9..x1 * 1.1).log_scale(), y0..y1)
                 .map_err(|e| err(&e))?;
             body!(chart);
         } else {
             let mut chart = builder
-                .build_cartesian_2d(x0..x1, 0.0..y1)
+                .build_cartesian_2d(x0..x1, y0..y1)
                 .map_err(|e| err(&e))?;
             body!(chart);
         }
@@ -199,6 +214,7 @@ pub fn fig2(c: &Collection, path: &Path) -> Result<()> {
         "training samples (transitions)",
         "MPE",
         true,
+        true,
         &panels,
     )
 }
@@ -241,6 +257,68 @@ pub fn fig4(c: &Collection, samples: usize, path: &Path) -> Result<()> {
         &format!("Fig. 4: prediction error vs horizon ({samples} training samples)"),
         "horizon (steps)",
         "MPE up to horizon",
+        false,
+        true,
+        &panels,
+    )
+}
+
+/// Colour of an algorithm's curves.
+fn algorithm_color(algorithm: &str, k: usize) -> RGBColor {
+    match algorithm {
+        "sac" => RGBColor(31, 119, 180),
+        "mve-sac" => RGBColor(255, 127, 14),
+        "dynode-sac" => RGBColor(44, 160, 44),
+        _ => model_color("", k),
+    }
+}
+
+/// Figure 8: evaluation return vs environment steps, one panel per task, one curve per
+/// algorithm (mean ± std over seeds, at the evaluation steps all seeds share).
+pub fn fig8(c: &Collection, path: &Path) -> Result<()> {
+    let mut tasks: Vec<String> = Vec::new();
+    for (t, _) in c.agents.keys() {
+        if !tasks.contains(t) {
+            tasks.push(t.clone());
+        }
+    }
+    let panels: Vec<(String, Vec<Curve>)> = tasks
+        .into_iter()
+        .map(|task| {
+            let curves = c
+                .agents
+                .iter()
+                .filter(|((t, _), _)| *t == task)
+                .enumerate()
+                .filter_map(|(k, ((_, algo), g))| {
+                    let n = g.iter().map(|s| s.evals.len()).min()?;
+                    let first = g.first()?;
+                    let (mut x, mut mean, mut std) = (Vec::new(), Vec::new(), Vec::new());
+                    for i in 0..n {
+                        let xs: Vec<f64> = g.iter().map(|s| s.evals[i].mean()).collect();
+                        let (m, s) = mean_std(&xs);
+                        x.push(first.evals[i].step as f64);
+                        mean.push(m);
+                        std.push(s);
+                    }
+                    (n > 0).then(|| Curve {
+                        label: format!("{algo} (n={})", g.len()),
+                        color: algorithm_color(algo, k),
+                        x,
+                        mean,
+                        std,
+                    })
+                })
+                .collect();
+            (task, curves)
+        })
+        .collect();
+    draw_panels(
+        path,
+        "Fig. 8: evaluation return vs environment steps (mean ± std over seeds)",
+        "environment steps",
+        "evaluation return",
+        false,
         false,
         &panels,
     )

@@ -11,6 +11,11 @@
 //! - mountain car only: `phase_space/training` (the training points), `phase_space/true` and
 //!   `phase_space/reconstructed` (sequence 0), position on x and velocity x 10 on y;
 //! - `config`: the run's config as a text document.
+//!
+//! An agent run's recording ([`write_agent_recording`]) holds every metric (`episode/return`,
+//! `eval/return`, `train/critic_loss`, `model/loss`, ...) as scalars on the `step` timeline
+//! (env steps), and `config`. Figure 3's recording (`fig3.rrd`, [`crate::fig3`]) holds the
+//! phase space: `phase_space/training`, `phase_space/true`, `phase_space/<model>`.
 
 use std::path::Path;
 
@@ -172,7 +177,7 @@ fn log_run(
         rec.log("eval/error_per_step", &Scalars::single(*per))?;
     }
     rec.reset_time();
-    let info = dynode_envs::task_info(&spec.task)?;
+    let info = crate::tasks::task_info(&spec.task)?;
     let names = &info.observation_spec.names;
     let dim_name = |d: usize| names.get(d).cloned().unwrap_or_else(|| format!("dim{d}"));
     for i in 0..set.sequences {
@@ -195,7 +200,7 @@ fn log_run(
         }
     }
     // Drawings of the real and imagined sequence 0.
-    let env = dynode_envs::make(&spec.task)?;
+    let env = crate::tasks::make(&spec.task)?;
     for k in 0..=set.horizon {
         rec.set_time_sequence("eval_step", k as i64);
         let (t, p): (&[f64], &[f64]) = if k == 0 {
@@ -240,6 +245,85 @@ fn log_run(
         )?;
     }
     Ok(())
+}
+
+/// Writes an agent run's recording to `path` (atomically): its config as a text document, and
+/// every metric of `metrics.csv` as a scalar entity named like the metric (`eval/return`,
+/// `episode/return`, `train/critic_loss`, ...) on the `step` timeline (env steps).
+pub fn write_agent_recording(
+    path: &Path,
+    spec: &crate::agent::AgentRunSpec,
+    metrics: &[crate::agent::AgentMetric],
+) -> Result<()> {
+    let tmp = path.with_extension("rrd.tmp");
+    let rec = rerun::RecordingStreamBuilder::new("dynode")
+        .recording_id(format!(
+            "{}-{}-seed{}",
+            spec.task,
+            spec.rl.algorithm.name(),
+            spec.rl.seed
+        ))
+        .save(&tmp)
+        .with_context(|| format!("creating Rerun recording {}", tmp.display()))?;
+    let log = || -> Result<()> {
+        rec.log_static("config", &TextDocument::new(to_ron(spec)))?;
+        for m in metrics {
+            rec.set_time_sequence("step", m.step as i64);
+            rec.log(m.name.as_str(), &Scalars::single(m.value))?;
+        }
+        Ok(())
+    };
+    log().with_context(|| format!("logging to {}", tmp.display()))?;
+    rec.flush_blocking()
+        .with_context(|| format!("flushing {}", tmp.display()))?;
+    drop(rec);
+    std::fs::rename(&tmp, path)
+        .with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))
+}
+
+/// Writes Figure 3's phase-space recording to `path` (atomically): `phase_space/training`
+/// (points) and one line strip per trajectory, `phase_space/<name>` (`true`, then each
+/// model's reconstruction); position on x, velocity x [`PHASE_VELOCITY_SCALE`] on y.
+pub fn write_phase_space_recording(
+    path: &Path,
+    training: &[(f64, f64)],
+    lines: &[(String, Vec<(f64, f64)>)],
+) -> Result<()> {
+    let tmp = path.with_extension("rrd.tmp");
+    let rec = rerun::RecordingStreamBuilder::new("dynode")
+        .recording_id("fig3")
+        .save(&tmp)
+        .with_context(|| format!("creating Rerun recording {}", tmp.display()))?;
+    let scale = |&(x, v): &(f64, f64)| [x as f32, (v * PHASE_VELOCITY_SCALE) as f32];
+    let palette = [
+        Color::from_rgb(30, 30, 30),
+        Color::from_rgb(31, 119, 180),
+        Color::from_rgb(220, 60, 30),
+        Color::from_rgb(44, 160, 44),
+        Color::from_rgb(148, 103, 189),
+    ];
+    let log = || -> Result<()> {
+        rec.log_static(
+            "phase_space/training",
+            &Points2D::new(training.iter().map(scale).collect::<Vec<_>>())
+                .with_radii([0.004])
+                .with_colors([Color::from_unmultiplied_rgba(120, 120, 120, 90)]),
+        )?;
+        for (k, (name, pts)) in lines.iter().enumerate() {
+            rec.log_static(
+                format!("phase_space/{name}"),
+                &LineStrips2D::new([pts.iter().map(scale).collect::<Vec<_>>()])
+                    .with_colors([palette[k % palette.len()]]),
+            )?;
+        }
+        Ok(())
+    };
+    log().with_context(|| format!("logging to {}", tmp.display()))?;
+    rec.flush_blocking()
+        .with_context(|| format!("flushing {}", tmp.display()))?;
+    drop(rec);
+    std::fs::rename(&tmp, path)
+        .with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))
 }
 
 /// Decodes the scalars of a recording: for each entity path with [`Scalars`], its

@@ -8,10 +8,11 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 
-use crate::run::{RunSummary, files, read_summary, write_atomic};
+use crate::agent::AgentSummary;
+use crate::run::{RunSummary, files, write_atomic};
 
-/// The paper's Table 1 rows: (samples, paper task label, our task name or `None` when the task
-/// is not available in this build, [NN, DyNODE-Euler, DyNODE-RK4] as (mean, std)).
+/// The paper's Table 1 rows: (samples, paper task label, our task name (`None`: a task we do not
+/// have), [NN, DyNODE-Euler, DyNODE-RK4] as (mean, std)).
 pub type PaperRow = (usize, &'static str, Option<&'static str>, [(f64, f64); 3]);
 
 /// The paper's Table 1 (mean +- std over 5 seeds), from `shared/docs/method.md`.
@@ -37,7 +38,7 @@ pub const PAPER_TABLE1: &[PaperRow] = &[
     (
         200,
         "Cheetah-Run",
-        None,
+        Some("cheetah-run"),
         [(0.109, 0.015), (0.096, 0.003), (0.094, 0.003)],
     ),
     (
@@ -49,7 +50,7 @@ pub const PAPER_TABLE1: &[PaperRow] = &[
     (
         200,
         "Walker-Walk",
-        None,
+        Some("walker-walk"),
         [(0.208, 0.005), (0.170, 0.003), (0.172, 0.002)],
     ),
     (
@@ -73,7 +74,7 @@ pub const PAPER_TABLE1: &[PaperRow] = &[
     (
         500,
         "Cheetah-Run",
-        None,
+        Some("cheetah-run"),
         [(0.116, 0.027), (0.102, 0.014), (0.089, 0.006)],
     ),
     (
@@ -85,7 +86,7 @@ pub const PAPER_TABLE1: &[PaperRow] = &[
     (
         500,
         "Walker-Walk",
-        None,
+        Some("walker-walk"),
         [(0.204, 0.002), (0.167, 0.003), (0.168, 0.002)],
     ),
     (
@@ -109,7 +110,7 @@ pub const PAPER_TABLE1: &[PaperRow] = &[
     (
         3000,
         "Cheetah-Run",
-        None,
+        Some("cheetah-run"),
         [(0.085, 0.002), (0.085, 0.001), (0.084, 0.003)],
     ),
     (
@@ -121,7 +122,7 @@ pub const PAPER_TABLE1: &[PaperRow] = &[
     (
         3000,
         "Walker-Walk",
-        None,
+        Some("walker-walk"),
         [(0.180, 0.002), (0.152, 0.003), (0.163, 0.003)],
     ),
 ];
@@ -152,6 +153,11 @@ pub struct Collection {
     pub dirs: Vec<PathBuf>,
     /// Directories with a `config.ron` but no `summary.json` (unfinished or failed runs).
     pub unfinished: Vec<PathBuf>,
+    /// Tasks that could not run here, with the reason (filled by `reproduce`; their Table 1
+    /// rows read "n/a").
+    pub unavailable: BTreeMap<String, String>,
+    /// Agent runs grouped by (task, algorithm), each group sorted by seed.
+    pub agents: BTreeMap<(String, String), Vec<AgentSummary>>,
 }
 
 impl Collection {
@@ -226,18 +232,58 @@ pub fn collect(paths: &[PathBuf]) -> Result<Collection> {
             c.unfinished.push(d.clone());
             continue;
         }
-        let s = read_summary(d)?;
-        c.groups
-            .entry((s.task.clone(), s.model.clone(), s.samples))
-            .or_default()
-            .push(s);
+        match read_any_summary(d)? {
+            Summary::Model(s) => c
+                .groups
+                .entry((s.task.clone(), s.model.clone(), s.samples))
+                .or_default()
+                .push(*s),
+            Summary::Agent(s) => c
+                .agents
+                .entry((s.task.clone(), s.algorithm.clone()))
+                .or_default()
+                .push(*s),
+        }
     }
     for g in c.groups.values_mut() {
         g.sort_by_key(|s| s.seed);
         g.dedup_by_key(|s| s.seed);
     }
+    for g in c.agents.values_mut() {
+        g.sort_by_key(|s| s.seed);
+        g.dedup_by_key(|s| s.seed);
+    }
     c.dirs = dirs;
     Ok(c)
+}
+
+/// A run's `summary.json`: a model run or an agent run.
+enum Summary {
+    Model(Box<RunSummary>),
+    Agent(Box<AgentSummary>),
+}
+
+/// Reads a `summary.json` of either kind (agent summaries have an `algorithm` field).
+fn read_any_summary(dir: &Path) -> Result<Summary> {
+    let path = dir.join(files::SUMMARY);
+    let text =
+        std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+    let corrupt = || {
+        format!(
+            "{} is corrupt (delete it to re-evaluate the run)",
+            path.display()
+        )
+    };
+    let value: serde_json::Value = serde_json::from_str(&text).with_context(corrupt)?;
+    Ok(if value.get("algorithm").is_some() {
+        Summary::Agent(Box::new(
+            serde_json::from_value(value).with_context(corrupt)?,
+        ))
+    } else {
+        Summary::Model(Box::new(
+            serde_json::from_value(value).with_context(corrupt)?,
+        ))
+    })
 }
 
 fn find_runs(p: &Path, out: &mut Vec<PathBuf>) -> Result<()> {
@@ -309,7 +355,8 @@ pub fn table1_markdown(c: &Collection) -> String {
             let mut row = format!("| {samples} | {label} |");
             for m in &models {
                 let ours_cell = match &ours {
-                    None => "not available yet (needs dynode-mujoco)".to_string(),
+                    None => "—".to_string(),
+                    Some(t) if c.unavailable.contains_key(t) => "n/a".to_string(),
                     Some(t) => cell(c.mpe(t, m, samples)),
                 };
                 let _ = write!(row, " {ours_cell} |");
@@ -321,6 +368,12 @@ pub fn table1_markdown(c: &Collection) -> String {
                 }
             }
             let _ = writeln!(md, "{row}");
+        }
+    }
+    if !c.unavailable.is_empty() {
+        let _ = writeln!(md, "\nn/a: not available in this build or on this machine:");
+        for (t, why) in &c.unavailable {
+            let _ = writeln!(md, "- {t}: {why}");
         }
     }
     md
@@ -353,56 +406,144 @@ pub fn runs_csv(c: &Collection) -> String {
     s
 }
 
+/// Agent runs as markdown: the last and the best evaluation return per (task, algorithm),
+/// mean ± std over seeds.
+pub fn agents_markdown(c: &Collection) -> String {
+    let mut md = String::from(
+        "Evaluation return (deterministic policy, mean over the evaluation episodes), mean ± std \
+         over seeds (n = number of seeds).\n\n\
+         | task | algorithm | env steps | final eval return | best eval return |\n\
+         |---|---|---|---|---|\n",
+    );
+    for ((task, algo), g) in &c.agents {
+        let last: Vec<f64> = g.iter().filter_map(|s| s.final_eval_return).collect();
+        let best: Vec<f64> = g.iter().filter_map(|s| s.best_eval_return).collect();
+        let steps = g.iter().map(|s| s.steps).max().unwrap_or(0);
+        let fmt = |xs: &[f64]| {
+            if xs.is_empty() {
+                "—".to_string()
+            } else {
+                let (m, s) = mean_std(xs);
+                format!("{m:.1} ± {s:.1} (n={})", xs.len())
+            }
+        };
+        let _ = writeln!(
+            md,
+            "| {task} | {algo} | {steps} | {} | {} |",
+            fmt(&last),
+            fmt(&best)
+        );
+    }
+    md
+}
+
+/// Every evaluation of every agent run as CSV: task, algorithm, seed, step, mean return.
+pub fn agents_csv(c: &Collection) -> String {
+    let mut s = String::from("task,algorithm,seed,step,eval_return\n");
+    for g in c.agents.values() {
+        for r in g {
+            for e in &r.evals {
+                let _ = writeln!(
+                    s,
+                    "{},{},{},{},{}",
+                    r.task,
+                    r.algorithm,
+                    r.seed,
+                    e.step,
+                    e.mean()
+                );
+            }
+        }
+    }
+    s
+}
+
 /// What [`write_report`] wrote.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Default)]
 pub struct ReportFiles {
-    /// `table1.md`.
-    pub table: PathBuf,
-    /// `runs.csv`.
-    pub csv: PathBuf,
+    /// `table1.md` (when there are model runs).
+    pub table: Option<PathBuf>,
+    /// `runs.csv` (when there are model runs).
+    pub csv: Option<PathBuf>,
+    /// `agents.md` (when there are agent runs).
+    pub agent_table: Option<PathBuf>,
+    /// `agents.csv` (when there are agent runs).
+    pub agent_csv: Option<PathBuf>,
     /// The PNG plots.
     pub plots: Vec<PathBuf>,
 }
 
-/// Writes `table1.md`, `runs.csv`, `fig2.png` (when there are several sample sizes) and
-/// `fig4.png` into `out`. `fig4_samples` picks the training-set size of Figure 4 (the paper:
-/// 1000; the closest size present is used).
+/// Writes into `out`, for model runs: `table1.md`, `runs.csv`, `fig2.png` (when there are
+/// several sample sizes) and `fig4.png`; for agent runs: `agents.md`, `agents.csv` and
+/// `fig8.png`. `fig4_samples` picks the training-set size of Figure 4 (the paper: 1000; the
+/// closest size present is used).
 pub fn write_report(c: &Collection, out: &Path, fig4_samples: usize) -> Result<ReportFiles> {
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-    if c.groups.is_empty() {
+    if c.groups.is_empty() && c.agents.is_empty() && c.unavailable.is_empty() {
         anyhow::bail!(
             "no finished runs found ({} run directories, {} unfinished)",
             c.dirs.len(),
             c.unfinished.len()
         );
     }
-    let mut md = String::from("# Table 1: model accuracy (MPE)\n\n");
-    md.push_str(&table1_markdown(c));
-    if !c.unfinished.is_empty() {
-        let _ = writeln!(md, "\nUnfinished or failed runs (not included):");
-        for d in &c.unfinished {
-            let _ = writeln!(md, "- {}", d.display());
+    let unfinished = || {
+        let mut md = String::new();
+        if !c.unfinished.is_empty() {
+            let _ = writeln!(md, "\nUnfinished or failed runs (not included):");
+            for d in &c.unfinished {
+                let _ = writeln!(md, "- {}", d.display());
+            }
         }
+        md
+    };
+    let mut files = ReportFiles::default();
+    if !c.groups.is_empty() || (c.agents.is_empty() && !c.unavailable.is_empty()) {
+        let mut md = String::from("# Table 1: model accuracy (MPE)\n\n");
+        md.push_str(&table1_markdown(c));
+        md.push_str(&unfinished());
+        let table = out.join("table1.md");
+        write_atomic(&table, md.as_bytes())?;
+        let csv = out.join("runs.csv");
+        write_atomic(&csv, runs_csv(c).as_bytes())?;
+        files.table = Some(table);
+        files.csv = Some(csv);
     }
-    let table = out.join("table1.md");
-    write_atomic(&table, md.as_bytes())?;
-    let csv = out.join("runs.csv");
-    write_atomic(&csv, runs_csv(c).as_bytes())?;
-    let mut plots = Vec::new();
-    let samples = c.samples();
-    if samples.len() > 1 {
-        let p = out.join("fig2.png");
-        crate::plot::fig2(c, &p)?;
-        plots.push(p);
+    if !c.groups.is_empty() {
+        let samples = c.samples();
+        if samples.len() > 1 {
+            let p = out.join("fig2.png");
+            crate::plot::fig2(c, &p)?;
+            files.plots.push(p);
+        }
+        let n4 = *samples
+            .iter()
+            .min_by_key(|&&s| s.abs_diff(fig4_samples))
+            .expect("non-empty");
+        let p = out.join("fig4.png");
+        crate::plot::fig4(c, n4, &p)?;
+        files.plots.push(p);
     }
-    let n4 = *samples
-        .iter()
-        .min_by_key(|&&s| s.abs_diff(fig4_samples))
-        .expect("non-empty");
-    let p = out.join("fig4.png");
-    crate::plot::fig4(c, n4, &p)?;
-    plots.push(p);
-    Ok(ReportFiles { table, csv, plots })
+    if !c.agents.is_empty() {
+        let mut md = String::from("# Agents: SAC, MVE-SAC, DyNODE-SAC\n\n");
+        md.push_str(&agents_markdown(c));
+        if !c.unavailable.is_empty() {
+            let _ = writeln!(md, "\nNot available in this build or on this machine:");
+            for (t, why) in &c.unavailable {
+                let _ = writeln!(md, "- {t}: {why}");
+            }
+        }
+        md.push_str(&unfinished());
+        let table = out.join("agents.md");
+        write_atomic(&table, md.as_bytes())?;
+        let csv = out.join("agents.csv");
+        write_atomic(&csv, agents_csv(c).as_bytes())?;
+        let p = out.join("fig8.png");
+        crate::plot::fig8(c, &p)?;
+        files.plots.push(p);
+        files.agent_table = Some(table);
+        files.agent_csv = Some(csv);
+    }
+    Ok(files)
 }
 
 #[cfg(test)]
@@ -415,5 +556,26 @@ mod tests {
         assert_eq!(m, 2.0);
         assert!((s - 1.0).abs() < 1e-12);
         assert_eq!(mean_std(&[4.0]), (4.0, 0.0));
+    }
+
+    #[test]
+    fn unavailable_tasks_read_na_with_the_reason() {
+        let mut c = Collection::default();
+        c.unavailable
+            .insert("cheetah-run".into(), "needs the `mujoco` feature".into());
+        let md = table1_markdown(&c);
+        assert!(
+            md.is_empty() || !md.contains("Cheetah"),
+            "no sample sizes, no rows"
+        );
+        let dir = std::env::temp_dir().join(format!("dynode-report-na-{}", std::process::id()));
+        let files = write_report(&c, &dir, 1000).unwrap();
+        assert!(files.table.is_some() && files.agent_table.is_none());
+        let md = std::fs::read_to_string(dir.join("table1.md")).unwrap();
+        assert!(
+            md.contains("- cheetah-run: needs the `mujoco` feature"),
+            "{md}"
+        );
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -261,21 +261,27 @@ pub fn load_checkpoint(path: &Path) -> Result<RunCheckpoint> {
     })
 }
 
-/// Prepares `dir` for `spec`: writes `config.ron`, or checks that the one there is the same.
-fn claim_dir(spec: &RunSpec, dir: &Path) -> Result<()> {
+/// Prepares `dir` for `spec`: writes `config.ron`, or checks that the one there is the same
+/// (a directory holding another run, of either kind, is refused, never overwritten).
+pub fn claim_dir<T>(spec: &T, dir: &Path) -> Result<()>
+where
+    T: PartialEq + Serialize + serde::de::DeserializeOwned,
+{
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let path = dir.join(files::CONFIG);
     if path.exists() {
-        let old = read_spec(dir)?;
-        if &old != spec {
-            bail!(
-                "{} holds a different run ({}): refusing to overwrite it; use another --out \
-                 directory or delete it",
-                dir.display(),
-                old.label()
-            );
-        }
-        Ok(())
+        let text = std::fs::read_to_string(&path)
+            .with_context(|| format!("reading {}", path.display()))?;
+        let why = match parse_ron::<T>(&text, &path) {
+            Ok(old) if &old == spec => return Ok(()),
+            Ok(_) => "its config.ron is another run's".to_string(),
+            Err(e) => format!("its config.ron is not a config of this kind of run ({e})"),
+        };
+        bail!(
+            "{} holds a different run ({why}): refusing to overwrite it; use another --out \
+             directory or delete it",
+            dir.display(),
+        );
     } else {
         write_atomic(&path, to_ron(spec).as_bytes())
     }
@@ -292,7 +298,7 @@ fn execute_inner(spec: &RunSpec, dir: &Path, opts: &RunOptions) -> Result<RunOut
     if dir.join(files::SUMMARY).exists() {
         return Ok(RunOutcome::Skipped(Box::new(read_summary(dir)?)));
     }
-    let mut env = dynode_envs::make(&spec.task)?;
+    let mut env = crate::tasks::make(&spec.task)?;
     let env_dt = env.control_timestep();
     let train_trajs = data::training_data(
         env.as_mut(),

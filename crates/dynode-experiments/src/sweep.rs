@@ -9,17 +9,98 @@ use std::time::Instant;
 use anyhow::Result;
 use indicatif::{ProgressBar, ProgressStyle};
 
+use crate::agent::{AgentOutcome, AgentRunSpec};
 use crate::run::{RunOptions, RunOutcome, RunSpec, execute};
+
+/// One run a sweep can execute: a model run ([`RunSpec`]) or an agent run ([`AgentRunSpec`]).
+pub trait Job: Clone + Sync {
+    /// How it ends.
+    type Outcome: Send;
+    /// Its directory relative to the sweep's output.
+    fn rel_dir(&self) -> PathBuf;
+    /// A one-line label.
+    fn label(&self) -> String;
+    /// A rough relative cost (the most expensive runs start first).
+    fn cost(&self) -> f64;
+    /// Executes (or resumes, or skips) it in `dir`.
+    fn execute(&self, dir: &Path, opts: &RunOptions) -> Result<Self::Outcome>;
+    /// A log line for its outcome (after the label).
+    fn describe(outcome: &Self::Outcome) -> String;
+}
+
+impl Job for RunSpec {
+    type Outcome = RunOutcome;
+    fn rel_dir(&self) -> PathBuf {
+        RunSpec::rel_dir(self)
+    }
+    fn label(&self) -> String {
+        RunSpec::label(self)
+    }
+    fn cost(&self) -> f64 {
+        self.model.iterations as f64 * (self.model.horizon() as f64 + 1.0)
+    }
+    fn execute(&self, dir: &Path, opts: &RunOptions) -> Result<RunOutcome> {
+        execute(self, dir, opts)
+    }
+    fn describe(outcome: &RunOutcome) -> String {
+        match outcome {
+            RunOutcome::Finished(s) => format!(
+                "MPE {:.4} ({:.1} s)",
+                s.eval.mpe,
+                s.timing.train_seconds + s.timing.eval_seconds
+            ),
+            RunOutcome::Skipped(s) => format!("skipped (finished earlier, MPE {:.4})", s.eval.mpe),
+            RunOutcome::Stopped(it) => format!("stopped at iteration {it}"),
+        }
+    }
+}
+
+impl Job for AgentRunSpec {
+    type Outcome = AgentOutcome;
+    fn rel_dir(&self) -> PathBuf {
+        AgentRunSpec::rel_dir(self)
+    }
+    fn label(&self) -> String {
+        AgentRunSpec::label(self)
+    }
+    fn cost(&self) -> f64 {
+        // Value expansion costs about 10x per step (docs/rl.md).
+        let per_step = if self.rl.algorithm.uses_model() {
+            10.0
+        } else {
+            1.0
+        };
+        self.rl.total_steps as f64 * per_step
+    }
+    fn execute(&self, dir: &Path, opts: &RunOptions) -> Result<AgentOutcome> {
+        crate::agent::execute(self, dir, opts)
+    }
+    fn describe(outcome: &AgentOutcome) -> String {
+        let ret = |r: Option<f64>| r.map_or("—".to_string(), |r| format!("{r:.1}"));
+        match outcome {
+            AgentOutcome::Finished(s) => format!(
+                "final eval return {} ({:.1} s)",
+                ret(s.final_eval_return),
+                s.timing.train_seconds
+            ),
+            AgentOutcome::Skipped(s) => format!(
+                "skipped (finished earlier, final eval return {})",
+                ret(s.final_eval_return)
+            ),
+            AgentOutcome::Stopped(step) => format!("stopped at env step {step}"),
+        }
+    }
+}
 
 /// The result of one run of a sweep.
 #[derive(Debug)]
-pub struct SweepResult {
+pub struct SweepResult<J: Job> {
     /// The run.
-    pub spec: RunSpec,
+    pub spec: J,
     /// Its directory.
     pub dir: PathBuf,
     /// How it ended (errors are kept, not propagated: other runs go on).
-    pub outcome: Result<RunOutcome>,
+    pub outcome: Result<J::Outcome>,
 }
 
 /// Number of worker threads to use by default: the available cores.
@@ -31,18 +112,17 @@ pub fn default_jobs() -> usize {
 
 /// Runs every spec in its directory `out/<spec.rel_dir()>` on `jobs` worker threads. Longest
 /// runs are started first; results come back in the order of `specs`.
-pub fn run_sweep(
-    specs: &[RunSpec],
+pub fn run_sweep<J: Job>(
+    specs: &[J],
     out: &Path,
     jobs: usize,
     opts: &RunOptions,
     progress: bool,
-) -> Vec<SweepResult> {
+) -> Vec<SweepResult<J>> {
     let jobs = jobs.clamp(1, specs.len().max(1));
     // Schedule the most expensive runs first (a rough cost model) to keep the cores busy.
     let mut order: Vec<usize> = (0..specs.len()).collect();
-    let cost = |s: &RunSpec| s.model.iterations as f64 * (s.model.horizon() as f64 + 1.0);
-    order.sort_by(|&a, &b| cost(&specs[b]).total_cmp(&cost(&specs[a])).then(a.cmp(&b)));
+    order.sort_by(|&a, &b| specs[b].cost().total_cmp(&specs[a].cost()).then(a.cmp(&b)));
     let next = AtomicUsize::new(0);
     let bar = if progress {
         ProgressBar::new(specs.len() as u64)
@@ -57,8 +137,8 @@ pub fn run_sweep(
         .progress_chars("=> "),
     );
     let start = Instant::now();
-    let (tx, rx) = mpsc::channel::<(usize, Result<RunOutcome>)>();
-    let mut results: Vec<Option<Result<RunOutcome>>> = (0..specs.len()).map(|_| None).collect();
+    let (tx, rx) = mpsc::channel::<(usize, Result<J::Outcome>)>();
+    let mut results: Vec<Option<Result<J::Outcome>>> = (0..specs.len()).map(|_| None).collect();
     std::thread::scope(|scope| {
         for _ in 0..jobs {
             let tx = tx.clone();
@@ -68,7 +148,7 @@ pub fn run_sweep(
                     let k = next.fetch_add(1, Ordering::SeqCst);
                     let Some(&i) = order.get(k) else { break };
                     let dir = out.join(specs[i].rel_dir());
-                    let outcome = execute(&specs[i], &dir, opts);
+                    let outcome = specs[i].execute(&dir, opts);
                     if tx.send((i, outcome)).is_err() {
                         break;
                     }
@@ -78,22 +158,7 @@ pub fn run_sweep(
         drop(tx);
         for (i, outcome) in rx {
             let line = match &outcome {
-                Ok(RunOutcome::Finished(s)) => format!(
-                    "done    {} MPE {:.4} ({:.1} s)",
-                    specs[i].label(),
-                    s.eval.mpe,
-                    s.timing.train_seconds + s.timing.eval_seconds
-                ),
-                Ok(RunOutcome::Skipped(s)) => {
-                    format!(
-                        "skipped {} (finished earlier, MPE {:.4})",
-                        specs[i].label(),
-                        s.eval.mpe
-                    )
-                }
-                Ok(RunOutcome::Stopped(it)) => {
-                    format!("stopped {} at iteration {it}", specs[i].label())
-                }
+                Ok(o) => format!("done    {} {}", specs[i].label(), J::describe(o)),
                 Err(e) => format!("FAILED  {}: {e:#}", specs[i].label()),
             };
             if progress && !bar.is_hidden() {

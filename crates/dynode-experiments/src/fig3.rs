@@ -1,0 +1,420 @@
+//! Figure 3 of the paper: the MountainCar phase space. A SAC agent is trained on
+//! mountaincar-continuous (an agent run, resumable like any other), its policy collects the
+//! training trajectories, the NN baseline and DyNODE are trained on them, and a held-out policy
+//! trajectory is predicted open loop by each. `fig3.png` and `fig3.rrd` show the training-data
+//! density, the true trajectory and the reconstructions in (position, velocity); `fig3.json`
+//! and `fig3.md` hold the SAC return and each model's MPE on the held-out trajectories.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use dynode_dynamics::{
+    Dataset, EvalSet, ModelConfig, Rollout, build_model, constant_prediction, evaluate, score,
+};
+use dynode_rl::{ActionScale, Algorithm, RlConfig};
+use rand::{RngCore, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::agent::{AgentOutcome, AgentOutputConfig, AgentRunSpec};
+use crate::config::{ConfigError, parse_ron};
+use crate::run::{RunOptions, write_atomic};
+
+/// The task of Figure 3.
+pub const TASK: &str = "mountaincar-continuous";
+
+/// Policy trajectories: how many, from which seeds.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PolicyData {
+    /// Episodes.
+    pub episodes: usize,
+    /// Seed of the episodes' initial states and of the policy's action noise.
+    pub seed: u64,
+    /// Sample actions from the stochastic policy (more varied data) instead of `tanh(mean)`.
+    #[serde(default = "default_true")]
+    pub stochastic: bool,
+}
+
+fn default_true() -> bool {
+    true
+}
+
+/// The Figure 3 experiment.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Fig3Config {
+    /// A name for the experiment.
+    pub name: String,
+    /// The SAC agent on mountaincar-continuous (`algorithm` must be `sac`).
+    pub agent: RlConfig,
+    /// The agent run's checkpoints and metrics.
+    #[serde(default)]
+    pub agent_output: AgentOutputConfig,
+    /// The models' training data: policy episodes.
+    pub data: PolicyData,
+    /// The held-out policy episodes (predicted open loop over the shortest one's length).
+    pub eval: PolicyData,
+    /// The models (distinct names), e.g. the NN baseline and DyNODE.
+    pub models: Vec<ModelConfig>,
+}
+
+impl Fig3Config {
+    /// Reads, parses and validates a config file.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::from_ron(&text, path)
+    }
+
+    /// Parses and validates a RON text; `path` is only used in messages.
+    pub fn from_ron(text: &str, path: &Path) -> Result<Self, ConfigError> {
+        let config: Self = parse_ron(text, path)?;
+        config.validate(path)?;
+        Ok(config)
+    }
+
+    /// Checks every value; errors name `path` and the field.
+    pub fn validate(&self, path: &Path) -> Result<(), ConfigError> {
+        let bad = |field: String, reason: String| {
+            Err(ConfigError::Invalid {
+                path: path.to_path_buf(),
+                field,
+                reason,
+            })
+        };
+        if self.name.trim().is_empty() || self.name.contains(['/', '\\']) {
+            return bad(
+                "name".into(),
+                format!("{:?}: must be a non-empty name without slashes", self.name),
+            );
+        }
+        if self.agent.algorithm != Algorithm::Sac {
+            return bad(
+                "agent.algorithm".into(),
+                format!(
+                    "{}: Figure 3 uses a SAC policy",
+                    self.agent.algorithm.name()
+                ),
+            );
+        }
+        if let Err(e) = self.agent.validate() {
+            let (field, reason) = match e {
+                dynode_rl::RlError::Config { field, why } => (format!("agent.{field}"), why),
+                other => ("agent".into(), other.to_string()),
+            };
+            return bad(field, reason);
+        }
+        // The agent-output rules are the agent config's.
+        let probe = crate::agent::AgentConfig {
+            name: self.name.clone(),
+            tasks: vec![TASK.into()],
+            algorithms: vec!["sac".into()],
+            seeds: vec![0],
+            rl: RlConfig {
+                seed: 0,
+                ..self.agent.clone()
+            },
+            output: self.agent_output.clone(),
+        };
+        if let Err(ConfigError::Invalid { field, reason, .. }) = probe.validate(path) {
+            return bad(format!("agent_{field}"), reason);
+        }
+        for (name, d) in [("data", &self.data), ("eval", &self.eval)] {
+            if d.episodes == 0 {
+                return bad(format!("{name}.episodes"), "must be at least 1".into());
+            }
+        }
+        if self.data.seed == self.eval.seed {
+            return bad(
+                "eval.seed".into(),
+                "equals data.seed: keep the held-out episodes apart".into(),
+            );
+        }
+        if self.models.is_empty() {
+            return bad("models".into(), "need at least one model".into());
+        }
+        let mut names = std::collections::BTreeSet::new();
+        for (i, m) in self.models.iter().enumerate() {
+            if let Err(e) = m.validate() {
+                let (field, reason) = match e {
+                    dynode_dynamics::DynamicsError::Config { field, why } => {
+                        (format!("models[{i}].{field}"), why)
+                    }
+                    other => (format!("models[{i}]"), other.to_string()),
+                };
+                return bad(field, reason);
+            }
+            if m.iterations == 0 {
+                return bad(
+                    format!("models[{i}].iterations"),
+                    "must be at least 1".into(),
+                );
+            }
+            if !names.insert(m.name()) {
+                return bad(
+                    format!("models[{i}]"),
+                    format!(
+                        "a second `{}` model: model names must be distinct",
+                        m.name()
+                    ),
+                );
+            }
+        }
+        Ok(())
+    }
+
+    /// The SAC agent run.
+    pub fn agent_run(&self) -> AgentRunSpec {
+        AgentRunSpec {
+            experiment: self.name.clone(),
+            task: TASK.into(),
+            rl: self.agent.clone(),
+            output: self.agent_output.clone(),
+        }
+    }
+}
+
+/// One model's result on the held-out trajectories.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Fig3Model {
+    /// Model name.
+    pub model: String,
+    /// MPE over the held-out trajectories.
+    pub mpe: f64,
+    /// Normalised MPE.
+    pub normalized_mpe: f64,
+    /// Training loss of the last iteration.
+    pub final_loss: f64,
+    /// Training seconds (differ between identical runs).
+    pub train_seconds: f64,
+}
+
+/// What `fig3.json` holds.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Fig3Summary {
+    /// The SAC agent's last evaluation return.
+    pub sac_final_eval_return: Option<f64>,
+    /// Its best evaluation return.
+    pub sac_best_eval_return: Option<f64>,
+    /// Its env steps.
+    pub sac_steps: u64,
+    /// Mean return of the training-data episodes.
+    pub data_mean_return: f64,
+    /// Training transitions.
+    pub data_transitions: usize,
+    /// Mean return of the held-out episodes.
+    pub eval_mean_return: f64,
+    /// Open-loop horizon (the shortest held-out episode).
+    pub horizon: usize,
+    /// MPE of predicting "no change" (a reference point).
+    pub no_change_mpe: f64,
+    /// Each model's result.
+    pub models: Vec<Fig3Model>,
+}
+
+/// What [`reproduce`] wrote.
+#[derive(Debug, Clone)]
+pub struct Fig3Files {
+    /// `fig3.png`.
+    pub plot: PathBuf,
+    /// `fig3.rrd`.
+    pub recording: PathBuf,
+    /// `fig3.json`.
+    pub summary: PathBuf,
+    /// `fig3.md`.
+    pub table: PathBuf,
+}
+
+/// `episodes` episodes of the policy of `trainer` from seeds derived from `d.seed`.
+fn policy_rollouts(trainer: &dynode_rl::Trainer, d: &PolicyData) -> Result<Vec<Rollout>> {
+    let mut env = crate::tasks::make(TASK)?;
+    let spec = env.action_spec().clone();
+    let scale = ActionScale::new(&spec.low, &spec.high)?;
+    let mut seeds = ChaCha8Rng::seed_from_u64(d.seed);
+    let mut noise = ChaCha8Rng::seed_from_u64(d.seed ^ 0x9e37_79b9_7f4a_7c15);
+    let ad = spec.dim();
+    let (mut a, mut env_a) = (vec![0.0; ad], Vec::with_capacity(ad));
+    let mut out = Vec::with_capacity(d.episodes);
+    for _ in 0..d.episodes {
+        let mut obs = env.reset(Some(seeds.next_u64())).to_vec();
+        let mut r = Rollout {
+            observations: obs.clone(),
+            actions: Vec::new(),
+            rewards: Vec::new(),
+        };
+        let max_steps = env.max_episode_steps();
+        for t in 0..max_steps {
+            trainer
+                .agent()
+                .act(&obs, !d.stochastic, &mut noise, &mut a)?;
+            scale.to_env(&a, &mut env_a);
+            let step = env.step(&env_a)?;
+            r.actions.extend_from_slice(&env_a);
+            r.rewards.push(step.reward);
+            r.observations.extend_from_slice(step.obs);
+            let done = step.terminated || step.truncated || t + 1 == max_steps;
+            obs.clear();
+            obs.extend_from_slice(step.obs);
+            if done {
+                break;
+            }
+        }
+        out.push(r);
+    }
+    Ok(out)
+}
+
+/// (position, velocity) of every observation of a flat `[.., 2]` slice.
+fn points(flat: &[f64]) -> Vec<(f64, f64)> {
+    flat.chunks(2).map(|o| (o[0], o[1])).collect()
+}
+
+/// Sequence 0 of an eval-set-shaped prediction (`horizon x [sequences, 2]`), from its start.
+fn sequence0(set: &EvalSet, flat: &[f64]) -> Vec<(f64, f64)> {
+    let o = set.obs_dim;
+    std::iter::once((set.start[0], set.start[1]))
+        .chain((0..set.horizon).map(|k| {
+            let at = k * set.sequences * o;
+            (flat[at], flat[at + 1])
+        }))
+        .collect()
+}
+
+/// Runs Figure 3 of `config` under `out`: the SAC agent run in
+/// `out/runs/mountaincar-continuous/sac/seed<seed>`, then the models, the plot, the recording
+/// and the summary.
+pub fn reproduce(config: &Fig3Config, out: &Path, progress: bool) -> Result<Fig3Files> {
+    let spec = config.agent_run();
+    let dir = out.join(spec.rel_dir());
+    let t = Instant::now();
+    let agent = match crate::agent::execute(&spec, &dir, &RunOptions::default())? {
+        AgentOutcome::Finished(s) | AgentOutcome::Skipped(s) => s,
+        AgentOutcome::Stopped(step) => bail!("the SAC run stopped at step {step}"),
+    };
+    if progress {
+        eprintln!(
+            "fig3: SAC {} steps, final eval return {:?} ({:.1} s)",
+            agent.steps,
+            agent.final_eval_return,
+            t.elapsed().as_secs_f64()
+        );
+    }
+    let trainer = crate::agent::load_trainer(&dir)?;
+    let train = policy_rollouts(&trainer, &config.data).context("collecting policy data")?;
+    let held_out = policy_rollouts(&trainer, &config.eval).context("collecting held-out data")?;
+    let (od, ad) = (2, 1);
+    let mut data = Dataset::new(od, ad);
+    for r in &train {
+        data.push(r.clone()).context("building the dataset")?;
+    }
+    let horizon = held_out.iter().map(|r| r.rewards.len()).min().unwrap_or(0);
+    if horizon == 0 {
+        bail!("the held-out policy episodes are empty");
+    }
+    let set =
+        EvalSet::from_rollouts(&held_out, od, ad, horizon).context("building the held-out set")?;
+    let dt = crate::tasks::make(TASK)?.control_timestep();
+    let mut models = Vec::new();
+    let mut lines = vec![("true".to_string(), sequence0(&set, &set.observations))];
+    for m in &config.models {
+        let t = Instant::now();
+        let mut model = build_model(m, od, ad, dt)?;
+        model.fit_normalizer(&data)?;
+        let mut last = f64::NAN;
+        while model.iteration() < m.iterations {
+            last = model.train_step(&data)?.loss;
+        }
+        let train_seconds = t.elapsed().as_secs_f64();
+        let rep = evaluate(model.as_ref(), &set).context("evaluating the model")?;
+        let pred = model.rollout(&set.start, &set.actions, set.sequences)?;
+        if progress {
+            eprintln!(
+                "fig3: {} MPE {:.4} ({train_seconds:.1} s)",
+                m.name(),
+                rep.mpe
+            );
+        }
+        lines.push((m.name().to_string(), sequence0(&set, &pred)));
+        models.push(Fig3Model {
+            model: m.name().to_string(),
+            mpe: rep.mpe,
+            normalized_mpe: rep.normalized_mpe,
+            final_loss: last,
+            train_seconds,
+        });
+    }
+    let mean_return = |rs: &[Rollout]| {
+        rs.iter()
+            .map(|r| r.rewards.iter().sum::<f64>())
+            .sum::<f64>()
+            / rs.len() as f64
+    };
+    let summary = Fig3Summary {
+        sac_final_eval_return: agent.final_eval_return,
+        sac_best_eval_return: agent.best_eval_return,
+        sac_steps: agent.steps,
+        data_mean_return: mean_return(&train),
+        data_transitions: data.transitions(),
+        eval_mean_return: mean_return(&held_out),
+        horizon,
+        no_change_mpe: score(&set, &constant_prediction(&set)).mpe,
+        models,
+    };
+    let training: Vec<(f64, f64)> = train.iter().flat_map(|r| points(&r.observations)).collect();
+    let plot = out.join("fig3.png");
+    crate::plot::phase_space(
+        &plot,
+        &format!(
+            "Fig. 3: MountainCar phase space (SAC return {:.1}, {} policy transitions)",
+            summary.sac_final_eval_return.unwrap_or(f64::NAN),
+            summary.data_transitions
+        ),
+        &training,
+        &lines,
+    )?;
+    let recording = out.join("fig3.rrd");
+    crate::record::write_phase_space_recording(&recording, &training, &lines)?;
+    let json = out.join("fig3.json");
+    write_atomic(&json, &serde_json::to_vec_pretty(&summary)?)?;
+    let table = out.join("fig3.md");
+    write_atomic(&table, markdown(&summary).as_bytes())?;
+    Ok(Fig3Files {
+        plot,
+        recording,
+        summary: json,
+        table,
+    })
+}
+
+fn markdown(s: &Fig3Summary) -> String {
+    let ret = |r: Option<f64>| r.map_or("—".to_string(), |r| format!("{r:.2}"));
+    let mut md = String::from("# Figure 3: MountainCar phase space\n\n");
+    let _ = writeln!(
+        md,
+        "SAC policy: {} env steps, final evaluation return {} (best {}); the paper's \
+         near-optimal policy scores about 93.\n\nModels trained on {} transitions of the policy \
+         (mean episode return {:.2}); open-loop prediction of the held-out policy episodes \
+         (mean return {:.2}) over {} steps.\n\n| model | MPE | normalized MPE |\n|---|---|---|",
+        s.sac_steps,
+        ret(s.sac_final_eval_return),
+        ret(s.sac_best_eval_return),
+        s.data_transitions,
+        s.data_mean_return,
+        s.eval_mean_return,
+        s.horizon
+    );
+    for m in &s.models {
+        let _ = writeln!(
+            md,
+            "| {} | {:.4} | {:.4} |",
+            m.model, m.mpe, m.normalized_mpe
+        );
+    }
+    let _ = writeln!(md, "| no change | {:.4} | |", s.no_change_mpe);
+    md
+}

@@ -1,0 +1,390 @@
+//! End-to-end tests of the RL commands (in-process through
+//! `dynode_experiments::cli::main_with_args`): `train-agent` gives identical results when run
+//! twice, an interrupted agent run resumes bit for bit, corrupt configs and checkpoints give
+//! clear errors and leave earlier results alone, the recording decodes back to the metrics, and
+//! tiny `reproduce fig3` / `reproduce fig8` profiles write their figures and tables.
+
+use std::path::{Path, PathBuf};
+
+use dynode_experiments::agent::{AgentSummary, read_agent_metrics, read_agent_summary};
+use dynode_experiments::cli::main_with_args;
+use dynode_experiments::record::read_scalars;
+
+/// A tiny agent config: SAC and DyNODE-SAC (value expansion from step 300) on MountainCar,
+/// 400 env steps, small networks.
+const AGENTS: &str = r#"(
+    name: "e2e-agents",
+    tasks: ["mountaincar-continuous"],
+    algorithms: ["sac", "dynode-sac"],
+    seeds: [0],
+    rl: (
+        total_steps: 400,
+        initial_random_steps: 200,
+        learning_starts: 200,
+        sac: (hidden: [16, 16], batch_size: 16),
+        mve: (horizon: 3, start_step: 300),
+        model: Some((kind: DyNode(solver: Rk4, horizon: 3, substeps: 1), hidden: [16, 16], batch_size: 16)),
+        model_training: (every: 50, steps: 5, warmup_steps: 20),
+        eval: (every: 200, episodes: 1),
+    ),
+    output: (checkpoint_every: 100, log_every: 50, recording: true),
+)
+"#;
+
+fn tmp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("dynode-agents-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn dynode(args: &[&str]) -> anyhow::Result<()> {
+    let mut all = vec!["dynode"];
+    all.extend_from_slice(args);
+    main_with_args(all)
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// A summary without its wall-clock timings.
+fn results(dir: &Path) -> AgentSummary {
+    let mut s = read_agent_summary(dir).unwrap();
+    s.timing.train_seconds = 0.0;
+    s.timing.steps_per_second = 0.0;
+    s
+}
+
+const RUNS: [&str; 2] = [
+    "runs/mountaincar-continuous/sac/seed0",
+    "runs/mountaincar-continuous/dynode-sac/seed0",
+];
+
+#[test]
+fn train_agent_is_deterministic_and_resumes_bit_for_bit() {
+    let root = tmp("train");
+    let config = root.join("agents.ron");
+    std::fs::write(&config, AGENTS).unwrap();
+    let (a, b, cut) = (root.join("a"), root.join("b"), root.join("cut"));
+    for out in [&a, &b] {
+        dynode(&[
+            "train-agent",
+            "--config",
+            s(&config),
+            "--out",
+            s(out),
+            "--quiet",
+        ])
+        .unwrap();
+    }
+    // Interrupted at env step 250 (a multiple of log_every), then resumed.
+    dynode(&[
+        "train-agent",
+        "--config",
+        s(&config),
+        "--out",
+        s(&cut),
+        "--stop-after",
+        "230",
+        "--quiet",
+    ])
+    .unwrap();
+    for run in RUNS {
+        assert!(cut.join(run).join("checkpoint.json").exists());
+        assert!(!cut.join(run).join("summary.json").exists(), "{run}");
+        let m = read_agent_metrics(&cut.join(run).join("metrics.csv")).unwrap();
+        assert_eq!(m.iter().map(|r| r.step).max(), Some(250), "{run}");
+    }
+    dynode(&[
+        "train-agent",
+        "--config",
+        s(&config),
+        "--out",
+        s(&cut),
+        "--quiet",
+    ])
+    .unwrap();
+    for run in RUNS {
+        let (da, db, dc) = (a.join(run), b.join(run), cut.join(run));
+        for f in [
+            "config.ron",
+            "metrics.csv",
+            "checkpoint.json",
+            "summary.json",
+            "recording.rrd",
+        ] {
+            assert!(da.join(f).exists(), "{f} missing in {}", da.display());
+        }
+        let metrics = std::fs::read(da.join("metrics.csv")).unwrap();
+        assert_eq!(
+            metrics,
+            std::fs::read(db.join("metrics.csv")).unwrap(),
+            "{run}"
+        );
+        assert_eq!(
+            metrics,
+            std::fs::read(dc.join("metrics.csv")).unwrap(),
+            "{run}"
+        );
+        assert_eq!(results(&da), results(&db), "{run}");
+        assert_eq!(results(&da), results(&dc), "{run}");
+        let sum = results(&da);
+        assert_eq!(sum.steps, 400);
+        assert_eq!(
+            sum.evals.iter().map(|e| e.step).collect::<Vec<_>>(),
+            [200, 400]
+        );
+        assert!(sum.final_eval_return.unwrap().is_finite());
+        // Metrics on the env-step axis: episodes, evaluations, windowed losses.
+        let rows = read_agent_metrics(&da.join("metrics.csv")).unwrap();
+        let steps_of = |name: &str| -> Vec<u64> {
+            rows.iter()
+                .filter(|r| r.name == name)
+                .map(|r| r.step)
+                .collect()
+        };
+        assert_eq!(steps_of("eval/return"), [200, 400]);
+        assert_eq!(steps_of("train/critic_loss"), [200, 250, 300, 350, 400]);
+        if run.contains("dynode-sac") {
+            assert!(!steps_of("model/loss").is_empty());
+        }
+        // The recording holds the same values on the `step` timeline.
+        let rec = read_scalars(&da.join("recording.rrd"), "step").unwrap();
+        let logged: Vec<(i64, f64)> = rows
+            .iter()
+            .filter(|r| r.name == "train/critic_loss")
+            .map(|r| (r.step as i64, r.value))
+            .collect();
+        assert_eq!(rec["train/critic_loss"], logged);
+        assert_eq!(rec["eval/return"].len(), 2);
+    }
+    // Running again skips the finished runs and leaves them as they were.
+    let before = std::fs::read(a.join(RUNS[1]).join("summary.json")).unwrap();
+    dynode(&[
+        "train-agent",
+        "--config",
+        s(&config),
+        "--out",
+        s(&a),
+        "--quiet",
+    ])
+    .unwrap();
+    assert_eq!(
+        before,
+        std::fs::read(a.join(RUNS[1]).join("summary.json")).unwrap()
+    );
+    // `report` aggregates agent runs: agents.md, agents.csv, fig8.png.
+    let rep = root.join("report");
+    dynode(&["report", s(&a), "--out", s(&rep)]).unwrap();
+    let md = std::fs::read_to_string(rep.join("agents.md")).unwrap();
+    assert!(
+        md.contains("| mountaincar-continuous | dynode-sac | 400 |"),
+        "{md}"
+    );
+    assert!(
+        std::fs::read(rep.join("fig8.png"))
+            .unwrap()
+            .starts_with(b"\x89PNG")
+    );
+    assert!(!rep.join("table1.md").exists());
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+#[test]
+fn corrupt_agent_config_and_checkpoint_give_clear_errors() {
+    let root = tmp("corrupt");
+    let config = root.join("agents.ron");
+    let sac_only = AGENTS.replace(r#"["sac", "dynode-sac"]"#, r#"["sac"]"#);
+    std::fs::write(&config, &sac_only).unwrap();
+    let out = root.join("out");
+    dynode(&[
+        "train-agent",
+        "--config",
+        s(&config),
+        "--out",
+        s(&out),
+        "--quiet",
+    ])
+    .unwrap();
+    let done = out.join(RUNS[0]);
+    let summary = std::fs::read(done.join("summary.json")).unwrap();
+
+    let bad = root.join("bad.ron");
+    for (from, to, want) in [
+        ("seeds: [0],", "seeds: [0],\n    colour: 1,", "bad.ron:6:"),
+        ("total_steps: 400", "total_steps: \"many\"", "bad.ron:7:"),
+        (r#"["sac"]"#, r#"["ppo"]"#, "field `algorithms[0]`"),
+        (
+            "batch_size: 16)",
+            "batch_size: 0)",
+            "field `rl.sac.batch_size`",
+        ),
+        (
+            "log_every: 50",
+            "log_every: 30",
+            "field `output.checkpoint_every`",
+        ),
+        ("mountaincar-continuous", "pendulum", "field `tasks[0]`"),
+    ] {
+        std::fs::write(&bad, sac_only.replace(from, to)).unwrap();
+        let msg = format!(
+            "{:#}",
+            dynode(&[
+                "train-agent",
+                "--config",
+                s(&bad),
+                "--out",
+                s(&out),
+                "--quiet"
+            ])
+            .unwrap_err()
+        );
+        assert!(
+            msg.contains("bad.ron") && msg.contains(want),
+            "{want}: {msg}"
+        );
+    }
+    // A corrupt checkpoint of an interrupted run: an error naming the file, which is kept.
+    let longer = root.join("longer.ron");
+    std::fs::write(&longer, sac_only.replace("seeds: [0]", "seeds: [0, 1]")).unwrap();
+    dynode(&[
+        "train-agent",
+        "--config",
+        s(&longer),
+        "--out",
+        s(&out),
+        "--stop-after",
+        "100",
+        "--quiet",
+    ])
+    .unwrap();
+    let ck = out.join("runs/mountaincar-continuous/sac/seed1/checkpoint.json");
+    assert!(ck.exists());
+    std::fs::write(&ck, b"{\"trainer\": trunc").unwrap();
+    let msg = format!(
+        "{:#}",
+        dynode(&[
+            "train-agent",
+            "--config",
+            s(&longer),
+            "--out",
+            s(&out),
+            "--quiet"
+        ])
+        .unwrap_err()
+    );
+    assert!(
+        msg.contains("checkpoint.json") && msg.contains("corrupt"),
+        "{msg}"
+    );
+    assert_eq!(std::fs::read(&ck).unwrap(), b"{\"trainer\": trunc");
+    assert_eq!(std::fs::read(done.join("summary.json")).unwrap(), summary);
+    // A directory holding a model run is refused.
+    let model_run = root.join("model");
+    dynode(&[
+        "train-model",
+        "--task",
+        "mountaincar-continuous",
+        "--model",
+        "nn",
+        "--samples",
+        "100",
+        "--iterations",
+        "3",
+        "--hidden",
+        "8",
+        "--out",
+        s(&model_run.join(RUNS[0])),
+    ])
+    .unwrap();
+    let msg = format!(
+        "{:#}",
+        dynode(&[
+            "train-agent",
+            "--config",
+            s(&config),
+            "--out",
+            s(&model_run),
+            "--quiet"
+        ])
+        .unwrap_err()
+    );
+    assert!(msg.contains("holds a different run"), "{msg}");
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+/// Even smaller than configs/quick/fig3.ron.
+const FIG3: &str = r#"(
+    name: "e2e-fig3",
+    agent: (
+        total_steps: 400,
+        initial_random_steps: 200,
+        learning_starts: 200,
+        sac: (hidden: [16, 16], batch_size: 16),
+        eval: (every: 0, episodes: 1),
+    ),
+    agent_output: (checkpoint_every: 200, log_every: 100),
+    data: (episodes: 2, seed: 11),
+    eval: (episodes: 1, seed: 12),
+    models: [
+        (kind: Nn, hidden: [16, 16], iterations: 20),
+        (kind: DyNode(solver: Rk4, horizon: 3, substeps: 1), hidden: [16, 16], iterations: 10),
+    ],
+)
+"#;
+
+#[test]
+fn tiny_fig3_and_fig8_reproductions() {
+    let root = tmp("figs");
+    let c3 = root.join("fig3.ron");
+    std::fs::write(&c3, FIG3).unwrap();
+    let out3 = root.join("fig3");
+    dynode(&[
+        "reproduce",
+        "fig3",
+        "--config",
+        s(&c3),
+        "--out",
+        s(&out3),
+        "--quiet",
+    ])
+    .unwrap();
+    for f in [
+        "fig3.png",
+        "fig3.rrd",
+        "fig3.json",
+        "fig3.md",
+        "config.ron",
+        "timing.txt",
+    ] {
+        assert!(out3.join(f).exists(), "{f}");
+    }
+    let md = std::fs::read_to_string(out3.join("fig3.md")).unwrap();
+    assert!(
+        md.contains("| nn |") && md.contains("| dynode-rk4 |"),
+        "{md}"
+    );
+    assert!(out3.join(RUNS[0]).join("summary.json").exists());
+    let c8 = root.join("fig8.ron");
+    std::fs::write(&c8, AGENTS.replace("seeds: [0]", "seeds: [0, 1]")).unwrap();
+    let out8 = root.join("fig8");
+    dynode(&[
+        "reproduce",
+        "fig8",
+        "--config",
+        s(&c8),
+        "--out",
+        s(&out8),
+        "--quiet",
+    ])
+    .unwrap();
+    let md = std::fs::read_to_string(out8.join("agents.md")).unwrap();
+    assert!(
+        md.contains("| mountaincar-continuous | sac | 400 |") && md.contains("(n=2)"),
+        "{md}"
+    );
+    let png = std::fs::read(out8.join("fig8.png")).unwrap();
+    assert!(png.starts_with(b"\x89PNG") && png.len() > 10_000);
+    let _ = std::fs::remove_dir_all(&root);
+}
