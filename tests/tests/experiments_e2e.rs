@@ -99,8 +99,9 @@ fn test_profile_produces_outputs_and_reruns_identically() {
     let table = std::fs::read_to_string(a.join("table1.md")).unwrap();
     assert!(table.contains("| 200 | CartPole-Swingup |"), "{table}");
     assert!(table.contains("| 200 | MountainCar |"), "{table}");
+    // The paper's rows of tasks this profile does not run stay, with our cells empty.
     assert!(
-        table.contains("Cheetah-Run | not available yet (needs dynode-mujoco)"),
+        table.contains("| 200 | Cheetah-Run | — | 0.109 ± 0.015 |"),
         "{table}"
     );
     assert!(

@@ -108,7 +108,11 @@ fn cheetah_run_table1_style_run_through_the_cli() {
     assert_eq!(summary.eval.per_dim.len(), 17);
     assert!(run.join("recording.rrd").exists());
     let table = std::fs::read_to_string(out.join("table1.md")).unwrap();
-    assert!(table.contains("| 200 | Cheetah-Run | 0."), "{table}");
+    let row = table
+        .lines()
+        .find(|l| l.starts_with("| 200 | Cheetah-Run |"))
+        .unwrap_or_else(|| panic!("no Cheetah-Run row:\n{table}"));
+    assert_eq!(row.matches("(n=1)").count(), 2, "{row}");
     assert!(!table.contains("n/a"), "{table}");
     // `evaluate` on the run's checkpoint reproduces its MPE.
     let rep = root.join("eval.json");
