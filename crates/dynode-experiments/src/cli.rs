@@ -586,7 +586,7 @@ pub struct Reproduction {
     /// The files written at the top of the output directory (tables, CSVs, plots, recordings).
     pub files: Vec<PathBuf>,
     /// Tasks left out because they cannot run here, with the reason.
-    pub unavailable: Vec<(String, String)>,
+    pub unavailable: Unavailable,
     /// Wall-clock seconds of the whole command.
     pub seconds: f64,
 }
@@ -611,7 +611,10 @@ fn reproduction_config(a: &ReproduceArgs) -> Result<(String, String)> {
 
 /// Splits `tasks` into those that can run here and those that cannot (with the reason);
 /// any other error (an unknown name) is returned.
-fn available_tasks(tasks: &[String]) -> Result<(Vec<String>, Vec<(String, String)>)> {
+/// Tasks that cannot run here, with the reason.
+pub type Unavailable = Vec<(String, String)>;
+
+fn available_tasks(tasks: &[String]) -> Result<(Vec<String>, Unavailable)> {
     let (mut ok, mut missing) = (Vec::new(), Vec::new());
     for t in tasks {
         match crate::tasks::check_available(t) {

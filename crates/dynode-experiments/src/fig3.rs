@@ -370,7 +370,7 @@ pub fn reproduce(config: &Fig3Config, out: &Path, progress: bool) -> Result<Fig3
     crate::plot::phase_space(
         &plot,
         &format!(
-            "Fig. 3: MountainCar phase space (SAC return {:.1}, {} policy transitions)",
+            "Fig. 3: MountainCar phase space (SAC return {:.1}, n={})",
             summary.sac_final_eval_return.unwrap_or(f64::NAN),
             summary.data_transitions
         ),

@@ -315,7 +315,7 @@ pub fn fig8(c: &Collection, path: &Path) -> Result<()> {
         .collect();
     draw_panels(
         path,
-        "Fig. 8: evaluation return vs environment steps (mean ± std over seeds)",
+        "Fig. 8: eval return (mean ± std)",
         "environment steps",
         "evaluation return",
         false,
