@@ -145,7 +145,7 @@ mod tests {
 
     #[test]
     fn smaller_training_sets_are_prefixes() {
-        let mut env = dynode_envs::make("mountaincar-continuous").unwrap();
+        let mut env = crate::tasks::make("mountaincar-continuous").unwrap();
         let small = training_data(env.as_mut(), "mountaincar-continuous", 150, 100, 3).unwrap();
         let big = training_data(env.as_mut(), "mountaincar-continuous", 300, 100, 3).unwrap();
         assert_eq!(small[0], big[0]);
