@@ -1,7 +1,7 @@
 //! Figure 3 of the paper: the MountainCar phase space. A SAC agent is trained on
-//! mountaincar-continuous (an agent run, resumable like any other), its policy collects the
-//! training trajectories, the NN baseline and DyNODE are trained on them, and a held-out policy
-//! trajectory is predicted open loop by each. `fig3.png` and `fig3.rrd` show the training-data
+//! mountaincar-continuous (an agent run, resumable like any other), the NN baseline and DyNODE
+//! are trained on random (as the paper: one random rollout of 1000 points) or policy
+//! trajectories, and held-out trajectories of the policy are predicted open loop by each. `fig3.png` and `fig3.rrd` show the training-data
 //! density, the true trajectory and the reconstructions in (position, velocity); `fig3.json`
 //! and `fig3.md` hold the SAC return and each model's MPE on the held-out trajectories.
 
@@ -25,7 +25,7 @@ use crate::run::{RunOptions, write_atomic};
 /// The task of Figure 3.
 pub const TASK: &str = "mountaincar-continuous";
 
-/// Policy trajectories: how many, from which seeds.
+/// Trajectories: how many, from which seeds, of which policy.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PolicyData {
@@ -36,6 +36,10 @@ pub struct PolicyData {
     /// Sample actions from the stochastic policy (more varied data) instead of `tanh(mean)`.
     #[serde(default = "default_true")]
     pub stochastic: bool,
+    /// Episodes of the uniform random policy instead of the SAC policy (the paper trains the
+    /// models of Figure 3 on one random rollout of 1000 points: `episodes: 1, random: true`).
+    #[serde(default)]
+    pub random: bool,
 }
 
 fn default_true() -> bool {
@@ -53,7 +57,7 @@ pub struct Fig3Config {
     /// The agent run's checkpoints and metrics.
     #[serde(default)]
     pub agent_output: AgentOutputConfig,
-    /// The models' training data: policy episodes.
+    /// The models' training data: random or policy episodes.
     pub data: PolicyData,
     /// The held-out policy episodes (predicted open loop over the shortest one's length).
     pub eval: PolicyData,
@@ -128,6 +132,12 @@ impl Fig3Config {
             if d.episodes == 0 {
                 return bad(format!("{name}.episodes"), "must be at least 1".into());
             }
+        }
+        if self.eval.random {
+            return bad(
+                "eval.random".into(),
+                "the held-out episodes are the near-optimal policy's: must be false".into(),
+            );
         }
         if self.data.seed == self.eval.seed {
             return bad(
@@ -205,6 +215,8 @@ pub struct Fig3Summary {
     pub sac_steps: u64,
     /// Mean return of the training-data episodes.
     pub data_mean_return: f64,
+    /// Whether the training data came from the uniform random policy.
+    pub data_random: bool,
     /// Training transitions.
     pub data_transitions: usize,
     /// Mean return of the held-out episodes.
@@ -230,9 +242,20 @@ pub struct Fig3Files {
     pub table: PathBuf,
 }
 
-/// `episodes` episodes of the policy of `trainer` from seeds derived from `d.seed`.
+/// `episodes` episodes of the policy of `trainer` (or of the uniform random policy, with
+/// `d.random`) from seeds derived from `d.seed`.
 fn policy_rollouts(trainer: &dynode_rl::Trainer, d: &PolicyData) -> Result<Vec<Rollout>> {
     let mut env = crate::tasks::make(TASK)?;
+    if d.random {
+        let max_len = env.max_episode_steps();
+        let episodes = dynode_envs::random_rollouts(
+            env.as_mut(),
+            dynode_envs::Budget::Episodes(d.episodes),
+            max_len,
+            d.seed,
+        )?;
+        return Ok(episodes.iter().map(crate::data::to_rollout).collect());
+    }
     let spec = env.action_spec().clone();
     let scale = ActionScale::new(&spec.low, &spec.high)?;
     let mut seeds = ChaCha8Rng::seed_from_u64(d.seed);
@@ -359,6 +382,7 @@ pub fn reproduce(config: &Fig3Config, out: &Path, progress: bool) -> Result<Fig3
         sac_best_eval_return: agent.best_eval_return,
         sac_steps: agent.steps,
         data_mean_return: mean_return(&train),
+        data_random: config.data.random,
         data_transitions: data.transitions(),
         eval_mean_return: mean_return(&held_out),
         horizon,
@@ -397,13 +421,18 @@ fn markdown(s: &Fig3Summary) -> String {
     let _ = writeln!(
         md,
         "SAC policy: {} env steps, final evaluation return {} (best {}); the paper's \
-         near-optimal policy scores about 93.\n\nModels trained on {} transitions of the policy \
+         near-optimal policy scores about 93.\n\nModels trained on {} transitions of the {} policy \
          (mean episode return {:.2}); open-loop prediction of the held-out policy episodes \
          (mean return {:.2}) over {} steps.\n\n| model | MPE | normalized MPE |\n|---|---|---|",
         s.sac_steps,
         ret(s.sac_final_eval_return),
         ret(s.sac_best_eval_return),
         s.data_transitions,
+        if s.data_random {
+            "uniform random"
+        } else {
+            "SAC"
+        },
         s.data_mean_return,
         s.eval_mean_return,
         s.horizon

@@ -208,6 +208,10 @@ pub struct RlConfig {
     pub replay_capacity: usize,
     /// Uniform random actions for this many first steps (1000).
     pub initial_random_steps: u64,
+    /// Hold each initial random action for this many steps (1: a new one every step). Held
+    /// actions explore like a slow random force: on mountain car, 25 reaches the goal in ~90%
+    /// of random episodes, 1 almost never, which is what SAC needs to ever see the reward.
+    pub initial_action_repeat: u64,
     /// Updates start after this many steps (1000).
     pub learning_starts: u64,
     /// SAC updates per environment step, the update-to-data ratio (1).
@@ -240,6 +244,7 @@ impl Default for RlConfig {
             total_steps: 100_000,
             replay_capacity: 100_000,
             initial_random_steps: 1000,
+            initial_action_repeat: 1,
             learning_starts: 1000,
             updates_per_step: 1,
             log_every: 1,
@@ -283,6 +288,9 @@ impl RlConfig {
     /// Checks every value; the error names the field.
     pub fn validate(&self) -> Result<()> {
         let bad = |field: &'static str, why: String| Err(RlError::Config { field, why });
+        if self.initial_action_repeat == 0 {
+            return bad("initial_action_repeat", "must be at least 1".into());
+        }
         if self.matmul_threads == 0 {
             return bad("matmul_threads", "must be at least 1".into());
         }

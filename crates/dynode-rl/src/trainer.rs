@@ -63,6 +63,10 @@ pub struct Trainer {
     next_obs: Vec<f64>,
 }
 
+/// First stream id of the held initial actions (one stream per block; the run's own streams
+/// are 1-5).
+const HELD_ACTION_STREAMS: u64 = 1 << 40;
+
 fn stream(seed: u64, stream: u64) -> ChaCha8Rng {
     let mut r = ChaCha8Rng::seed_from_u64(seed);
     r.set_stream(stream);
@@ -188,9 +192,17 @@ impl Trainer {
     /// One environment step and the learning it triggers.
     pub fn step_once(&mut self, sink: &mut dyn MetricsSink) -> Result<()> {
         // Act.
-        if self.step < self.config.initial_random_steps {
+        let repeat = self.config.initial_action_repeat;
+        if self.step < self.config.initial_random_steps && repeat <= 1 {
             for a in self.policy_action.iter_mut() {
                 *a = self.rngs.explore.random_range(-1.0..1.0);
+            }
+        } else if self.step < self.config.initial_random_steps {
+            // Held for `repeat` steps: drawn from a stream keyed by the block, so a resumed
+            // run draws the same action without storing it.
+            let mut rng = stream(self.config.seed, HELD_ACTION_STREAMS + self.step / repeat);
+            for a in self.policy_action.iter_mut() {
+                *a = rng.random_range(-1.0..1.0);
             }
         } else {
             self.sac.act(

@@ -4,8 +4,8 @@
 
 use dynode_dynamics::ModelConfig;
 use dynode_rl::{
-    Algorithm, Checkpoint, MetricsSink, RewardSource, RlConfig, RlError, Sac, SacConfig, Trainer,
-    VecSink,
+    ActionScale, Algorithm, Checkpoint, MetricsSink, RewardSource, RlConfig, RlError, Sac,
+    SacConfig, Trainer, VecSink,
 };
 
 /// A small, fast config: networks and model shrunk, every phase (random steps, SAC, model
@@ -139,6 +139,37 @@ fn resumed_sac_run_equals_uninterrupted() {
 #[test]
 fn resumed_dynode_sac_run_equals_uninterrupted() {
     resume_equals_uninterrupted(small(Algorithm::DynodeSac, 320), 260, false);
+}
+
+/// Held initial random actions: cut inside a held block, resume draws the same actions; and
+/// the actions are really held (each block of `repeat` steps repeats one action).
+#[test]
+fn held_initial_actions_resume_exactly_and_are_held() {
+    let mut c = small(Algorithm::Sac, 260);
+    c.initial_action_repeat = 25;
+    resume_equals_uninterrupted(c.clone(), 137, false);
+    c.total_steps = 150;
+    let mut t = Trainer::new(c, dynode_envs::make("cartpole-swingup").unwrap()).unwrap();
+    t.train(&mut VecSink::new()).unwrap();
+    // cartpole's actions are already in [-1, 1]: env actions equal policy actions.
+    let scale = ActionScale::new(&[-1.0], &[1.0]).unwrap();
+    let data = t.replay().to_dataset(&scale).unwrap();
+    let actions: Vec<f64> = data
+        .rollouts()
+        .iter()
+        .flat_map(|r| r.actions.clone())
+        .collect();
+    assert_eq!(actions.len(), 150);
+    for block in actions.chunks(25) {
+        assert!(block.iter().all(|&a| a == block[0]), "{block:?}");
+    }
+    assert!(actions[0] != actions[25]);
+    let mut bad = small(Algorithm::Sac, 10);
+    bad.initial_action_repeat = 0;
+    match Trainer::new(bad, dynode_envs::make("cartpole-swingup").unwrap()) {
+        Err(RlError::Config { field, .. }) => assert_eq!(field, "initial_action_repeat"),
+        _ => panic!("accepted initial_action_repeat 0"),
+    }
 }
 
 #[test]
