@@ -26,7 +26,7 @@ use anyhow::{Context, Result, bail};
 use dynode_rl::{Algorithm, EvalRecord, MetricsSink, RlConfig, RlError, Trainer};
 use serde::{Deserialize, Serialize};
 
-use crate::config::{ConfigError, parse_ron};
+use crate::config::{ConfigError, ConfigFile};
 use crate::run::{RunOptions, claim_dir, files, write_atomic};
 
 /// What an agent run writes besides its metrics and summary.
@@ -154,25 +154,8 @@ fn validate_output(o: &AgentOutputConfig, path: &Path) -> Result<(), ConfigError
     Ok(())
 }
 
-impl AgentConfig {
-    /// Reads, parses and validates a config file.
-    pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        Self::from_ron(&text, path)
-    }
-
-    /// Parses and validates a RON text; `path` is only used in messages.
-    pub fn from_ron(text: &str, path: &Path) -> Result<Self, ConfigError> {
-        let config: Self = parse_ron(text, path)?;
-        config.validate(path)?;
-        Ok(config)
-    }
-
-    /// Checks every value; errors name `path` and the field.
-    pub fn validate(&self, path: &Path) -> Result<(), ConfigError> {
+impl ConfigFile for AgentConfig {
+    fn validate(&self, path: &Path) -> Result<(), ConfigError> {
         let bad = |field: String, reason: String| {
             Err(ConfigError::Invalid {
                 path: path.to_path_buf(),
@@ -244,7 +227,9 @@ impl AgentConfig {
         }
         validate_output(&self.output, path)
     }
+}
 
+impl AgentConfig {
     /// Every run, in a fixed order (task, algorithm, seed).
     pub fn runs(&self) -> Vec<AgentRunSpec> {
         let mut out = Vec::new();
@@ -552,7 +537,7 @@ pub fn load_trainer(dir: &Path) -> Result<Trainer> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::to_ron;
+    use crate::config::{parse_ron, to_ron};
 
     const GOOD: &str = r#"(
         name: "t",

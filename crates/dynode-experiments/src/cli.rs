@@ -10,7 +10,9 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
 use dynode_dynamics::{ModelConfig, evaluate, load_model};
 
 use crate::agent::AgentConfig;
-use crate::config::{DataConfig, EvalConfig, ModelAccuracyConfig, OutputConfig, parse_ron, to_ron};
+use crate::config::{
+    ConfigFile, DataConfig, EvalConfig, ModelAccuracyConfig, OutputConfig, parse_ron, to_ron,
+};
 use crate::fig3::Fig3Config;
 use crate::run::{self, RunOptions, RunOutcome, RunSpec, files, write_atomic};
 use crate::{data, report, sweep};
@@ -645,19 +647,8 @@ fn reproduce(a: ReproduceArgs) -> Result<Reproduction> {
                 .into_iter()
                 .filter(|s| ok.contains(&s.task))
                 .collect();
-            announce(&a, quick, specs.len(), &label, &missing);
-            let results = sweep::run_sweep(&specs, &a.out, jobs, &RunOptions::default(), !a.quiet);
-            let sweep_result = finish_sweep(&results);
-            let mut c = report::collect(&[a.out.join("runs")])?;
-            c.unavailable = missing.iter().cloned().collect();
-            let rep = report::write_report(&c, &a.out, 1000)?;
-            sweep_result?;
-            print_report(&rep);
-            println!(
-                "recordings: {}/runs/<task>/<model>/n<samples>/seed<seed>/recording.rrd (open with `rerun FILE`)",
-                a.out.display()
-            );
-            (report_files(&rep), missing, specs.len())
+            let layout = "<task>/<model>/n<samples>/seed<seed>";
+            sweep_reproduction(&a, quick, &label, jobs, specs, missing, layout)?
         }
         Target::Fig8 => {
             let config = AgentConfig::from_ron(&text, &path)?;
@@ -668,19 +659,8 @@ fn reproduce(a: ReproduceArgs) -> Result<Reproduction> {
                 .into_iter()
                 .filter(|s| ok.contains(&s.task))
                 .collect();
-            announce(&a, quick, specs.len(), &label, &missing);
-            let results = sweep::run_sweep(&specs, &a.out, jobs, &RunOptions::default(), !a.quiet);
-            let sweep_result = finish_sweep(&results);
-            let mut c = report::collect(&[a.out.join("runs")])?;
-            c.unavailable = missing.iter().cloned().collect();
-            let rep = report::write_report(&c, &a.out, 1000)?;
-            sweep_result?;
-            print_report(&rep);
-            println!(
-                "recordings: {}/runs/<task>/<algorithm>/seed<seed>/recording.rrd (open with `rerun FILE`)",
-                a.out.display()
-            );
-            (report_files(&rep), missing, specs.len())
+            let layout = "<task>/<algorithm>/seed<seed>";
+            sweep_reproduction(&a, quick, &label, jobs, specs, missing, layout)?
         }
         Target::Fig3 => {
             let config = Fig3Config::from_ron(&text, &path)?;
@@ -709,6 +689,33 @@ fn reproduce(a: ReproduceArgs) -> Result<Reproduction> {
         unavailable,
         seconds,
     })
+}
+
+/// Runs a sweep reproduction's specs (tasks not available here already left out, listed in
+/// the report), then reports on everything under `out/runs`; `layout` names the recordings'
+/// paths in the message.
+fn sweep_reproduction<J: sweep::Job>(
+    a: &ReproduceArgs,
+    quick: &str,
+    label: &str,
+    jobs: usize,
+    specs: Vec<J>,
+    missing: Unavailable,
+    layout: &str,
+) -> Result<(Vec<PathBuf>, Unavailable, usize)> {
+    announce(a, quick, specs.len(), label, &missing);
+    let results = sweep::run_sweep(&specs, &a.out, jobs, &RunOptions::default(), !a.quiet);
+    let sweep_result = finish_sweep(&results);
+    let mut c = report::collect(&[a.out.join("runs")])?;
+    c.unavailable = missing.iter().cloned().collect();
+    let rep = report::write_report(&c, &a.out, 1000)?;
+    sweep_result?;
+    print_report(&rep);
+    println!(
+        "recordings: {}/runs/{layout}/recording.rrd (open with `rerun FILE`)",
+        a.out.display()
+    );
+    Ok((report_files(&rep), missing, specs.len()))
 }
 
 fn report_files(r: &report::ReportFiles) -> Vec<PathBuf> {

@@ -167,6 +167,29 @@ pub struct ModelAccuracyConfig {
     pub output: OutputConfig,
 }
 
+/// A config read from a RON file: parsed (unknown fields and wrong types are errors with the
+/// file, line and column), then validated (impossible values name the file and the field).
+pub trait ConfigFile: serde::de::DeserializeOwned {
+    /// Checks every value; errors name `path` and the field.
+    fn validate(&self, path: &Path) -> Result<(), ConfigError>;
+
+    /// Reads, parses and validates a config file.
+    fn load(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::from_ron(&text, path)
+    }
+
+    /// Parses and validates a RON text; `path` is only used in messages.
+    fn from_ron(text: &str, path: &Path) -> Result<Self, ConfigError> {
+        let config: Self = parse_ron(text, path)?;
+        config.validate(path)?;
+        Ok(config)
+    }
+}
+
 /// Parses a RON text of type `T` strictly; errors name `path`, the line and column.
 pub fn parse_ron<T: serde::de::DeserializeOwned>(
     text: &str,
@@ -193,25 +216,8 @@ pub fn to_ron<T: Serialize>(value: &T) -> String {
     s
 }
 
-impl ModelAccuracyConfig {
-    /// Reads, parses and validates a config file.
-    pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        Self::from_ron(&text, path)
-    }
-
-    /// Parses and validates a RON text; `path` is only used in messages.
-    pub fn from_ron(text: &str, path: &Path) -> Result<Self, ConfigError> {
-        let config: Self = parse_ron(text, path)?;
-        config.validate(path)?;
-        Ok(config)
-    }
-
-    /// Checks every value; errors name `path` and the field.
-    pub fn validate(&self, path: &Path) -> Result<(), ConfigError> {
+impl ConfigFile for ModelAccuracyConfig {
+    fn validate(&self, path: &Path) -> Result<(), ConfigError> {
         let bad = |field: String, reason: String| {
             Err(ConfigError::Invalid {
                 path: path.to_path_buf(),
@@ -330,7 +336,9 @@ impl ModelAccuracyConfig {
         }
         Ok(())
     }
+}
 
+impl ModelAccuracyConfig {
     /// Every run of the experiment, in a fixed order (task, samples, model, seed).
     pub fn runs(&self) -> Vec<crate::run::RunSpec> {
         let mut out = Vec::new();

@@ -19,7 +19,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::agent::{AgentOutcome, AgentOutputConfig, AgentRunSpec};
-use crate::config::{ConfigError, parse_ron};
+use crate::config::{ConfigError, ConfigFile};
 use crate::run::{RunOptions, write_atomic};
 
 /// The task of Figure 3.
@@ -65,25 +65,8 @@ pub struct Fig3Config {
     pub models: Vec<ModelConfig>,
 }
 
-impl Fig3Config {
-    /// Reads, parses and validates a config file.
-    pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        Self::from_ron(&text, path)
-    }
-
-    /// Parses and validates a RON text; `path` is only used in messages.
-    pub fn from_ron(text: &str, path: &Path) -> Result<Self, ConfigError> {
-        let config: Self = parse_ron(text, path)?;
-        config.validate(path)?;
-        Ok(config)
-    }
-
-    /// Checks every value; errors name `path` and the field.
-    pub fn validate(&self, path: &Path) -> Result<(), ConfigError> {
+impl ConfigFile for Fig3Config {
+    fn validate(&self, path: &Path) -> Result<(), ConfigError> {
         let bad = |field: String, reason: String| {
             Err(ConfigError::Invalid {
                 path: path.to_path_buf(),
@@ -177,7 +160,9 @@ impl Fig3Config {
         }
         Ok(())
     }
+}
 
+impl Fig3Config {
     /// The SAC agent run.
     pub fn agent_run(&self) -> AgentRunSpec {
         AgentRunSpec {
