@@ -4,11 +4,11 @@
 //! clear errors and leave earlier results alone, the recording decodes back to the metrics, and
 //! tiny `reproduce fig3` / `reproduce fig8` profiles write their figures and tables.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use dynode_experiments::agent::{AgentSummary, read_agent_metrics, read_agent_summary};
-use dynode_experiments::cli::main_with_args;
 use dynode_experiments::record::read_scalars;
+use dynode_tests::{dynode, s, tmp};
 
 /// A tiny agent config: SAC and DyNODE-SAC (value expansion from step 300) on MountainCar,
 /// 400 env steps, small networks.
@@ -30,23 +30,6 @@ const AGENTS: &str = r#"(
     output: (checkpoint_every: 100, log_every: 50, recording: true),
 )
 "#;
-
-fn tmp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("dynode-agents-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
-fn dynode(args: &[&str]) -> anyhow::Result<()> {
-    let mut all = vec!["dynode"];
-    all.extend_from_slice(args);
-    main_with_args(all)
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
 
 /// A summary without its wall-clock timings.
 fn results(dir: &Path) -> AgentSummary {

@@ -6,9 +6,9 @@
 
 use std::path::{Path, PathBuf};
 
-use dynode_experiments::cli::main_with_args;
 use dynode_experiments::record::read_scalars;
 use dynode_experiments::run::{RunSummary, read_metrics, read_summary};
+use dynode_tests::{dynode, s, tmp};
 
 /// A profile even smaller than `configs/quick/table1.ron`, to keep the test fast: two tasks,
 /// three small models, two sample sizes, one seed, a short evaluation.
@@ -27,23 +27,6 @@ const TEST_PROFILE: &str = r#"(
     output: (checkpoint_every: 10, log_every: 5, recording: true),
 )
 "#;
-
-fn tmp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("dynode-e2e-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
-fn dynode(args: &[&str]) -> anyhow::Result<()> {
-    let mut all = vec!["dynode"];
-    all.extend_from_slice(args);
-    main_with_args(all)
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
 
 /// All run directories under `out/runs`, sorted.
 fn run_dirs(out: &Path) -> Vec<PathBuf> {
@@ -210,7 +193,7 @@ fn interrupted_run_resumes_bit_for_bit() {
     let run = |v: Vec<String>| {
         let mut all = vec!["dynode".to_string()];
         all.extend(v);
-        main_with_args(all)
+        dynode_experiments::cli::main_with_args(all)
     };
     run(with(&full, &[])).unwrap();
     run(with(&cut, &["--stop-after", "17"])).unwrap();

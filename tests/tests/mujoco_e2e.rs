@@ -4,11 +4,9 @@
 //! does) and fails with the reason when it is missing, unless `DYNODE_SKIP_MUJOCO=1` asks to skip;
 //! a build without the feature skips with a note (it cannot run them at all).
 
-use std::path::{Path, PathBuf};
-
-use dynode_experiments::cli::main_with_args;
 use dynode_experiments::run::read_summary;
 use dynode_experiments::tasks;
+use dynode_tests::{dynode, s, tmp};
 
 /// Whether the MuJoCo tasks can run; panics with the reason when the feature is on but MuJoCo
 /// is missing, unless `DYNODE_SKIP_MUJOCO=1`.
@@ -30,23 +28,6 @@ fn mujoco_available(test: &str) -> bool {
             "{test} needs MuJoCo: {e}\n(set DYNODE_SKIP_MUJOCO=1 to skip the MuJoCo tests explicitly)"
         ),
     }
-}
-
-fn tmp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("dynode-mujoco-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
-fn dynode(args: &[&str]) -> anyhow::Result<()> {
-    let mut all = vec!["dynode"];
-    all.extend_from_slice(args);
-    main_with_args(all)
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
 }
 
 const CHEETAH: &str = r#"(
