@@ -174,6 +174,55 @@ fn train_agent_is_deterministic_and_resumes_bit_for_bit() {
     let _ = std::fs::remove_dir_all(&root);
 }
 
+/// `--slurm` writes a job array of `train-agent` tasks (one per run) and runs nothing;
+/// `--index` runs exactly that run.
+#[test]
+fn train_agent_slurm_script_and_index() {
+    let root = tmp("slurm");
+    let config = root.join("agents.ron");
+    std::fs::write(&config, AGENTS).unwrap();
+    let (script, out) = (root.join("job.sh"), root.join("out"));
+    dynode(&[
+        "train-agent",
+        "--config",
+        s(&config),
+        "--out",
+        s(&out),
+        "--slurm",
+        s(&script),
+    ])
+    .unwrap();
+    let text = std::fs::read_to_string(&script).unwrap();
+    assert!(text.contains("#SBATCH --array=0-1"), "{text}");
+    assert!(text.contains("train-agent --config"), "{text}");
+    assert!(text.contains("--index \"$SLURM_ARRAY_TASK_ID\""), "{text}");
+    assert!(!out.join(RUNS[0]).exists());
+    dynode(&[
+        "train-agent",
+        "--config",
+        s(&config),
+        "--out",
+        s(&out),
+        "--index",
+        "1",
+        "--quiet",
+    ])
+    .unwrap();
+    assert!(!out.join(RUNS[0]).exists());
+    assert!(out.join(RUNS[1]).join("summary.json").exists());
+    let err = dynode(&[
+        "train-agent",
+        "--config",
+        s(&config),
+        "--out",
+        s(&out),
+        "--index",
+        "2",
+    ])
+    .unwrap_err();
+    assert!(format!("{err:#}").contains("--index 2"), "{err:#}");
+}
+
 #[test]
 fn corrupt_agent_config_and_checkpoint_give_clear_errors() {
     let root = tmp("corrupt");

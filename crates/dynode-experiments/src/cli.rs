@@ -15,6 +15,7 @@ use crate::config::{
 };
 use crate::fig3::Fig3Config;
 use crate::run::{self, RunOptions, RunOutcome, RunSpec, files, write_atomic};
+use crate::sweep::SlurmCommand;
 use crate::{data, report, sweep};
 
 #[derive(Parser, Debug)]
@@ -144,6 +145,12 @@ struct TrainAgentArgs {
     /// Parallel runs (default: the number of cores).
     #[arg(long)]
     jobs: Option<usize>,
+    /// Write a Slurm job-array script to this file instead of running.
+    #[arg(long)]
+    slurm: Option<PathBuf>,
+    /// Run only the run with this index (0-based; used by the Slurm script).
+    #[arg(long)]
+    index: Option<usize>,
     /// Stop every run at the first multiple of output.log_every env steps at or after this
     /// many (with a checkpoint), as if interrupted.
     #[arg(long)]
@@ -481,29 +488,11 @@ fn load_experiment(path: &Path) -> Result<ModelAccuracyConfig> {
 
 fn sweep_cmd(a: SweepArgs) -> Result<()> {
     let config = load_experiment(&a.config)?;
-    let mut specs = config.runs();
-    if let Some(file) = &a.slurm {
-        let exe = std::env::current_exe().unwrap_or_else(|_| PathBuf::from("dynode"));
-        let script = sweep::slurm_script(&config.name, &a.config, &a.out, specs.len(), &exe);
-        write_atomic(file, script.as_bytes())?;
-        println!(
-            "wrote {} ({} array tasks); submit with `sbatch {}`",
-            file.display(),
-            specs.len(),
-            file.display()
-        );
+    let slurm = (SlurmCommand::Sweep, a.slurm.as_deref(), a.index);
+    let Some(specs) = slurm_or_select(slurm, &config.name, &a.config, &a.out, config.runs())?
+    else {
         return Ok(());
-    }
-    if let Some(i) = a.index {
-        if i >= specs.len() {
-            bail!(
-                "--index {i}: the config has {} runs (0..{})",
-                specs.len(),
-                specs.len()
-            );
-        }
-        specs = vec![specs.swap_remove(i)];
-    }
+    };
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let opts = RunOptions {
         stop_after: a.stop_after,
@@ -518,9 +507,46 @@ fn sweep_cmd(a: SweepArgs) -> Result<()> {
     finish_sweep(&results)
 }
 
+/// `--slurm FILE`: writes the job-array script and returns `None`; `--index I`: only run `I`.
+fn slurm_or_select<J>(
+    (command, slurm, index): (SlurmCommand, Option<&Path>, Option<usize>),
+    name: &str,
+    config: &Path,
+    out: &Path,
+    mut specs: Vec<J>,
+) -> Result<Option<Vec<J>>> {
+    if let Some(file) = slurm {
+        let exe = std::env::current_exe().unwrap_or_else(|_| PathBuf::from("dynode"));
+        let script = sweep::slurm_script(command, name, config, out, specs.len(), &exe);
+        write_atomic(file, script.as_bytes())?;
+        println!(
+            "wrote {} ({} array tasks); submit with `sbatch {}`",
+            file.display(),
+            specs.len(),
+            file.display()
+        );
+        return Ok(None);
+    }
+    if let Some(i) = index {
+        if i >= specs.len() {
+            bail!(
+                "--index {i}: the config has {} runs (0..{})",
+                specs.len(),
+                specs.len()
+            );
+        }
+        specs = vec![specs.swap_remove(i)];
+    }
+    Ok(Some(specs))
+}
+
 fn train_agent(a: TrainAgentArgs) -> Result<()> {
     let config = AgentConfig::load(&a.config)?;
-    let specs = config.runs();
+    let slurm = (SlurmCommand::TrainAgent, a.slurm.as_deref(), a.index);
+    let Some(specs) = slurm_or_select(slurm, &config.name, &a.config, &a.out, config.runs())?
+    else {
+        return Ok(());
+    };
     for t in &config.tasks {
         crate::tasks::check_available(t)?;
     }

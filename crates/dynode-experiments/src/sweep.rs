@@ -182,9 +182,31 @@ pub fn run_sweep<J: Job>(
         .collect()
 }
 
+/// The `dynode` subcommand a Slurm array task runs: model-accuracy runs (`dynode sweep`) or
+/// agent runs (`dynode train-agent`, much longer).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SlurmCommand {
+    /// `dynode sweep CONFIG`.
+    Sweep,
+    /// `dynode train-agent --config CONFIG`.
+    TrainAgent,
+}
+
 /// A Slurm job-array script running each run of `config` as one array task, then a note on
 /// how to build the report. `dynode` is the path of the binary to call.
-pub fn slurm_script(name: &str, config: &Path, out: &Path, runs: usize, dynode: &Path) -> String {
+pub fn slurm_script(
+    command: SlurmCommand,
+    name: &str,
+    config: &Path,
+    out: &Path,
+    runs: usize,
+    dynode: &Path,
+) -> String {
+    // Agent runs: a 100k-step DyNODE-SAC run takes ~3.4 h on one core (docs/results.md).
+    let (invocation, time) = match command {
+        SlurmCommand::Sweep => ("sweep", "02:00:00"),
+        SlurmCommand::TrainAgent => ("train-agent --config", "08:00:00"),
+    };
     let abs = |p: &Path| std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf());
     let (config, out, dynode) = (abs(config), abs(out), abs(dynode));
     format!(
@@ -196,16 +218,18 @@ pub fn slurm_script(name: &str, config: &Path, out: &Path, runs: usize, dynode: 
          #SBATCH --array=0-{last}\n\
          #SBATCH --cpus-per-task=1\n\
          #SBATCH --mem=2G\n\
-         #SBATCH --time=02:00:00\n\
+         #SBATCH --time={time}\n\
          #SBATCH --output={out}/slurm/%A_%a.log\n\
          set -euo pipefail\n\
          mkdir -p {out}/slurm\n\
-         exec {dynode} sweep {config} --out {out} --index \"$SLURM_ARRAY_TASK_ID\" --jobs 1\n",
+         exec {dynode} {invocation} {config} --out {out} --index \"$SLURM_ARRAY_TASK_ID\" --jobs 1\n",
         name = name,
         runs = runs,
         last = runs.saturating_sub(1),
         config = config.display(),
         out = out.display(),
         dynode = dynode.display(),
+        invocation = invocation,
+        time = time,
     )
 }
