@@ -369,28 +369,13 @@ impl MetricsSink for MetricsRecorder {
 
 /// Parses an agent run's `metrics.csv`.
 pub fn read_agent_metrics(path: &Path) -> Result<Vec<AgentMetric>> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    let mut rows = Vec::new();
-    for (i, line) in text.lines().enumerate().skip(1) {
-        let bad = || {
-            format!(
-                "{}:{}: malformed metrics row {line:?}",
-                path.display(),
-                i + 1
-            )
-        };
-        let f: Vec<&str> = line.split(',').collect();
-        if f.len() != 3 {
-            bail!(bad());
-        }
-        rows.push(AgentMetric {
-            step: f[0].parse().with_context(bad)?,
+    crate::run::read_csv3(path, |f| {
+        Ok(AgentMetric {
+            step: f[0].parse()?,
             name: f[1].to_string(),
-            value: f[2].parse().with_context(bad)?,
-        });
-    }
-    Ok(rows)
+            value: f[2].parse()?,
+        })
+    })
 }
 
 fn metrics_csv(rows: &[AgentMetric]) -> String {

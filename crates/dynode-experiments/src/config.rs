@@ -167,6 +167,50 @@ pub struct ModelAccuracyConfig {
     pub output: OutputConfig,
 }
 
+/// Checks a config's `models` list: at least one, each valid with at least one iteration,
+/// names distinct; errors name `path` and `models[i].field`.
+pub fn validate_models(models: &[ModelConfig], path: &Path) -> Result<(), ConfigError> {
+    let bad = |field: String, reason: String| {
+        Err(ConfigError::Invalid {
+            path: path.to_path_buf(),
+            field,
+            reason,
+        })
+    };
+    if models.is_empty() {
+        return bad("models".into(), "need at least one model".into());
+    }
+    let mut names = BTreeSet::new();
+    for (i, m) in models.iter().enumerate() {
+        if let Err(e) = m.validate() {
+            let (field, reason) = match e {
+                dynode_dynamics::DynamicsError::Config { field, why } if !field.is_empty() => {
+                    (format!("models[{i}].{field}"), why)
+                }
+                dynode_dynamics::DynamicsError::Config { why, .. } => (format!("models[{i}]"), why),
+                other => (format!("models[{i}]"), other.to_string()),
+            };
+            return bad(field, reason);
+        }
+        if m.iterations == 0 {
+            return bad(
+                format!("models[{i}].iterations"),
+                "must be at least 1".into(),
+            );
+        }
+        if !names.insert(m.name()) {
+            return bad(
+                format!("models[{i}]"),
+                format!(
+                    "a second `{}` model: model names must be distinct",
+                    m.name()
+                ),
+            );
+        }
+    }
+    Ok(())
+}
+
 /// A config read from a RON file: parsed (unknown fields and wrong types are errors with the
 /// file, line and column), then validated (impossible values name the file and the field).
 pub trait ConfigFile: serde::de::DeserializeOwned {
@@ -245,41 +289,7 @@ impl ConfigFile for ModelAccuracyConfig {
                 Err(e) => return bad(format!("tasks[{i}]"), e.to_string()),
             }
         }
-        if self.models.is_empty() {
-            return bad("models".into(), "need at least one model".into());
-        }
-        let mut names = BTreeSet::new();
-        for (i, m) in self.models.iter().enumerate() {
-            if let Err(e) = m.validate() {
-                let (field, reason) = match e {
-                    dynode_dynamics::DynamicsError::Config { field, why } => {
-                        (field.to_string(), why)
-                    }
-                    other => (String::new(), other.to_string()),
-                };
-                let field = if field.is_empty() {
-                    format!("models[{i}]")
-                } else {
-                    format!("models[{i}].{field}")
-                };
-                return bad(field, reason);
-            }
-            if m.iterations == 0 {
-                return bad(
-                    format!("models[{i}].iterations"),
-                    "must be at least 1".into(),
-                );
-            }
-            if !names.insert(m.name()) {
-                return bad(
-                    format!("models[{i}]"),
-                    format!(
-                        "a second `{}` model: model names must be distinct",
-                        m.name()
-                    ),
-                );
-            }
-        }
+        validate_models(&self.models, path)?;
         if self.samples.is_empty() {
             return bad("samples".into(), "need at least one sample size".into());
         }

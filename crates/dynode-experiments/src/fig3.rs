@@ -128,37 +128,7 @@ impl ConfigFile for Fig3Config {
                 "equals data.seed: keep the held-out episodes apart".into(),
             );
         }
-        if self.models.is_empty() {
-            return bad("models".into(), "need at least one model".into());
-        }
-        let mut names = std::collections::BTreeSet::new();
-        for (i, m) in self.models.iter().enumerate() {
-            if let Err(e) = m.validate() {
-                let (field, reason) = match e {
-                    dynode_dynamics::DynamicsError::Config { field, why } => {
-                        (format!("models[{i}].{field}"), why)
-                    }
-                    other => (format!("models[{i}]"), other.to_string()),
-                };
-                return bad(field, reason);
-            }
-            if m.iterations == 0 {
-                return bad(
-                    format!("models[{i}].iterations"),
-                    "must be at least 1".into(),
-                );
-            }
-            if !names.insert(m.name()) {
-                return bad(
-                    format!("models[{i}]"),
-                    format!(
-                        "a second `{}` model: model names must be distinct",
-                        m.name()
-                    ),
-                );
-            }
-        }
-        Ok(())
+        crate::config::validate_models(&self.models, path)
     }
 }
 

@@ -201,6 +201,18 @@ pub fn read_spec(dir: &Path) -> Result<RunSpec> {
 
 /// Parses `metrics.csv`.
 pub fn read_metrics(path: &Path) -> Result<Vec<MetricsRow>> {
+    read_csv3(path, |f| {
+        Ok(MetricsRow {
+            iteration: f[0].parse()?,
+            loss: f[1].parse()?,
+            grad_norm: f[2].parse()?,
+        })
+    })
+}
+
+/// Reads a three-column CSV file with a header line, one value per row from `row`; a row
+/// that does not parse is an error naming the file, the line and the row.
+pub(crate) fn read_csv3<T>(path: &Path, row: impl Fn(&[&str]) -> Result<T>) -> Result<Vec<T>> {
     let text =
         std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
     let mut rows = Vec::new();
@@ -216,11 +228,7 @@ pub fn read_metrics(path: &Path) -> Result<Vec<MetricsRow>> {
         if f.len() != 3 {
             bail!(bad());
         }
-        rows.push(MetricsRow {
-            iteration: f[0].parse().with_context(bad)?,
-            loss: f[1].parse().with_context(bad)?,
-            grad_norm: f[2].parse().with_context(bad)?,
-        });
+        rows.push(row(&f).with_context(bad)?);
     }
     Ok(rows)
 }
