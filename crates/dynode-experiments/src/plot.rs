@@ -8,7 +8,7 @@ use anyhow::{Result, anyhow};
 use plotters::prelude::*;
 use plotters::style::FontStyle;
 
-use crate::report::{Collection, mean_std};
+use crate::report::{Collection, mean_std, standard_error};
 
 static FONT: &[u8] = include_bytes!("../assets/DejaVuSansMono.ttf");
 
@@ -36,13 +36,14 @@ fn model_color(model: &str, k: usize) -> RGBColor {
     }
 }
 
-/// One curve: x values, mean, std (band).
+/// One curve: x values, mean, and the half-width of the band drawn around it (the std over
+/// seeds, or for Figure 8 the standard error, as in the paper).
 struct Curve {
     label: String,
     color: RGBColor,
     x: Vec<f64>,
     mean: Vec<f64>,
-    std: Vec<f64>,
+    band: Vec<f64>,
 }
 
 fn panel_grid(n: usize) -> (usize, usize) {
@@ -50,7 +51,7 @@ fn panel_grid(n: usize) -> (usize, usize) {
     (n.div_ceil(cols), cols)
 }
 
-/// Draws panels of curves with std bands into a PNG. `nonneg`: the values cannot be negative
+/// Draws panels of curves with their bands into a PNG. `nonneg`: the values cannot be negative
 /// (errors), so the y axis and the bands start at 0.
 fn draw_panels(
     path: &Path,
@@ -78,7 +79,7 @@ fn draw_panels(
         });
         let mut y1 = curves
             .iter()
-            .flat_map(|c| c.mean.iter().zip(&c.std).map(|(m, s)| m + s))
+            .flat_map(|c| c.mean.iter().zip(&c.band).map(|(m, s)| m + s))
             .fold(0.0f64, f64::max);
         if !x0.is_finite() {
             (x0, x1) = (1.0, 2.0);
@@ -91,7 +92,7 @@ fn draw_panels(
         } else {
             curves
                 .iter()
-                .flat_map(|c| c.mean.iter().zip(&c.std).map(|(m, s)| m - s))
+                .flat_map(|c| c.mean.iter().zip(&c.band).map(|(m, s)| m - s))
                 .fold(0.0f64, f64::min)
         };
         if !(y1.is_finite() && y1 > 0.0) {
@@ -121,11 +122,11 @@ fn draw_panels(
                 for c in curves {
                     let band: Vec<(f64, f64)> =
                         c.x.iter()
-                            .zip(c.mean.iter().zip(&c.std))
+                            .zip(c.mean.iter().zip(&c.band))
                             .map(|(&x, (&m, &s))| (x, m + s))
                             .chain(
                                 c.x.iter()
-                                    .zip(c.mean.iter().zip(&c.std))
+                                    .zip(c.mean.iter().zip(&c.band))
                                     .rev()
                                     .map(|(&x, (&m, &s))| (x, (m - s).max(lo))),
                             )
@@ -201,7 +202,7 @@ pub fn fig2(c: &Collection, path: &Path) -> Result<()> {
                         color: model_color(m, k),
                         x: pts.iter().map(|p| p.0).collect(),
                         mean: pts.iter().map(|p| p.1).collect(),
-                        std: pts.iter().map(|p| p.2).collect(),
+                        band: pts.iter().map(|p| p.2).collect(),
                     })
                 })
                 .collect();
@@ -245,7 +246,7 @@ pub fn fig4(c: &Collection, samples: usize, path: &Path) -> Result<()> {
                         color: model_color(m, k),
                         x: (1..=h).map(|i| i as f64).collect(),
                         mean,
-                        std,
+                        band: std,
                     })
                 })
                 .collect();
@@ -274,7 +275,8 @@ fn algorithm_color(algorithm: &str, k: usize) -> RGBColor {
 }
 
 /// Figure 8: evaluation return vs environment steps, one panel per task, one curve per
-/// algorithm (mean ± std over seeds, at the evaluation steps all seeds share).
+/// algorithm (mean ± standard error over seeds, the paper's band, at the evaluation steps all
+/// seeds share).
 pub fn fig8(c: &Collection, path: &Path) -> Result<()> {
     let mut tasks: Vec<String> = Vec::new();
     for (t, _) in c.agents.keys() {
@@ -293,20 +295,20 @@ pub fn fig8(c: &Collection, path: &Path) -> Result<()> {
                 .filter_map(|(k, ((_, algo), g))| {
                     let n = g.iter().map(|s| s.evals.len()).min()?;
                     let first = g.first()?;
-                    let (mut x, mut mean, mut std) = (Vec::new(), Vec::new(), Vec::new());
+                    let (mut x, mut mean, mut band) = (Vec::new(), Vec::new(), Vec::new());
                     for i in 0..n {
                         let xs: Vec<f64> = g.iter().map(|s| s.evals[i].mean()).collect();
                         let (m, s) = mean_std(&xs);
                         x.push(first.evals[i].step as f64);
                         mean.push(m);
-                        std.push(s);
+                        band.push(standard_error(s, xs.len()));
                     }
                     (n > 0).then(|| Curve {
                         label: format!("{algo} (n={})", g.len()),
                         color: algorithm_color(algo, k),
                         x,
                         mean,
-                        std,
+                        band,
                     })
                 })
                 .collect();
@@ -315,7 +317,7 @@ pub fn fig8(c: &Collection, path: &Path) -> Result<()> {
         .collect();
     draw_panels(
         path,
-        "Fig. 8: eval return (mean ± std)",
+        "Fig. 8: eval return (mean ± standard error over seeds)",
         "environment steps",
         "evaluation return",
         false,

@@ -144,6 +144,12 @@ pub fn mean_std(xs: &[f64]) -> (f64, f64) {
     (mean, var.sqrt())
 }
 
+/// The standard error of the mean of `n` values whose sample std is `std` (from [`mean_std`]):
+/// `std / sqrt(n)`, the band of the paper's Figure 8.
+pub fn standard_error(std: f64, n: usize) -> f64 {
+    if n == 0 { 0.0 } else { std / (n as f64).sqrt() }
+}
+
 /// Runs grouped by (task, model, samples), each group's summaries sorted by seed.
 #[derive(Debug, Default)]
 pub struct Collection {
@@ -556,6 +562,14 @@ mod tests {
         assert_eq!(m, 2.0);
         assert!((s - 1.0).abs() < 1e-12);
         assert_eq!(mean_std(&[4.0]), (4.0, 0.0));
+    }
+
+    #[test]
+    fn standard_error_is_std_over_root_n() {
+        let (_, s) = mean_std(&[1.0, 2.0, 3.0, 4.0]);
+        assert!((standard_error(s, 4) - s / 2.0).abs() < 1e-15);
+        assert_eq!(standard_error(0.0, 1), 0.0);
+        assert_eq!(standard_error(1.0, 0), 0.0);
     }
 
     #[test]
