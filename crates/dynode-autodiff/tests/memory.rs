@@ -1,10 +1,13 @@
 //! Memory stays flat: after warm-up, a training step performs no heap allocation, over 10,000
-//! steps (counted by a global allocator wrapper in this test binary).
+//! steps (counted by a global allocator wrapper in this test binary, on the test's own thread
+//! only: the test harness allocates on its thread too, e.g. to print "has been running for
+//! over 60 seconds" on a slow machine).
 
 // A counting allocator needs `unsafe impl GlobalAlloc`; it only forwards to `System`.
 #![allow(unsafe_code)]
 
 use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use dynode_autodiff::{Activation, Adam, AdamConfig, Mlp, MlpConfig, Module, Tape};
@@ -13,16 +16,28 @@ use rand::SeedableRng;
 struct Counting;
 static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
 
+thread_local! {
+    /// Whether this thread's allocations are counted (const-initialised: reading it never
+    /// allocates).
+    static COUNTED: Cell<bool> = const { Cell::new(false) };
+}
+
+fn count() {
+    if COUNTED.try_with(Cell::get).unwrap_or(false) {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+    }
+}
+
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        count();
         unsafe { System.alloc(layout) }
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
         unsafe { System.dealloc(ptr, layout) }
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        count();
         unsafe { System.realloc(ptr, layout, new_size) }
     }
 }
@@ -61,11 +76,13 @@ fn steady_state_training_steps_do_not_allocate() {
         step(&mut tape);
     }
     let stats = tape.stats();
+    COUNTED.with(|c| c.set(true));
     let before = ALLOCATIONS.load(Ordering::Relaxed);
     for _ in 0..10_000 {
         step(&mut tape);
     }
     let after = ALLOCATIONS.load(Ordering::Relaxed);
+    COUNTED.with(|c| c.set(false));
     assert_eq!(
         after - before,
         0,

@@ -51,8 +51,40 @@ fn panel_grid(n: usize) -> (usize, usize) {
     (n.div_ceil(cols), cols)
 }
 
+/// An axis tick label: plain for ordinary magnitudes, `1e9`-style for very large or small ones
+/// (log axes reach 1e12 when a model diverges).
+fn tick(v: &f64) -> String {
+    let a = v.abs();
+    if a != 0.0 && !(1e-3..1e5).contains(&a) {
+        format!("{v:.0e}")
+    } else {
+        let s = format!("{v:.4}");
+        s.trim_end_matches('0').trim_end_matches('.').to_string()
+    }
+}
+
+/// Whether a panel's values span so many orders of magnitude (top of the highest band `y1` over
+/// the lowest curve's peak > 100) that a linear axis would hide all but the highest curve.
+fn wide_range(curves: &[Curve], y1: f64) -> bool {
+    let lowest_peak = curves
+        .iter()
+        .map(|c| c.mean.iter().copied().fold(0.0f64, f64::max))
+        .fold(f64::INFINITY, f64::min);
+    lowest_peak > 0.0 && lowest_peak.is_finite() && y1 / lowest_peak > 100.0
+}
+
+/// The smallest positive mean or lower band edge of a panel (the floor of a log axis).
+fn smallest_positive(curves: &[Curve]) -> Option<f64> {
+    curves
+        .iter()
+        .flat_map(|c| c.mean.iter().zip(&c.band).flat_map(|(&m, &s)| [m, m - s]))
+        .filter(|&v| v > 0.0 && v.is_finite())
+        .reduce(f64::min)
+}
+
 /// Draws panels of curves with their bands into a PNG. `nonneg`: the values cannot be negative
-/// (errors), so the y axis and the bands start at 0.
+/// (errors), so the y axis and the bands start at 0, or, in a panel where a curve diverges
+/// ([`wide_range`]), the y axis is logarithmic and says so in the panel's title.
 fn draw_panels(
     path: &Path,
     title: &str,
@@ -101,12 +133,20 @@ fn draw_panels(
         if !y0.is_finite() {
             y0 = 0.0;
         }
-        y1 *= 1.08;
-        y0 *= 1.08;
-        let lo = if nonneg { 0.0 } else { f64::NEG_INFINITY };
+        // An error curve that diverges (a one-step NN rolled out open loop can reach 1e9) would
+        // flatten every other curve of a linear panel to zero: such panels get a log y axis.
+        let log_y = nonneg && wide_range(curves, y1);
+        let (lo, caption) = if log_y {
+            let floor = smallest_positive(curves).unwrap_or(y1 * 1e-6) * 0.8;
+            (y0, y1) = (floor, y1 * 1.5);
+            (floor, format!("{name} (log scale)"))
+        } else {
+            (y1, y0) = (y1 * 1.08, y0 * 1.08);
+            (if nonneg { 0.0 } else { f64::NEG_INFINITY }, name.clone())
+        };
         let mut builder = ChartBuilder::on(&area);
         builder
-            .caption(name, ("sans-serif", 20).into_font())
+            .caption(caption, ("sans-serif", 20).into_font())
             .margin(12)
             .x_label_area_size(40)
             .y_label_area_size(60);
@@ -116,6 +156,8 @@ fn draw_panels(
                     .configure_mesh()
                     .x_desc(x_label)
                     .y_desc(y_label)
+                    .x_label_formatter(&tick)
+                    .y_label_formatter(&tick)
                     .label_style(("sans-serif", 13))
                     .draw()
                     .map_err(|e| err(&e))?;
@@ -123,7 +165,7 @@ fn draw_panels(
                     let band: Vec<(f64, f64)> =
                         c.x.iter()
                             .zip(c.mean.iter().zip(&c.band))
-                            .map(|(&x, (&m, &s))| (x, m + s))
+                            .map(|(&x, (&m, &s))| (x, (m + s).max(lo)))
                             .chain(
                                 c.x.iter()
                                     .zip(c.mean.iter().zip(&c.band))
@@ -137,7 +179,7 @@ fn draw_panels(
                     let color = c.color;
                     $chart
                         .draw_series(LineSeries::new(
-                            c.x.iter().copied().zip(c.mean.iter().copied()),
+                            c.x.iter().copied().zip(c.mean.iter().map(|&m| m.max(lo))),
                             color.stroke_width(2),
                         ))
                         .map_err(|e| err(&e))?
@@ -150,7 +192,7 @@ fn draw_panels(
                             .draw_series(
                                 c.x.iter()
                                     .zip(&c.mean)
-                                    .map(|(&x, &m)| Circle::new((x, m), 3, color.filled())),
+                                    .map(|(&x, &m)| Circle::new((x, m.max(lo)), 3, color.filled())),
                             )
                             .map_err(|e| err(&e))?;
                     }
@@ -164,16 +206,32 @@ fn draw_panels(
                     .map_err(|e| err(&e))?;
             }};
         }
-        if log_x {
-            let mut chart = builder
-                .build_cartesian_2d((x0 * 0.9..x1 * 1.1).log_scale(), y0..y1)
-                .map_err(|e| err(&e))?;
-            body!(chart);
-        } else {
-            let mut chart = builder
-                .build_cartesian_2d(x0..x1, y0..y1)
-                .map_err(|e| err(&e))?;
-            body!(chart);
+        let xr = if log_x { x0 * 0.9..x1 * 1.1 } else { x0..x1 };
+        match (log_x, log_y) {
+            (true, true) => {
+                let mut chart = builder
+                    .build_cartesian_2d(xr.log_scale(), (y0..y1).log_scale())
+                    .map_err(|e| err(&e))?;
+                body!(chart);
+            }
+            (true, false) => {
+                let mut chart = builder
+                    .build_cartesian_2d(xr.log_scale(), y0..y1)
+                    .map_err(|e| err(&e))?;
+                body!(chart);
+            }
+            (false, true) => {
+                let mut chart = builder
+                    .build_cartesian_2d(xr, (y0..y1).log_scale())
+                    .map_err(|e| err(&e))?;
+                body!(chart);
+            }
+            (false, false) => {
+                let mut chart = builder
+                    .build_cartesian_2d(xr, y0..y1)
+                    .map_err(|e| err(&e))?;
+                body!(chart);
+            }
         }
     }
     root.present().map_err(|e| err(&e))?;
@@ -375,4 +433,45 @@ pub fn phase_space(
         .map_err(|e| err(&e))?;
     root.present().map_err(|e| err(&e))?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn curve(mean: &[f64], band: &[f64]) -> Curve {
+        Curve {
+            label: String::new(),
+            color: BLACK,
+            x: (0..mean.len()).map(|i| i as f64).collect(),
+            mean: mean.to_vec(),
+            band: band.to_vec(),
+        }
+    }
+
+    #[test]
+    fn a_diverging_curve_makes_the_panel_logarithmic() {
+        let tame = [
+            curve(&[0.1, 0.3], &[0.05, 0.1]),
+            curve(&[0.2, 0.4], &[0.0, 0.1]),
+        ];
+        assert!(!wide_range(&tame, 0.5));
+        let wild = [
+            curve(&[0.1, 0.3], &[0.05, 0.1]),
+            curve(&[0.2, 1e9], &[0.0, 2e9]),
+        ];
+        assert!(wide_range(&wild, 3e9));
+        // the floor is the smallest positive mean or lower band edge (0.1 - 0.05)
+        assert_eq!(smallest_positive(&wild), Some(0.05));
+        assert_eq!(smallest_positive(&[curve(&[0.0], &[1.0])]), None);
+    }
+
+    #[test]
+    fn tick_labels_stay_short() {
+        assert_eq!(tick(&2000.0), "2000");
+        assert_eq!(tick(&0.025), "0.025");
+        assert_eq!(tick(&1e12), "1e12");
+        assert_eq!(tick(&0.0001), "1e-4");
+        assert_eq!(tick(&0.0), "0");
+    }
 }
