@@ -101,6 +101,15 @@ pub struct AgentRunSpec {
     pub output: AgentOutputConfig,
 }
 
+impl crate::run::DirSpec for AgentRunSpec {
+    fn experiment(&self) -> &str {
+        &self.experiment
+    }
+    fn set_experiment(&mut self, name: &str) {
+        self.experiment = name.to_string();
+    }
+}
+
 impl AgentRunSpec {
     /// The run's directory relative to an output directory:
     /// `runs/<task>/<algorithm>/seed<seed>`.

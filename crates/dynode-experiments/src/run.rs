@@ -269,20 +269,41 @@ pub fn load_checkpoint(path: &Path) -> Result<RunCheckpoint> {
     })
 }
 
-/// Prepares `dir` for `spec`: writes `config.ron`, or checks that the one there is the same
-/// (a directory holding another run, of either kind, is refused, never overwritten).
-pub fn claim_dir<T>(spec: &T, dir: &Path) -> Result<()>
-where
-    T: PartialEq + Serialize + serde::de::DeserializeOwned,
-{
+/// A run spec as a run directory's `config.ron` holds it.
+pub trait DirSpec: PartialEq + Serialize + serde::de::DeserializeOwned {
+    /// The name of the experiment the run was made for. A label only: two specs that differ in
+    /// nothing else are the same run (Table 1's runs are also Figure 2's).
+    fn experiment(&self) -> &str;
+    /// Relabels the spec.
+    fn set_experiment(&mut self, name: &str);
+}
+
+impl DirSpec for RunSpec {
+    fn experiment(&self) -> &str {
+        &self.experiment
+    }
+    fn set_experiment(&mut self, name: &str) {
+        self.experiment = name.to_string();
+    }
+}
+
+/// Prepares `dir` for `spec`: writes `config.ron`, or checks that the one there is the same run
+/// (possibly written by another experiment, whose label it keeps; a directory holding another
+/// run, of either kind, is refused, never overwritten).
+pub fn claim_dir<T: DirSpec>(spec: &T, dir: &Path) -> Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let path = dir.join(files::CONFIG);
     if path.exists() {
         let text = std::fs::read_to_string(&path)
             .with_context(|| format!("reading {}", path.display()))?;
         let why = match parse_ron::<T>(&text, &path) {
-            Ok(old) if &old == spec => return Ok(()),
-            Ok(_) => "its config.ron is another run's".to_string(),
+            Ok(mut old) => {
+                old.set_experiment(spec.experiment());
+                if &old == spec {
+                    return Ok(());
+                }
+                "its config.ron is another run's".to_string()
+            }
             Err(e) => format!("its config.ron is not a config of this kind of run ({e})"),
         };
         bail!(
@@ -415,4 +436,34 @@ fn execute_inner(spec: &RunSpec, dir: &Path, opts: &RunOptions) -> Result<RunOut
     let json = serde_json::to_vec_pretty(&summary).context("serialising the summary")?;
     write_atomic(&dir.join(files::SUMMARY), &json)?;
     Ok(RunOutcome::Finished(Box::new(summary)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::ConfigFile;
+
+    #[test]
+    fn a_run_dir_is_shared_across_experiments_but_not_across_specs() {
+        let dir = std::env::temp_dir().join(format!("dynode-claim-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let table1 = crate::config::ModelAccuracyConfig::from_ron(
+            include_str!("../../../configs/quick/table1.ron"),
+            Path::new("configs/quick/table1.ron"),
+        )
+        .unwrap()
+        .runs()
+        .remove(0);
+        claim_dir(&table1, &dir).unwrap();
+        let mut fig2 = table1.clone();
+        fig2.experiment = "fig2".into();
+        claim_dir(&fig2, &dir).unwrap();
+        let kept = std::fs::read_to_string(dir.join(files::CONFIG)).unwrap();
+        assert_eq!(kept, to_ron(&table1), "the first experiment's label stays");
+        let mut other = fig2.clone();
+        other.samples += 1;
+        let err = claim_dir(&other, &dir).unwrap_err().to_string();
+        assert!(err.contains("holds a different run"), "{err}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }
