@@ -493,18 +493,22 @@ fn sweep_cmd(a: SweepArgs) -> Result<()> {
     else {
         return Ok(());
     };
-    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
-    let opts = RunOptions {
-        stop_after: a.stop_after,
-    };
-    let results = sweep::run_sweep(
-        &specs,
-        &a.out,
-        a.jobs.unwrap_or_else(sweep::default_jobs),
-        &opts,
-        !a.quiet,
-    );
-    finish_sweep(&results)
+    run_locally(&specs, &a.out, a.jobs, a.stop_after, a.quiet)
+}
+
+/// Runs `specs` under `out` on the local worker pool (`jobs`, default one per core) and fails
+/// if any run failed, after every run has had its turn.
+fn run_locally<J: sweep::Job>(
+    specs: &[J],
+    out: &Path,
+    jobs: Option<usize>,
+    stop_after: Option<u64>,
+    quiet: bool,
+) -> Result<()> {
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let opts = RunOptions { stop_after };
+    let jobs = jobs.unwrap_or_else(sweep::default_jobs);
+    finish_sweep(&sweep::run_sweep(specs, out, jobs, &opts, !quiet))
 }
 
 /// `--slurm FILE`: writes the job-array script and returns `None`; `--index I`: only run `I`.
@@ -550,18 +554,7 @@ fn train_agent(a: TrainAgentArgs) -> Result<()> {
     for t in &config.tasks {
         crate::tasks::check_available(t)?;
     }
-    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
-    let opts = RunOptions {
-        stop_after: a.stop_after,
-    };
-    let results = sweep::run_sweep(
-        &specs,
-        &a.out,
-        a.jobs.unwrap_or_else(sweep::default_jobs),
-        &opts,
-        !a.quiet,
-    );
-    finish_sweep(&results)?;
+    run_locally(&specs, &a.out, a.jobs, a.stop_after, a.quiet)?;
     if !a.quiet {
         println!(
             "{} agent runs in {}/runs/<task>/<algorithm>/seed<seed>; aggregate with `dynode \
