@@ -4,6 +4,12 @@
 //!
 //! Headers: `$MUJOCO_INCLUDE` (a directory holding `mujoco/mujoco.h`), else `$MUJOCO_DIR/include`,
 //! else the `include/` folder of the `mujoco` Python package (see src/locate_common.rs).
+//!
+//! Found headers are watched, so the shim is rebuilt when they change or go away. Missing headers
+//! are waited for: the venv folder of `install-mujoco.sh` is watched, so that installing MuJoCo
+//! after a first build (README's main job, then its test command) rebuilds the crate with the
+//! shim. Cargo reruns a build script on *every* build while a watched path is missing, so the
+//! folder is created empty when it does not exist; the install script then fills it.
 
 use std::path::{Path, PathBuf};
 
@@ -11,7 +17,7 @@ use std::path::{Path, PathBuf};
 mod locate {
     include!("src/locate_common.rs");
 }
-use locate::python_package_dir;
+use locate::{python_package_dir, venv_dir};
 
 fn main() {
     println!("cargo::rustc-check-cfg=cfg(dynode_mujoco_shim)");
@@ -19,6 +25,7 @@ fn main() {
         "MUJOCO_INCLUDE",
         "MUJOCO_DIR",
         "DYNODE_MUJOCO_PYTHON",
+        "DYNODE_MUJOCO_VENV",
         "PATH",
     ] {
         println!("cargo::rerun-if-env-changed={var}");
@@ -42,6 +49,15 @@ fn main() {
         }
         Err(why) => {
             println!("cargo::rustc-env=DYNODE_MUJOCO_NO_HEADERS={why}");
+            let venv = venv_dir(&workspace);
+            if !venv.exists() {
+                // Best effort: if it cannot be created, nothing is watched and a later
+                // install needs `cargo clean -p dynode-mujoco` (said in the run-time error).
+                let _ = std::fs::create_dir_all(&venv);
+            }
+            if venv.is_dir() {
+                println!("cargo::rerun-if-changed={}", venv.display());
+            }
         }
     }
 }

@@ -6,13 +6,16 @@
 //!   format of the PyTorch reference (`shared/bench/torch_reference.py`), then details.
 //! - `test [ARGS...]`: the README's test command: installs what the MuJoCo tests need
 //!   (`crates/dynode-mujoco/install-mujoco.sh`, idempotent), then
-//!   `cargo test --workspace --features dynode-experiments/mujoco ARGS` (the experiments' MuJoCo
-//!   tasks are tested too).
+//!   `cargo test --workspace --features dynode-experiments/mujoco --no-fail-fast ARGS` (the
+//!   experiments' MuJoCo tasks are tested too; one failing test binary does not hide the others).
+//! - `check-rerun PATH...`: a released Rerun viewer (rerun-sdk from PyPI, in its own venv)
+//!   verifies and reads every `.rrd` under PATH.
 //! - `reproduce ARGS...`: `cargo run --release -p dynode-experiments --features mujoco --
 //!   reproduce ARGS...` (e.g. `cargo xtask reproduce table1 --quick --out results/quick`).
 
 mod bench;
 mod check_deps;
+mod check_rerun;
 mod tidy;
 
 use std::path::PathBuf;
@@ -36,10 +39,12 @@ enum Command {
     CheckDeps,
     /// Fail when a `.rs` file does not start with a `//!` module doc.
     Tidy,
+    /// Check that a released Rerun viewer (rerun-sdk from PyPI) reads our `.rrd` recordings.
+    CheckRerun(check_rerun::CheckRerunArgs),
     /// Run benchmark workloads (all, or those named) in release mode.
     Bench(bench::BenchArgs),
     /// Install the MuJoCo wheels the tests need (idempotent), then `cargo test --workspace
-    /// --features dynode-experiments/mujoco`.
+    /// --features dynode-experiments/mujoco --no-fail-fast`.
     Test {
         /// Extra arguments for `cargo test` (e.g. `--locked`, or `-- --nocapture`).
         #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
@@ -58,6 +63,7 @@ fn main() -> Result<()> {
     match Cli::parse().command {
         Command::CheckDeps => check_deps::run(&workspace_root()),
         Command::Tidy => tidy::run(&workspace_root()),
+        Command::CheckRerun(args) => check_rerun::run(&workspace_root(), args),
         Command::Bench(args) => bench::run(args),
         Command::Test { args } => test(&args),
         Command::Reproduce { args } => reproduce(&args),
@@ -84,6 +90,7 @@ fn test(args: &[String]) -> Result<()> {
             "--workspace",
             "--features",
             "dynode-experiments/mujoco",
+            "--no-fail-fast",
         ])
         .args(args)
         .status()?;

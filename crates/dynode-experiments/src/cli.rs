@@ -597,8 +597,33 @@ fn print_report(f: &report::ReportFiles) {
         .flatten()
         .chain(&f.plots)
     {
-        println!("wrote:  {}", p.display());
+        let note = if f.replaced.contains(p) {
+            " (replaced an earlier, different one)"
+        } else {
+            ""
+        };
+        println!("wrote:  {}{note}", p.display());
     }
+    for p in &f.removed {
+        println!(
+            "removed: {} (stale: from an earlier report, not produced now)",
+            p.display()
+        );
+    }
+}
+
+/// Writes a reproduction's `config.ron` under `out`, saying when it replaces a different one
+/// (an earlier reproduction with another config in the same directory).
+fn write_reproduction_config(out: &Path, text: &str) -> Result<()> {
+    let path = out.join("config.ron");
+    if std::fs::read_to_string(&path).is_ok_and(|old| old != text) {
+        eprintln!(
+            "note: replacing {} (an earlier reproduction's config; its runs stay under runs/ \
+             and are not part of this report)",
+            path.display()
+        );
+    }
+    write_atomic(&path, text.as_bytes())
 }
 
 /// What `reproduce` produced.
@@ -659,7 +684,7 @@ fn reproduce(a: ReproduceArgs) -> Result<Reproduction> {
     let (files, unavailable, runs) = match a.target {
         Target::Table1 | Target::Fig2 | Target::Fig4 => {
             let config = ModelAccuracyConfig::from_ron(&text, &path)?;
-            write_atomic(&a.out.join("config.ron"), to_ron(&config).as_bytes())?;
+            write_reproduction_config(&a.out, &to_ron(&config))?;
             let (ok, missing) = available_tasks(&config.tasks)?;
             let specs: Vec<RunSpec> = config
                 .runs()
@@ -671,7 +696,7 @@ fn reproduce(a: ReproduceArgs) -> Result<Reproduction> {
         }
         Target::Fig8 => {
             let config = AgentConfig::from_ron(&text, &path)?;
-            write_atomic(&a.out.join("config.ron"), to_ron(&config).as_bytes())?;
+            write_reproduction_config(&a.out, &to_ron(&config))?;
             let (ok, missing) = available_tasks(&config.tasks)?;
             let specs: Vec<_> = config
                 .runs()
@@ -683,7 +708,7 @@ fn reproduce(a: ReproduceArgs) -> Result<Reproduction> {
         }
         Target::Fig3 => {
             let config = Fig3Config::from_ron(&text, &path)?;
-            write_atomic(&a.out.join("config.ron"), to_ron(&config).as_bytes())?;
+            write_reproduction_config(&a.out, &to_ron(&config))?;
             announce(&a, quick, 1, &label, &[]);
             let f = crate::fig3::reproduce(&config, &a.out, !a.quiet)?;
             for p in [&f.table, &f.summary, &f.plot, &f.recording] {
@@ -725,7 +750,13 @@ fn sweep_reproduction<J: sweep::Job>(
     announce(a, quick, specs.len(), label, &missing);
     let results = sweep::run_sweep(&specs, &a.out, jobs, &RunOptions::default(), !a.quiet);
     let sweep_result = finish_sweep(&results);
-    let mut c = report::collect(&[a.out.join("runs")])?;
+    // Only this config's runs: `runs/` may hold an earlier config's runs with another protocol.
+    let dirs: Vec<PathBuf> = specs
+        .iter()
+        .map(|s| a.out.join(s.rel_dir()))
+        .filter(|d| d.exists())
+        .collect();
+    let mut c = report::collect(&dirs)?;
     c.unavailable = missing.iter().cloned().collect();
     let rep = report::write_report(&c, &a.out, 1000)?;
     sweep_result?;

@@ -316,6 +316,30 @@ fn cell(v: Option<(f64, f64, usize)>) -> String {
     }
 }
 
+/// The evaluation protocol the runs actually used, read off their summaries: "over 200 steps,
+/// 10 held-out sequences", or each distinct protocol with its number of runs when they differ.
+pub fn eval_protocol(c: &Collection) -> String {
+    let mut seen: BTreeMap<(usize, usize), usize> = BTreeMap::new();
+    for r in c.groups.values().flatten() {
+        *seen
+            .entry((r.eval.per_step.len(), r.eval.per_sequence.len()))
+            .or_default() += 1;
+    }
+    let one =
+        |(steps, seqs): (usize, usize)| format!("over {steps} steps, {seqs} held-out sequences");
+    match seen.len() {
+        0 => "(no finished runs)".into(),
+        1 => one(*seen.keys().next().expect("one")),
+        _ => {
+            let parts: Vec<String> = seen
+                .iter()
+                .map(|(&k, n)| format!("{} in {n} runs", one(k)))
+                .collect();
+            format!("— runs differ: {}", parts.join("; "))
+        }
+    }
+}
+
 /// Table 1 as markdown: our MPE mean ± std over seeds next to the paper's, for every sample
 /// size present (the paper's rows of tasks we cannot run are shown as not available).
 pub fn table1_markdown(c: &Collection) -> String {
@@ -323,9 +347,10 @@ pub fn table1_markdown(c: &Collection) -> String {
     let mut md = String::new();
     let _ = writeln!(
         md,
-        "MPE (mean absolute open-loop prediction error over 200 steps, 10 held-out sequences), \
-         mean ± std over seeds (n = number of seeds). Paper values from Martinez Alvarez et al., \
-         Table 1.\n"
+        "MPE (mean absolute open-loop prediction error {}), mean ± std over seeds (n = number \
+         of seeds). Paper values from Martinez Alvarez et al., Table 1 (200 steps, 10 \
+         sequences).\n",
+        eval_protocol(c)
     );
     let mut header = String::from("| samples | task |");
     let mut rule = String::from("|---|---|");
@@ -477,6 +502,45 @@ pub struct ReportFiles {
     pub agent_csv: Option<PathBuf>,
     /// The PNG plots.
     pub plots: Vec<PathBuf>,
+    /// Files that held an earlier, different report and were replaced.
+    pub replaced: Vec<PathBuf>,
+    /// Report files of an earlier report that this one does not produce (e.g. `fig2.png` when
+    /// the runs now have one sample size): removed, so the directory holds one report.
+    pub removed: Vec<PathBuf>,
+}
+
+/// Every file [`write_report`] may write.
+const REPORT_FILES: [&str; 7] = [
+    "table1.md",
+    "runs.csv",
+    "fig2.png",
+    "fig4.png",
+    "agents.md",
+    "agents.csv",
+    "fig8.png",
+];
+
+/// Writes one report file, noting in `files.replaced` when it replaces different content.
+fn write_noted(files: &mut ReportFiles, path: &Path, bytes: &[u8]) -> Result<()> {
+    if std::fs::read(path).is_ok_and(|old| old != bytes) {
+        files.replaced.push(path.to_path_buf());
+    }
+    write_atomic(path, bytes)
+}
+
+/// Writes a plot through `draw` (which writes `path`), noting a replaced earlier plot.
+fn plot_noted(
+    files: &mut ReportFiles,
+    path: PathBuf,
+    draw: impl FnOnce(&Path) -> Result<()>,
+) -> Result<()> {
+    let old = std::fs::read(&path).ok();
+    draw(&path)?;
+    if old.is_some_and(|old| std::fs::read(&path).map_or(true, |new| new != old)) {
+        files.replaced.push(path.clone());
+    }
+    files.plots.push(path);
+    Ok(())
 }
 
 /// Writes into `out`, for model runs: `table1.md`, `runs.csv`, `fig2.png` (when there are
@@ -508,26 +572,26 @@ pub fn write_report(c: &Collection, out: &Path, fig4_samples: usize) -> Result<R
         md.push_str(&table1_markdown(c));
         md.push_str(&unfinished());
         let table = out.join("table1.md");
-        write_atomic(&table, md.as_bytes())?;
+        write_noted(&mut files, &table, md.as_bytes())?;
         let csv = out.join("runs.csv");
-        write_atomic(&csv, runs_csv(c).as_bytes())?;
+        write_noted(&mut files, &csv, runs_csv(c).as_bytes())?;
         files.table = Some(table);
         files.csv = Some(csv);
     }
     if !c.groups.is_empty() {
         let samples = c.samples();
         if samples.len() > 1 {
-            let p = out.join("fig2.png");
-            crate::plot::fig2(c, &p)?;
-            files.plots.push(p);
+            plot_noted(&mut files, out.join("fig2.png"), |p| {
+                crate::plot::fig2(c, p)
+            })?;
         }
         let n4 = *samples
             .iter()
             .min_by_key(|&&s| s.abs_diff(fig4_samples))
             .expect("non-empty");
-        let p = out.join("fig4.png");
-        crate::plot::fig4(c, n4, &p)?;
-        files.plots.push(p);
+        plot_noted(&mut files, out.join("fig4.png"), |p| {
+            crate::plot::fig4(c, n4, p)
+        })?;
     }
     if !c.agents.is_empty() {
         let mut md = String::from("# Agents: SAC, MVE-SAC, DyNODE-SAC\n\n");
@@ -540,14 +604,31 @@ pub fn write_report(c: &Collection, out: &Path, fig4_samples: usize) -> Result<R
         }
         md.push_str(&unfinished());
         let table = out.join("agents.md");
-        write_atomic(&table, md.as_bytes())?;
+        write_noted(&mut files, &table, md.as_bytes())?;
         let csv = out.join("agents.csv");
-        write_atomic(&csv, agents_csv(c).as_bytes())?;
-        let p = out.join("fig8.png");
-        crate::plot::fig8(c, &p)?;
-        files.plots.push(p);
+        write_noted(&mut files, &csv, agents_csv(c).as_bytes())?;
+        plot_noted(&mut files, out.join("fig8.png"), |p| {
+            crate::plot::fig8(c, p)
+        })?;
         files.agent_table = Some(table);
         files.agent_csv = Some(csv);
+    }
+    let written: Vec<&PathBuf> = [
+        &files.table,
+        &files.csv,
+        &files.agent_table,
+        &files.agent_csv,
+    ]
+    .into_iter()
+    .flatten()
+    .chain(&files.plots)
+    .collect();
+    for name in REPORT_FILES {
+        let p = out.join(name);
+        if !written.contains(&&p) && p.is_file() {
+            std::fs::remove_file(&p).with_context(|| format!("removing stale {}", p.display()))?;
+            files.removed.push(p);
+        }
     }
     Ok(files)
 }

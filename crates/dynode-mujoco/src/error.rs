@@ -26,8 +26,9 @@ pub enum MujocoError {
     },
     /// The crate was compiled without MuJoCo's C headers, so it knows no struct layout.
     #[error(
-        "dynode-mujoco was compiled without MuJoCo's C headers ({detail}); {INSTALL_HINT}, then \
-         rebuild it (`cargo clean -p dynode-mujoco`, or set MUJOCO_INCLUDE, which triggers the rebuild)"
+        "dynode-mujoco was compiled without MuJoCo's C headers ({detail}); {INSTALL_HINT}: the next \
+         cargo build rebuilds it once the install script's venv is filled (for MuJoCo installed \
+         elsewhere, set MUJOCO_INCLUDE, or run `cargo clean -p dynode-mujoco`)"
     )]
     NoHeaders {
         /// Why the build script found none.

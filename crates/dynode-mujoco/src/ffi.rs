@@ -184,6 +184,15 @@ impl Lib {
                     *unsafe { lib.get(concat!($name, "\0").as_bytes()) }.map_err(load_err)?
                 };
             }
+            // MuJoCo's default warning handler prints to stdout, which carries our commands'
+            // results (e.g. `settotalmass` deprecation at every cheetah load): route warnings to
+            // stderr instead. `mju_user_warning` is a global function pointer of the library.
+            let warning_hook: libloading::Symbol<*mut Option<unsafe extern "C" fn(*const c_char)>> =
+                // SAFETY: the symbol is MuJoCo's `void (*mju_user_warning)(const char*)`.
+                unsafe { lib.get(b"mju_user_warning\0") }.map_err(load_err)?;
+            // SAFETY: a valid, aligned pointer into the library's data; set before any other
+            // MuJoCo call of this process (the library is loaded once, under a OnceLock).
+            unsafe { **warning_hook = Some(warning_to_stderr) };
             let version: unsafe extern "C" fn() -> c_int = sym!("mj_version");
             let version_string: unsafe extern "C" fn() -> *const c_char = sym!("mj_versionString");
             // SAFETY: plain getters without preconditions.
@@ -230,6 +239,16 @@ impl Lib {
                 _lib: lib,
             })
         }
+    }
+}
+
+/// MuJoCo's warnings, on stderr (see `Lib::open`).
+#[cfg(dynode_mujoco_shim)]
+unsafe extern "C" fn warning_to_stderr(msg: *const c_char) {
+    if !msg.is_null() {
+        // SAFETY: MuJoCo passes a NUL-terminated message.
+        let msg = unsafe { CStr::from_ptr(msg) }.to_string_lossy();
+        eprintln!("MuJoCo warning: {msg}");
     }
 }
 

@@ -2,15 +2,24 @@
 // (which needs MuJoCo's headers) and src/locate.rs (which needs the library and the suite XML).
 // Plain std only.
 
+/// The venv that `crates/dynode-mujoco/install-mujoco.sh` creates: `$DYNODE_MUJOCO_VENV`, else
+/// `<workspace>/target/mujoco-venv` (the script honours the same variable).
+pub fn venv_dir(workspace: &std::path::Path) -> std::path::PathBuf {
+    match std::env::var_os("DYNODE_MUJOCO_VENV") {
+        Some(p) => std::path::PathBuf::from(p),
+        None => workspace.join("target/mujoco-venv"),
+    }
+}
+
 /// The Python interpreters asked, in order: `$DYNODE_MUJOCO_PYTHON`, `python3` on the PATH, and
-/// the venv that `crates/dynode-mujoco/install-mujoco.sh` creates (`<workspace>/target/mujoco-venv`).
+/// the python3 of [`venv_dir`].
 pub fn python_candidates(workspace: &std::path::Path) -> Vec<std::path::PathBuf> {
     let mut out = Vec::new();
     if let Some(p) = std::env::var_os("DYNODE_MUJOCO_PYTHON") {
         out.push(std::path::PathBuf::from(p));
     }
     out.push(std::path::PathBuf::from("python3"));
-    out.push(workspace.join("target/mujoco-venv/bin/python3"));
+    out.push(venv_dir(workspace).join("bin/python3"));
     out
 }
 

@@ -35,3 +35,48 @@ fn replay_rejects_other_tasks() {
         Err(dynode_mujoco::reference::ReplayError::UnknownSource(_))
     ));
 }
+
+/// The child half of `mujoco_warnings_do_not_reach_stdout`: loads cheetah-run (whose XML uses
+/// the deprecated `settotalmass`) when asked to by the parent, else does nothing.
+#[test]
+fn child_loads_cheetah() {
+    if std::env::var_os("DYNODE_MUJOCO_CHILD").is_some() {
+        dynode_mujoco::make("cheetah-run").unwrap();
+    }
+}
+
+/// MuJoCo's warnings go to stderr: stdout carries the commands' results (it used to get
+/// MuJoCo's `settotalmass` deprecation warning at every cheetah load).
+#[test]
+fn mujoco_warnings_do_not_reach_stdout() {
+    if !common::mujoco_available("mujoco_warnings_do_not_reach_stdout") {
+        return;
+    }
+    let out = std::process::Command::new(std::env::current_exe().unwrap())
+        .args([
+            "--exact",
+            "child_loads_cheetah",
+            "--nocapture",
+            "--test-threads=1",
+        ])
+        .env("DYNODE_MUJOCO_CHILD", "1")
+        .output()
+        .unwrap();
+    let (stdout, stderr) = (
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr),
+    );
+    assert!(out.status.success(), "{stdout}{stderr}");
+    assert!(
+        stdout.contains("1 passed"),
+        "the child test did not run: {stdout}"
+    );
+    assert!(
+        !stdout.contains("settotalmass") && !stdout.to_lowercase().contains("warning"),
+        "MuJoCo wrote to stdout: {stdout}"
+    );
+    assert!(
+        stderr.contains("MuJoCo warning"),
+        "no warning on stderr: {stderr}"
+    );
+}
