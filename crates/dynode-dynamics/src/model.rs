@@ -375,10 +375,13 @@ impl<T: Scalar> Core<T> {
             values
         };
         let params = self.adam.params().to_vec();
-        let grad_norm = match self.config.grad_clip {
-            Some(c) => clip_grad_norm(&self.tape, &params, c),
-            None => f64::NAN,
-        };
+        // Without clipping the norm is still measured (an infinite bound scales nothing), so
+        // that training curves show gradient health in every run.
+        let grad_norm = clip_grad_norm(
+            &self.tape,
+            &params,
+            self.config.grad_clip.unwrap_or(f64::INFINITY),
+        );
         self.adam
             .step(&self.tape)
             .map_err(|source| DynamicsError::NonFiniteLoss {

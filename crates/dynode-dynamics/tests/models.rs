@@ -213,6 +213,10 @@ fn checkpoints_round_trip_and_resume_bit_for_bit() {
         for _ in 0..5 {
             let (ma, mb) = (a.train_step(&data).unwrap(), b.train_step(&data).unwrap());
             assert_eq!(ma.loss.to_bits(), mb.loss.to_bits());
+            // Measured without grad_clip too (it used to be NaN unless clipping was on).
+            assert!(cfg.grad_clip.is_none());
+            assert!(ma.grad_norm.is_finite() && ma.grad_norm > 0.0, "{}", ma.grad_norm);
+            assert_eq!(ma.grad_norm.to_bits(), mb.grad_norm.to_bits());
         }
         let obs = [0.1, 0.2];
         let pa = a.rollout(&obs, &[0.5, -0.5, 0.3], 1).unwrap();
