@@ -77,20 +77,47 @@ impl EvalSet {
 }
 
 /// Prediction errors of a model on an [`EvalSet`], in observation units.
+///
+/// A diverged model's errors are infinite or NaN, a legitimate result: JSON has no such numbers
+/// (serde_json writes `null`), so the fields read `null` back as NaN ([`null_as_nan`]).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct EvalReport {
     /// Mean of `|s - ŝ|` over dimensions, steps and sequences: the paper's MPE.
+    #[serde(deserialize_with = "null_as_nan::f64")]
     pub mpe: f64,
     /// The same with each dimension's error divided by that dimension's std over the set.
+    #[serde(deserialize_with = "null_as_nan::f64")]
     pub normalized_mpe: f64,
     /// Mean error at each step `1..=horizon` (over dimensions and sequences).
+    #[serde(deserialize_with = "null_as_nan::vec")]
     pub per_step: Vec<f64>,
     /// MPE of the first `h` steps, for `h = 1..=horizon` (error vs horizon length).
+    #[serde(deserialize_with = "null_as_nan::vec")]
     pub mpe_up_to: Vec<f64>,
     /// Mean error per observation dimension.
+    #[serde(deserialize_with = "null_as_nan::vec")]
     pub per_dim: Vec<f64>,
     /// MPE of each sequence.
+    #[serde(deserialize_with = "null_as_nan::vec")]
     pub per_sequence: Vec<f64>,
+}
+
+/// Serde readers for `f64` fields that may legitimately be non-finite: JSON writers such as
+/// serde_json write NaN and infinities as `null`, which these read back as NaN (an infinity
+/// therefore comes back as NaN: still "not a number one can use", and readable).
+pub mod null_as_nan {
+    use serde::{Deserialize, Deserializer};
+
+    /// An `f64`, `null` read as NaN.
+    pub fn f64<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+        Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+    }
+
+    /// A `Vec<f64>`, each `null` read as NaN.
+    pub fn vec<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<f64>, D::Error> {
+        let v = Vec::<Option<f64>>::deserialize(d)?;
+        Ok(v.into_iter().map(|x| x.unwrap_or(f64::NAN)).collect())
+    }
 }
 
 /// Predicts every sequence open-loop from its true first observation and scores it.

@@ -73,7 +73,7 @@ pub use config::{Loss, ModelConfig, ModelKind, RewardHeadConfig, Solver};
 pub use dataset::{Dataset, Rollout, Windows};
 pub use dynode::DyNode;
 pub use error::{DynamicsError, Result};
-pub use evaluate::{EvalReport, EvalSet, constant_prediction, evaluate, score};
+pub use evaluate::{EvalReport, EvalSet, constant_prediction, evaluate, null_as_nan, score};
 pub use model::{CHECKPOINT_VERSION, DynamicsModel, ModelCheckpoint, TrainMetrics};
 pub use normalize::Normalizer;
 pub use one_step::NnModel;
