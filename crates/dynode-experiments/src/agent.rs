@@ -1,5 +1,6 @@
 //! Agent runs: SAC, MVE-SAC and DyNODE-SAC (dynode-rl) on one task and seed, each in its own
-//! directory, like the model runs of [`crate::run`].
+//! directory, like the model runs of [`crate::run`] (and through the same [`crate::rundir`]:
+//! lock, atomic files, cross-checks).
 //!
 //! An [`AgentConfig`] (RON: tasks x algorithms x seeds over one base [`RlConfig`]) expands to
 //! [`AgentRunSpec`]s. A run directory `runs/<task>/<algorithm>/seed<seed>` holds
@@ -8,15 +9,18 @@
 //! - `metrics.csv`: `step,metric,value` on the env-step axis: every `episode/*`, `eval/*` and
 //!   `model/*` value as recorded, and the `train/*` losses averaged over windows of
 //!   `output.log_every` env steps,
-//! - `checkpoint.json`: the trainer's full state ([`dynode_rl::Checkpoint`]), written every
+//! - `checkpoint.json`: the trainer's full state ([`dynode_rl::Checkpoint`]) and the run's
+//!   [`Stamp`] (spec hash, metrics rows covered and their digest), written every
 //!   `output.checkpoint_every` env steps and at the end, atomically (metrics first),
 //! - `recording.rrd`: every metric as a scalar on the `step` timeline (see [`crate::record`]),
-//! - `summary.json`: the evaluations ([`AgentSummary`]), written last: a finished run is
-//!   skipped when run again.
+//! - `summary.json`: the evaluations ([`AgentSummary`], with the spec hash), written last: a
+//!   finished run is skipped when run again (after checking it is this run's).
 //!
-//! An interrupted run resumes from its checkpoint bit for bit: the checkpoint restores every
-//! network, optimiser, RNG stream, the replay buffer and the episode in progress, and the
-//! metrics windows are aligned to `log_every` so that no partial window is ever saved.
+//! An interrupted run (even killed) resumes from its checkpoint bit for bit: the checkpoint
+//! restores every network, optimiser, RNG stream, the replay buffer and the episode in
+//! progress, and the metrics windows are aligned to `log_every` so that no partial window is
+//! ever saved; metrics.csv must hold exactly the rows the checkpoint covers (later ones are
+//! dropped).
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -27,7 +31,11 @@ use dynode_rl::{Algorithm, EvalRecord, MetricsSink, RlConfig, RlError, Trainer};
 use serde::{Deserialize, Serialize};
 
 use crate::config::{ConfigError, ConfigFile};
-use crate::run::{RunOptions, claim_dir, files, write_atomic};
+use crate::run::RunOptions;
+use crate::rundir::{
+    DirSpec, RunDir, SUMMARY_REMEDY, Stamp, check_summary, claim_dir, files, load_json, read_csv3,
+    resume_metrics, save_json, write_atomic,
+};
 
 /// What an agent run writes besides its metrics and summary.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -101,7 +109,7 @@ pub struct AgentRunSpec {
     pub output: AgentOutputConfig,
 }
 
-impl crate::run::DirSpec for AgentRunSpec {
+impl DirSpec for AgentRunSpec {
     fn experiment(&self) -> &str {
         &self.experiment
     }
@@ -297,6 +305,9 @@ pub struct AgentSummary {
     pub evals: Vec<EvalRecord>,
     /// Timings (differ between identical runs).
     pub timing: AgentTiming,
+    /// [`DirSpec::spec_hash`] of the run (empty in summaries of older versions).
+    #[serde(default)]
+    pub spec_hash: String,
 }
 
 /// One row of an agent run's `metrics.csv`.
@@ -318,6 +329,9 @@ pub struct AgentCheckpoint {
     pub trainer: dynode_rl::Checkpoint,
     /// Training seconds so far.
     pub train_seconds: f64,
+    /// What the checkpoint covers (empty in checkpoints of older versions).
+    #[serde(default)]
+    pub stamp: Stamp,
 }
 
 /// How an agent run ended.
@@ -378,7 +392,7 @@ impl MetricsSink for MetricsRecorder {
 
 /// Parses an agent run's `metrics.csv`.
 pub fn read_agent_metrics(path: &Path) -> Result<Vec<AgentMetric>> {
-    crate::run::read_csv3(path, |f| {
+    read_csv3(path, |f| {
         Ok(AgentMetric {
             step: f[0].parse()?,
             name: f[1].to_string(),
@@ -387,6 +401,8 @@ pub fn read_agent_metrics(path: &Path) -> Result<Vec<AgentMetric>> {
     })
 }
 
+/// The canonical CSV of metrics rows (what `metrics.csv` holds; rows read back serialise to
+/// the same text).
 fn metrics_csv(rows: &[AgentMetric]) -> String {
     let mut s = String::from("step,metric,value\n");
     for r in rows {
@@ -395,40 +411,61 @@ fn metrics_csv(rows: &[AgentMetric]) -> String {
     s
 }
 
-fn save(dir: &Path, trainer: &Trainer, rows: &[AgentMetric], train_seconds: f64) -> Result<()> {
+fn save(
+    dir: &RunDir,
+    spec_hash: &str,
+    trainer: &Trainer,
+    rows: &[AgentMetric],
+    train_seconds: f64,
+) -> Result<()> {
     // Metrics first: a checkpoint never refers to rows that are not on disk.
-    write_atomic(&dir.join(files::METRICS), metrics_csv(rows).as_bytes())?;
+    let csv = metrics_csv(rows);
+    write_atomic(&dir.file(files::METRICS), csv.as_bytes())?;
     let ck = AgentCheckpoint {
         trainer: trainer.checkpoint(),
         train_seconds,
+        stamp: Stamp::new(spec_hash.to_string(), rows.len(), &csv),
     };
-    let json = serde_json::to_vec(&ck).context("serialising the checkpoint")?;
-    write_atomic(&dir.join(files::CHECKPOINT), &json)
+    save_json(&dir.file(files::CHECKPOINT), &ck, false)
 }
 
-/// Loads an agent run's `checkpoint.json`; a corrupt file is an error naming it.
-pub fn load_agent_checkpoint(path: &Path) -> Result<AgentCheckpoint> {
-    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
-    serde_json::from_slice(&bytes).with_context(|| {
-        format!(
-            "checkpoint {} is corrupt or not a dynode agent checkpoint (delete it to restart \
-             this run from scratch)",
-            path.display()
-        )
-    })
+/// Loads an agent run's `checkpoint.json`; a corrupt file is an error naming it, followed by
+/// `remedy` (what to do about it, where the caller knows).
+pub fn load_agent_checkpoint(path: &Path, remedy: &str) -> Result<AgentCheckpoint> {
+    load_json(path, "a dynode agent checkpoint", remedy)
 }
 
 /// Reads an agent run's `summary.json`.
 pub fn read_agent_summary(dir: &Path) -> Result<AgentSummary> {
-    let path = dir.join(files::SUMMARY);
-    let text =
-        std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
-    serde_json::from_str(&text).with_context(|| {
-        format!(
-            "{} is corrupt (delete it to re-evaluate the run)",
-            path.display()
-        )
-    })
+    load_json(
+        &dir.join(files::SUMMARY),
+        "a dynode agent-run summary",
+        SUMMARY_REMEDY,
+    )
+}
+
+/// Checks that the summary `s`, read from `path`, is `spec`'s: by its spec hash, or for a
+/// summary of an older version by its task, algorithm and seed.
+pub fn check_agent_summary_of(spec: &AgentRunSpec, s: &AgentSummary, path: &Path) -> Result<()> {
+    let same =
+        s.task == spec.task && s.algorithm == spec.rl.algorithm.name() && s.seed == spec.rl.seed;
+    check_summary(path, &s.spec_hash, &spec.spec_hash(), same)
+}
+
+/// Refuses a summary with a non-finite evaluation return: JSON would store it as `null`, which
+/// reads back as no value (or fails), so the run's result would be lost or unreadable. Returns
+/// are finite unless the policy itself produced NaN (a diverged agent, worth stopping on).
+fn check_finite_returns(s: &AgentSummary) -> Result<()> {
+    for (i, e) in s.evals.iter().enumerate() {
+        if let Some((j, r)) = e.returns.iter().enumerate().find(|(_, r)| !r.is_finite()) {
+            bail!(
+                "summary field evals[{i}].returns[{j}] (env step {}) is {r}: the agent diverged; \
+                 summary.json is not written",
+                e.step
+            );
+        }
+    }
+    Ok(())
 }
 
 /// Executes (or resumes, or skips) one agent run in `dir`.
@@ -438,30 +475,38 @@ pub fn execute(spec: &AgentRunSpec, dir: &Path, opts: &RunOptions) -> Result<Age
 }
 
 fn execute_inner(spec: &AgentRunSpec, dir: &Path, opts: &RunOptions) -> Result<AgentOutcome> {
-    claim_dir(spec, dir)?;
-    if dir.join(files::SUMMARY).exists() {
-        return Ok(AgentOutcome::Skipped(Box::new(read_agent_summary(dir)?)));
+    let dir = claim_dir(spec, dir)?;
+    let hash = spec.spec_hash();
+    let summary_path = dir.file(files::SUMMARY);
+    if summary_path.exists() {
+        let s = read_agent_summary(dir.path())?;
+        check_agent_summary_of(spec, &s, &summary_path)?;
+        return Ok(AgentOutcome::Skipped(Box::new(s)));
     }
     let env = crate::tasks::make(&spec.task)?;
-    let ck_path = dir.join(files::CHECKPOINT);
+    let ck_path = dir.file(files::CHECKPOINT);
     let log_every = spec.output.log_every.max(1);
     let (mut trainer, rows, mut train_seconds) = if ck_path.exists() {
-        let ck = load_agent_checkpoint(&ck_path)?;
+        let ck = load_agent_checkpoint(&ck_path, "delete it to restart this run from scratch")?;
         if ck.trainer.config != spec.rl {
             bail!(
-                "checkpoint {} belongs to another run (its RL config differs); delete it",
+                "{} belongs to another run (its RL config differs from this directory's \
+                 config.ron); put this run's checkpoint back, or delete it to restart this run \
+                 from scratch",
                 ck_path.display()
             );
         }
+        ck.stamp.check_owner(&ck_path, &hash)?;
         let trainer = Trainer::from_checkpoint(&ck.trainer, env)
             .with_context(|| format!("restoring checkpoint {}", ck_path.display()))?;
-        let metrics_path = dir.join(files::METRICS);
-        let mut rows = if metrics_path.exists() {
-            read_agent_metrics(&metrics_path)?
-        } else {
-            Vec::new()
-        };
-        rows.retain(|r| r.step <= trainer.step_count());
+        let step = trainer.step_count();
+        let rows = resume_metrics(
+            &dir,
+            &ck.stamp,
+            read_agent_metrics,
+            |r| r.step <= step,
+            metrics_csv,
+        )?;
         (trainer, rows, ck.train_seconds)
     } else {
         (Trainer::new(spec.rl.clone(), env)?, Vec::new(), 0.0)
@@ -486,7 +531,7 @@ fn execute_inner(spec: &AgentRunSpec, dir: &Path, opts: &RunOptions) -> Result<A
         if (ck_every > 0 && s.is_multiple_of(ck_every) && s < total) || stop {
             train_seconds += session.elapsed().as_secs_f64();
             session = Instant::now();
-            save(dir, &trainer, &sink.rows, train_seconds)?;
+            save(&dir, &hash, &trainer, &sink.rows, train_seconds)?;
         }
         if stop {
             return Ok(AgentOutcome::Stopped(s));
@@ -496,7 +541,7 @@ fn execute_inner(spec: &AgentRunSpec, dir: &Path, opts: &RunOptions) -> Result<A
     let run = trainer.train(&mut sink)?;
     sink.flush();
     train_seconds += session.elapsed().as_secs_f64();
-    save(dir, &trainer, &sink.rows, train_seconds)?;
+    save(&dir, &hash, &trainer, &sink.rows, train_seconds)?;
     let summary = AgentSummary {
         task: spec.task.clone(),
         algorithm: spec.rl.algorithm.name().to_string(),
@@ -510,19 +555,20 @@ fn execute_inner(spec: &AgentRunSpec, dir: &Path, opts: &RunOptions) -> Result<A
             train_seconds,
             steps_per_second: run.steps as f64 / train_seconds.max(1e-9),
         },
+        spec_hash: hash,
     };
+    check_finite_returns(&summary)?;
     if spec.output.recording {
-        crate::record::write_agent_recording(&dir.join(files::RECORDING), spec, &sink.rows)?;
+        crate::record::write_agent_recording(&dir.file(files::RECORDING), spec, &sink.rows)?;
     }
-    let json = serde_json::to_vec_pretty(&summary).context("serialising the summary")?;
-    write_atomic(&dir.join(files::SUMMARY), &json)?;
+    save_json(&summary_path, &summary, true)?;
     Ok(AgentOutcome::Finished(Box::new(summary)))
 }
 
 /// Restores a finished (or checkpointed) agent run's trainer, e.g. to act with its policy.
 pub fn load_trainer(dir: &Path) -> Result<Trainer> {
     let ck_path = dir.join(files::CHECKPOINT);
-    let ck = load_agent_checkpoint(&ck_path)?;
+    let ck = load_agent_checkpoint(&ck_path, "")?;
     let env = crate::tasks::make(&ck.trainer.env_name)?;
     Trainer::from_checkpoint(&ck.trainer, env)
         .with_context(|| format!("restoring checkpoint {}", ck_path.display()))

@@ -14,7 +14,8 @@ use crate::config::{
     ConfigFile, DataConfig, EvalConfig, ModelAccuracyConfig, OutputConfig, parse_ron, to_ron,
 };
 use crate::fig3::Fig3Config;
-use crate::run::{self, RunOptions, RunOutcome, RunSpec, files, write_atomic};
+use crate::run::{self, RunOptions, RunOutcome, RunSpec};
+use crate::rundir::{files, lock_dir, write_atomic};
 use crate::sweep::SlurmCommand;
 use crate::{data, report, sweep};
 
@@ -441,7 +442,10 @@ fn experiment_of(spec: &RunSpec) -> ModelAccuracyConfig {
 fn evaluate_cmd(a: EvaluateArgs) -> Result<()> {
     let spec = run::read_spec(&a.run)?;
     let ck_path = a.run.join(files::CHECKPOINT);
-    let ck = run::load_checkpoint(&ck_path)?;
+    let ck = run::load_checkpoint(&ck_path, "")?;
+    let task = crate::tasks::task_info(&spec.task)?;
+    let (od, ad) = (task.observation_spec.dim(), task.action_spec.dim());
+    run::check_checkpoint(&spec, &ck, &ck_path, od, ad)?;
     let model = load_model(&ck.model)
         .with_context(|| format!("restoring checkpoint {}", ck_path.display()))?;
     let mut eval = spec.eval.clone();
@@ -493,19 +497,24 @@ fn sweep_cmd(a: SweepArgs) -> Result<()> {
     else {
         return Ok(());
     };
-    run_locally(&specs, &a.out, a.jobs, a.stop_after, a.quiet)
+    let whole = a.index.is_none();
+    run_locally(&specs, &a.out, whole, a.jobs, a.stop_after, a.quiet)
 }
 
 /// Runs `specs` under `out` on the local worker pool (`jobs`, default one per core) and fails
-/// if any run failed, after every run has had its turn.
+/// if any run failed, after every run has had its turn. With `whole` (every run of the config,
+/// not one `--index`), `out` is locked for the command: another such command on it is refused.
+/// `--index` tasks of a Slurm array share `out` and lock only their run's directory.
 fn run_locally<J: sweep::Job>(
     specs: &[J],
     out: &Path,
+    whole: bool,
     jobs: Option<usize>,
     stop_after: Option<u64>,
     quiet: bool,
 ) -> Result<()> {
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let _lock = whole.then(|| lock_dir(out)).transpose()?;
     let opts = RunOptions { stop_after };
     let jobs = jobs.unwrap_or_else(sweep::default_jobs);
     finish_sweep(&sweep::run_sweep(specs, out, jobs, &opts, !quiet))
@@ -554,7 +563,8 @@ fn train_agent(a: TrainAgentArgs) -> Result<()> {
     for t in &config.tasks {
         crate::tasks::check_available(t)?;
     }
-    run_locally(&specs, &a.out, a.jobs, a.stop_after, a.quiet)?;
+    let whole = a.index.is_none();
+    run_locally(&specs, &a.out, whole, a.jobs, a.stop_after, a.quiet)?;
     if !a.quiet {
         println!(
             "{} agent runs in {}/runs/<task>/<algorithm>/seed<seed>; aggregate with `dynode \
@@ -654,6 +664,7 @@ fn reproduce(a: ReproduceArgs) -> Result<Reproduction> {
     let (label, text) = reproduction_config(&a)?;
     let path = PathBuf::from(&label);
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let _lock = lock_dir(&a.out)?;
     let jobs = a.jobs.unwrap_or_else(sweep::default_jobs);
     let quick = if a.quick { " (quick)" } else { "" };
     let (files, unavailable, runs) = match a.target {

@@ -20,7 +20,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::agent::{AgentOutcome, AgentOutputConfig, AgentRunSpec};
 use crate::config::{ConfigError, ConfigFile};
-use crate::run::{RunOptions, write_atomic};
+use crate::run::RunOptions;
+use crate::rundir::write_atomic;
 
 /// The task of Figure 3.
 pub const TASK: &str = "mountaincar-continuous";

@@ -26,15 +26,18 @@
 //! Each run (model: [`run`]; agent: [`agent`]) writes its own directory: `config.ron` (the config actually used),
 //! `metrics.csv`, `checkpoint.json` (atomic, periodic), `recording.rrd` (Rerun) and
 //! `summary.json`. Re-running a finished run skips it; an interrupted run resumes from its
-//! checkpoint bit for bit.
+//! checkpoint bit for bit. One process at a time owns a run directory (a lock); files of
+//! another run, or truncated ones, are refused, never mixed in ([`rundir`],
+//! docs/reliability.md).
 //!
 //! ## Modules
 //! - [`config`]: RON experiment configs, strict parsing and validation.
 //! - [`data`]: training and held-out data with seeds derived from (task, seed);
 //!   [`data::to_rollout`] converts env trajectories for the dynamics crate.
 //! - [`tasks`]: the one task registry (pure-Rust and MuJoCo tasks).
-//! - [`run`]: one model run; [`agent`]: one agent run and agent configs; [`sweep`]: many runs of
-//!   either kind, in parallel or as a Slurm script.
+//! - [`run`]: one model run; [`agent`]: one agent run and agent configs; [`rundir`]: the run
+//!   directory both write (lock, atomic files, cross-checks); [`sweep`]: many runs of either
+//!   kind, in parallel or as a Slurm script.
 //! - [`fig3`]: the MountainCar phase-space figure (SAC policy data, NN vs DyNODE).
 //! - [`report`]: aggregation, Table 1; [`plot`]: PNG figures; [`record`]: Rerun recordings.
 //! - [`cli`]: the command-line interface.
@@ -48,5 +51,6 @@ pub mod plot;
 pub mod record;
 pub mod report;
 pub mod run;
+pub mod rundir;
 pub mod sweep;
 pub mod tasks;

@@ -9,7 +9,8 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 
 use crate::agent::AgentSummary;
-use crate::run::{RunSummary, files, write_atomic};
+use crate::run::RunSummary;
+use crate::rundir::{SUMMARY_REMEDY, files, read_spec, write_atomic};
 
 /// The paper's Table 1 rows: (samples, paper task label, our task name (`None`: a task we do not
 /// have), [NN, DyNODE-Euler, DyNODE-RK4] as (mean, std)).
@@ -269,26 +270,22 @@ enum Summary {
     Agent(Box<AgentSummary>),
 }
 
-/// Reads a `summary.json` of either kind (agent summaries have an `algorithm` field).
+/// Reads a `summary.json` of either kind (agent summaries have an `algorithm` field) and checks
+/// that it belongs to its directory's `config.ron`.
 fn read_any_summary(dir: &Path) -> Result<Summary> {
     let path = dir.join(files::SUMMARY);
     let text =
         std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
-    let corrupt = || {
-        format!(
-            "{} is corrupt (delete it to re-evaluate the run)",
-            path.display()
-        )
-    };
+    let corrupt = || format!("{} is corrupt ({SUMMARY_REMEDY})", path.display());
     let value: serde_json::Value = serde_json::from_str(&text).with_context(corrupt)?;
     Ok(if value.get("algorithm").is_some() {
-        Summary::Agent(Box::new(
-            serde_json::from_value(value).with_context(corrupt)?,
-        ))
+        let s: AgentSummary = serde_json::from_value(value).with_context(corrupt)?;
+        crate::agent::check_agent_summary_of(&read_spec(dir)?, &s, &path)?;
+        Summary::Agent(Box::new(s))
     } else {
-        Summary::Model(Box::new(
-            serde_json::from_value(value).with_context(corrupt)?,
-        ))
+        let s: RunSummary = serde_json::from_value(value).with_context(corrupt)?;
+        crate::run::check_summary_of(&read_spec(dir)?, &s, &path)?;
+        Summary::Model(Box::new(s))
     })
 }
 

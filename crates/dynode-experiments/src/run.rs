@@ -1,32 +1,37 @@
 //! One run: (task, model, samples, seed) trained and evaluated in its own directory.
 //!
-//! A run directory holds
+//! A run directory (see [`crate::rundir`] for its lock, atomic writes and cross-checks) holds
 //! - `config.ron`: the [`RunSpec`] actually used (written first; a directory holding a
 //!   different spec is refused, never overwritten),
 //! - `metrics.csv`: `iteration,loss,grad_norm` every `log_every` iterations,
-//! - `checkpoint.json`: the model, optimiser and RNG state, written every `checkpoint_every`
-//!   iterations and at the end, atomically (temporary file, then rename),
+//! - `checkpoint.json`: the model, optimiser and RNG state, the last loss and the run's
+//!   [`Stamp`] (spec hash, metrics rows covered and their digest), written every
+//!   `checkpoint_every` iterations and at the end, atomically, after the metrics,
 //! - `recording.rrd`: the Rerun recording (see [`crate::record`]),
-//! - `summary.json`: the evaluation ([`RunSummary`]), written last: its presence marks a
-//!   finished run, which re-running skips.
+//! - `summary.json`: the evaluation ([`RunSummary`], with the spec hash), written last: its
+//!   presence marks a finished run, which re-running skips (after checking it is this run's).
 //!
-//! An interrupted run resumes from its checkpoint and ends bit for bit where an uninterrupted
-//! run would: the data are regenerated from their seeds and the checkpoint restores the
-//! parameters, the optimiser and the model's RNG.
+//! An interrupted run (even killed) resumes from its checkpoint and ends bit for bit where an
+//! uninterrupted run would: the data are regenerated from their seeds and the checkpoint
+//! restores the parameters, the optimiser, the model's RNG and the last loss; metrics.csv must
+//! hold exactly the rows the checkpoint covers (and may hold later ones, which are dropped).
 
-use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use dynode_dynamics::{
     DynamicsModel, EvalReport, ModelCheckpoint, ModelConfig, build_model, constant_prediction,
-    evaluate, load_model, score,
+    evaluate, load_model, null_as_nan, score,
 };
 use serde::{Deserialize, Serialize};
 
-use crate::config::{DataConfig, EvalConfig, OutputConfig, parse_ron, to_ron};
+use crate::config::{DataConfig, EvalConfig, OutputConfig};
 use crate::data;
+use crate::rundir::{
+    self, DirSpec, RunDir, SUMMARY_REMEDY, Stamp, check_summary, claim_dir, files, load_json,
+    read_csv3, resume_metrics, save_json, write_atomic,
+};
 
 /// Everything that determines a run's results.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -94,17 +99,23 @@ pub struct RunSummary {
     pub seed: u64,
     /// Iterations trained.
     pub iterations: u64,
-    /// Training loss of the last iteration.
+    /// Training loss of the last iteration (NaN if training diverged: see
+    /// [`null_as_nan`], which keeps such a summary readable).
+    #[serde(deserialize_with = "null_as_nan::f64")]
     pub final_loss: f64,
     /// Trainable scalars.
     pub num_parameters: usize,
     /// MPE of predicting "no change" on the same sequences (a reference point).
+    #[serde(deserialize_with = "null_as_nan::f64")]
     pub no_change_mpe: f64,
     /// The evaluation (MPE, normalised MPE, per-step curve, cumulative curve, per dimension,
     /// per sequence).
     pub eval: EvalReport,
     /// Timings (differ between identical runs).
     pub timing: Timing,
+    /// [`DirSpec::spec_hash`] of the run (empty in summaries of older versions).
+    #[serde(default)]
+    pub spec_hash: String,
 }
 
 /// One row of `metrics.csv`.
@@ -126,6 +137,17 @@ pub struct RunCheckpoint {
     pub model: ModelCheckpoint,
     /// Training seconds so far.
     pub train_seconds: f64,
+    /// Training loss of the last iteration (NaN before the first), so that the summary never
+    /// depends on metrics.csv. Older checkpoints lack it (then the last metrics row is used).
+    #[serde(default = "nan", deserialize_with = "null_as_nan::f64")]
+    pub last_loss: f64,
+    /// What the checkpoint covers (empty in checkpoints of older versions).
+    #[serde(default)]
+    pub stamp: Stamp,
+}
+
+fn nan() -> f64 {
+    f64::NAN
 }
 
 /// How to execute a run.
@@ -147,56 +169,18 @@ pub enum RunOutcome {
     Stopped(u64),
 }
 
-/// File names inside a run directory.
-pub mod files {
-    /// The spec.
-    pub const CONFIG: &str = "config.ron";
-    /// Metrics.
-    pub const METRICS: &str = "metrics.csv";
-    /// Checkpoint.
-    pub const CHECKPOINT: &str = "checkpoint.json";
-    /// Summary.
-    pub const SUMMARY: &str = "summary.json";
-    /// Rerun recording.
-    pub const RECORDING: &str = "recording.rrd";
-}
-
-/// Writes `bytes` to `path` atomically: a temporary file in the same directory, then a rename.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let tmp = path.with_extension(format!(
-        "{}.tmp",
-        path.extension().and_then(|e| e.to_str()).unwrap_or("")
-    ));
-    {
-        let mut f =
-            std::fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
-        f.write_all(bytes)
-            .and_then(|_| f.sync_all())
-            .with_context(|| format!("writing {}", tmp.display()))?;
-    }
-    std::fs::rename(&tmp, path)
-        .with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))
-}
-
 /// Reads a run's `summary.json`.
 pub fn read_summary(dir: &Path) -> Result<RunSummary> {
-    let path = dir.join(files::SUMMARY);
-    let text =
-        std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
-    serde_json::from_str(&text).with_context(|| {
-        format!(
-            "{} is corrupt (delete it to re-evaluate the run)",
-            path.display()
-        )
-    })
+    load_json(
+        &dir.join(files::SUMMARY),
+        "a dynode model-run summary",
+        SUMMARY_REMEDY,
+    )
 }
 
 /// Reads a run's `config.ron`.
 pub fn read_spec(dir: &Path) -> Result<RunSpec> {
-    let path = dir.join(files::CONFIG);
-    let text =
-        std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
-    Ok(parse_ron(&text, &path)?)
+    rundir::read_spec(dir)
 }
 
 /// Parses `metrics.csv`.
@@ -210,29 +194,8 @@ pub fn read_metrics(path: &Path) -> Result<Vec<MetricsRow>> {
     })
 }
 
-/// Reads a three-column CSV file with a header line, one value per row from `row`; a row
-/// that does not parse is an error naming the file, the line and the row.
-pub(crate) fn read_csv3<T>(path: &Path, row: impl Fn(&[&str]) -> Result<T>) -> Result<Vec<T>> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    let mut rows = Vec::new();
-    for (i, line) in text.lines().enumerate().skip(1) {
-        let bad = || {
-            format!(
-                "{}:{}: malformed metrics row {line:?}",
-                path.display(),
-                i + 1
-            )
-        };
-        let f: Vec<&str> = line.split(',').collect();
-        if f.len() != 3 {
-            bail!(bad());
-        }
-        rows.push(row(&f).with_context(bad)?);
-    }
-    Ok(rows)
-}
-
+/// The canonical CSV of metrics rows (what `metrics.csv` holds; `f64`'s `Display` round-trips,
+/// so rows read back serialise to the same text).
 fn metrics_csv(rows: &[MetricsRow]) -> String {
     let mut s = String::from("iteration,loss,grad_norm\n");
     for r in rows {
@@ -242,40 +205,70 @@ fn metrics_csv(rows: &[MetricsRow]) -> String {
 }
 
 fn save_checkpoint(
-    dir: &Path,
+    dir: &RunDir,
+    spec_hash: &str,
     model: &dyn DynamicsModel,
     rows: &[MetricsRow],
+    last_loss: f64,
     train_seconds: f64,
 ) -> Result<()> {
     // Metrics first: a checkpoint never refers to rows that are not on disk.
-    write_atomic(&dir.join(files::METRICS), metrics_csv(rows).as_bytes())?;
+    let csv = metrics_csv(rows);
+    write_atomic(&dir.file(files::METRICS), csv.as_bytes())?;
     let ck = RunCheckpoint {
         model: model.checkpoint(),
         train_seconds,
+        last_loss,
+        stamp: Stamp::new(spec_hash.to_string(), rows.len(), &csv),
     };
-    let json = serde_json::to_vec(&ck).context("serialising the checkpoint")?;
-    write_atomic(&dir.join(files::CHECKPOINT), &json)
+    save_json(&dir.file(files::CHECKPOINT), &ck, false)
 }
 
-/// Loads `checkpoint.json`; a corrupt file is an error naming it.
-pub fn load_checkpoint(path: &Path) -> Result<RunCheckpoint> {
-    let text = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
-    serde_json::from_slice(&text).with_context(|| {
-        format!(
-            "checkpoint {} is corrupt or not a dynode checkpoint (delete it to restart this run \
-             from scratch)",
-            path.display()
-        )
-    })
+/// Checks that the summary `s`, read from `path`, is `spec`'s: by its spec hash, or for a
+/// summary of an older version by its task, model, samples and seed.
+pub fn check_summary_of(spec: &RunSpec, s: &RunSummary, path: &Path) -> Result<()> {
+    let same = s.task == spec.task
+        && s.model == spec.model.name()
+        && s.samples == spec.samples
+        && s.seed == spec.seed;
+    check_summary(path, &s.spec_hash, &spec.spec_hash(), same)
 }
 
-/// A run spec as a run directory's `config.ron` holds it.
-pub trait DirSpec: PartialEq + Serialize + serde::de::DeserializeOwned {
-    /// The name of the experiment the run was made for. A label only: two specs that differ in
-    /// nothing else are the same run (Table 1's runs are also Figure 2's).
-    fn experiment(&self) -> &str;
-    /// Relabels the spec.
-    fn set_experiment(&mut self, name: &str);
+/// Loads `checkpoint.json`; a corrupt file is an error naming it, followed by `remedy` (what to
+/// do about it where the caller knows, e.g. that deleting it restarts the run).
+pub fn load_checkpoint(path: &Path, remedy: &str) -> Result<RunCheckpoint> {
+    load_json(path, "a dynode model-run checkpoint", remedy)
+}
+
+/// Checks that the checkpoint at `path` belongs to `spec`, on a task of `obs_dim` and `act_dim`:
+/// the same model config and sizes, and (if stamped) the same run.
+pub fn check_checkpoint(
+    spec: &RunSpec,
+    ck: &RunCheckpoint,
+    path: &Path,
+    obs_dim: usize,
+    act_dim: usize,
+) -> Result<()> {
+    let m = &ck.model;
+    if m.config != spec.model || m.obs_dim != obs_dim || m.act_dim != act_dim {
+        let same_name = m.config.name() == spec.model.name();
+        bail!(
+            "{} belongs to another model: it holds {}{} (obs {}, act {}), this directory's \
+             config.ron is {} (obs {obs_dim}, act {act_dim}); put this run's checkpoint back, or \
+             delete it to restart this run from scratch",
+            path.display(),
+            m.config.name(),
+            if same_name {
+                " with other settings"
+            } else {
+                ""
+            },
+            m.obs_dim,
+            m.act_dim,
+            spec.model.name(),
+        );
+    }
+    ck.stamp.check_owner(path, &spec.spec_hash())
 }
 
 impl DirSpec for RunSpec {
@@ -287,35 +280,6 @@ impl DirSpec for RunSpec {
     }
 }
 
-/// Prepares `dir` for `spec`: writes `config.ron`, or checks that the one there is the same run
-/// (possibly written by another experiment, whose label it keeps; a directory holding another
-/// run, of either kind, is refused, never overwritten).
-pub fn claim_dir<T: DirSpec>(spec: &T, dir: &Path) -> Result<()> {
-    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    let path = dir.join(files::CONFIG);
-    if path.exists() {
-        let text = std::fs::read_to_string(&path)
-            .with_context(|| format!("reading {}", path.display()))?;
-        let why = match parse_ron::<T>(&text, &path) {
-            Ok(mut old) => {
-                old.set_experiment(spec.experiment());
-                if &old == spec {
-                    return Ok(());
-                }
-                "its config.ron is another run's".to_string()
-            }
-            Err(e) => format!("its config.ron is not a config of this kind of run ({e})"),
-        };
-        bail!(
-            "{} holds a different run ({why}): refusing to overwrite it; use another --out \
-             directory or delete it",
-            dir.display(),
-        );
-    } else {
-        write_atomic(&path, to_ron(spec).as_bytes())
-    }
-}
-
 /// Executes (or resumes, or skips) one run in `dir`.
 pub fn execute(spec: &RunSpec, dir: &Path, opts: &RunOptions) -> Result<RunOutcome> {
     let ctx = || format!("run {} in {}", spec.label(), dir.display());
@@ -323,9 +287,13 @@ pub fn execute(spec: &RunSpec, dir: &Path, opts: &RunOptions) -> Result<RunOutco
 }
 
 fn execute_inner(spec: &RunSpec, dir: &Path, opts: &RunOptions) -> Result<RunOutcome> {
-    claim_dir(spec, dir)?;
-    if dir.join(files::SUMMARY).exists() {
-        return Ok(RunOutcome::Skipped(Box::new(read_summary(dir)?)));
+    let dir = claim_dir(spec, dir)?;
+    let hash = spec.spec_hash();
+    let summary_path = dir.file(files::SUMMARY);
+    if summary_path.exists() {
+        let s = read_summary(dir.path())?;
+        check_summary_of(spec, &s, &summary_path)?;
+        return Ok(RunOutcome::Skipped(Box::new(s)));
     }
     let mut env = crate::tasks::make(&spec.task)?;
     let env_dt = env.control_timestep();
@@ -339,35 +307,35 @@ fn execute_inner(spec: &RunSpec, dir: &Path, opts: &RunOptions) -> Result<RunOut
     let dataset = data::to_dataset(&train_trajs)?;
     let (od, ad) = (dataset.obs_dim(), dataset.act_dim());
 
-    let ck_path = dir.join(files::CHECKPOINT);
-    let (mut model, mut rows, mut train_seconds) = if ck_path.exists() {
-        let ck = load_checkpoint(&ck_path)?;
-        if ck.model.config != spec.model || ck.model.obs_dim != od || ck.model.act_dim != ad {
-            bail!(
-                "checkpoint {} belongs to another model (config or sizes differ); delete it",
-                ck_path.display()
-            );
-        }
+    let ck_path = dir.file(files::CHECKPOINT);
+    let (mut model, mut rows, mut last_loss, mut train_seconds) = if ck_path.exists() {
+        let ck = load_checkpoint(&ck_path, "delete it to restart this run from scratch")?;
+        check_checkpoint(spec, &ck, &ck_path, od, ad)?;
         let model = load_model(&ck.model)
             .with_context(|| format!("restoring checkpoint {}", ck_path.display()))?;
-        let metrics_path = dir.join(files::METRICS);
-        let mut rows = if metrics_path.exists() {
-            read_metrics(&metrics_path)?
+        let it = model.iteration();
+        let rows = resume_metrics(
+            &dir,
+            &ck.stamp,
+            read_metrics,
+            |r| r.iteration <= it,
+            metrics_csv,
+        )?;
+        let last_loss = if ck.stamp.is_legacy() {
+            rows.last().map_or(f64::NAN, |r| r.loss)
         } else {
-            Vec::new()
+            ck.last_loss
         };
-        rows.retain(|r| r.iteration <= model.iteration());
-        (model, rows, ck.train_seconds)
+        (model, rows, last_loss, ck.train_seconds)
     } else {
         let mut model = build_model(&spec.model, od, ad, env_dt)?;
         model.fit_normalizer(&dataset)?;
-        (model, Vec::new(), 0.0)
+        (model, Vec::new(), f64::NAN, 0.0)
     };
 
     let total = spec.model.iterations;
     let (log_every, ck_every) = (spec.output.log_every, spec.output.checkpoint_every);
     let mut session = Instant::now();
-    let mut last_loss = rows.last().map(|r| r.loss).unwrap_or(f64::NAN);
     while model.iteration() < total {
         let m = model.train_step(&dataset)?;
         let it = model.iteration();
@@ -383,14 +351,14 @@ fn execute_inner(spec: &RunSpec, dir: &Path, opts: &RunOptions) -> Result<RunOut
         if (ck_every > 0 && it % ck_every == 0 && it < total) || stop {
             train_seconds += session.elapsed().as_secs_f64();
             session = Instant::now();
-            save_checkpoint(dir, model.as_ref(), &rows, train_seconds)?;
+            save_checkpoint(&dir, &hash, model.as_ref(), &rows, last_loss, train_seconds)?;
         }
         if stop {
             return Ok(RunOutcome::Stopped(it));
         }
     }
     train_seconds += session.elapsed().as_secs_f64();
-    save_checkpoint(dir, model.as_ref(), &rows, train_seconds)?;
+    save_checkpoint(&dir, &hash, model.as_ref(), &rows, last_loss, train_seconds)?;
 
     let t_eval = Instant::now();
     let eval_trajs = data::eval_trajectories(
@@ -418,13 +386,14 @@ fn execute_inner(spec: &RunSpec, dir: &Path, opts: &RunOptions) -> Result<RunOut
             train_seconds,
             eval_seconds,
         },
+        spec_hash: hash,
     };
     if spec.output.recording {
         let pred = model
             .rollout(&set.start, &set.actions, set.sequences)
             .context("predicting the evaluation sequences for the recording")?;
         crate::record::write_run_recording(
-            &dir.join(files::RECORDING),
+            &dir.file(files::RECORDING),
             spec,
             &rows,
             &summary,
@@ -433,37 +402,48 @@ fn execute_inner(spec: &RunSpec, dir: &Path, opts: &RunOptions) -> Result<RunOut
             &train_trajs,
         )?;
     }
-    let json = serde_json::to_vec_pretty(&summary).context("serialising the summary")?;
-    write_atomic(&dir.join(files::SUMMARY), &json)?;
+    save_json(&summary_path, &summary, true)?;
     Ok(RunOutcome::Finished(Box::new(summary)))
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::ConfigFile;
 
+    /// A diverged model's summary (NaN loss, infinite errors: JSON `null`) reads back, as NaN.
     #[test]
-    fn a_run_dir_is_shared_across_experiments_but_not_across_specs() {
-        let dir = std::env::temp_dir().join(format!("dynode-claim-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        let table1 = crate::config::ModelAccuracyConfig::from_ron(
-            include_str!("../../../configs/quick/table1.ron"),
-            Path::new("configs/quick/table1.ron"),
-        )
-        .unwrap()
-        .runs()
-        .remove(0);
-        claim_dir(&table1, &dir).unwrap();
-        let mut fig2 = table1.clone();
-        fig2.experiment = "fig2".into();
-        claim_dir(&fig2, &dir).unwrap();
-        let kept = std::fs::read_to_string(dir.join(files::CONFIG)).unwrap();
-        assert_eq!(kept, to_ron(&table1), "the first experiment's label stays");
-        let mut other = fig2.clone();
-        other.samples += 1;
-        let err = claim_dir(&other, &dir).unwrap_err().to_string();
-        assert!(err.contains("holds a different run"), "{err}");
+    fn summaries_with_non_finite_values_stay_readable() {
+        let dir = std::env::temp_dir().join(format!("dynode-nan-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let summary = RunSummary {
+            task: "t".into(),
+            model: "nn".into(),
+            samples: 1,
+            seed: 2,
+            iterations: 3,
+            final_loss: f64::NAN,
+            num_parameters: 4,
+            no_change_mpe: 0.5,
+            eval: EvalReport {
+                mpe: f64::INFINITY,
+                normalized_mpe: f64::NAN,
+                per_step: vec![1.0, f64::INFINITY],
+                mpe_up_to: vec![1.0, f64::NAN],
+                per_dim: vec![f64::NEG_INFINITY],
+                per_sequence: vec![2.0],
+            },
+            timing: Timing {
+                train_seconds: 1.0,
+                eval_seconds: 2.0,
+            },
+            spec_hash: "h".into(),
+        };
+        save_json(&dir.join(files::SUMMARY), &summary, true).unwrap();
+        let back = read_summary(&dir).unwrap();
+        assert!(back.final_loss.is_nan() && back.eval.mpe.is_nan());
+        assert_eq!(back.eval.per_step[0], 1.0);
+        assert!(back.eval.per_step[1].is_nan() && back.eval.per_dim[0].is_nan());
+        assert_eq!(back.no_change_mpe, 0.5);
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -1,0 +1,680 @@
+//! Run directories, the one implementation shared by model runs ([`crate::run`]) and agent runs
+//! ([`crate::agent`]).
+//!
+//! A run directory holds `config.ron` (the spec), `metrics.csv`, `checkpoint.json`,
+//! `recording.rrd`, `summary.json` (written last: a finished run) and `dynode.lock`. It keeps
+//! these invariants:
+//! - **One process at a time.** [`claim_dir`] takes an exclusive OS lock on `dynode.lock`
+//!   (which holds the owner's pid) for as long as the returned [`RunDir`] lives; another
+//!   process gets "DIR is in use by pid N". The OS releases the lock when its process dies,
+//!   even by SIGKILL, so there is nothing stale to clean up. [`lock_dir`] does the same for a
+//!   command's `--out`.
+//! - **Whole files only.** [`write_atomic`] writes a temporary `NAME.<pid>.<n>.tmp` beside the
+//!   target and renames it over; a failed write removes its temporary file, claiming a
+//!   directory removes those of dead processes, and only regular files are ever replaced.
+//! - **Every file belongs to the spec.** Checkpoints and summaries carry the spec's hash
+//!   ([`DirSpec::spec_hash`]); a checkpoint also records how many metrics rows it covers and a
+//!   digest of them ([`Stamp`]). Resuming or skipping a run checks all of them, so a metrics,
+//!   checkpoint or summary file of another run, or a truncated one, is an error naming the file,
+//!   never silently mixed in. Nothing is deleted.
+
+use std::fs::{File, OpenOptions};
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use anyhow::{Context, Result, bail};
+use serde::de::DeserializeOwned;
+use serde::{Deserialize, Serialize};
+
+use crate::config::{parse_ron, to_ron};
+
+/// File names inside a run directory.
+pub mod files {
+    /// The spec.
+    pub const CONFIG: &str = "config.ron";
+    /// Metrics.
+    pub const METRICS: &str = "metrics.csv";
+    /// Checkpoint.
+    pub const CHECKPOINT: &str = "checkpoint.json";
+    /// Summary.
+    pub const SUMMARY: &str = "summary.json";
+    /// Rerun recording.
+    pub const RECORDING: &str = "recording.rrd";
+    /// The lock of the directory's owner process (its pid inside).
+    pub const LOCK: &str = "dynode.lock";
+    /// Files written through [`super::write_atomic`], whose stale temporary files a claim
+    /// removes.
+    pub(crate) const ATOMIC: [&str; 4] = [CONFIG, METRICS, CHECKPOINT, SUMMARY];
+}
+
+/// What to do about a corrupt or foreign `summary.json` (true for both run kinds: the run
+/// resumes from its checkpoint, which only re-evaluates it if the checkpoint is final).
+pub const SUMMARY_REMEDY: &str = "delete it and run the run again: it resumes from its \
+                                  checkpoint (only re-evaluating it if the checkpoint is final)";
+
+/// FNV-1a, 64 bits: a stable hash (unlike `std`'s hashers, the same on every build and machine).
+pub fn fnv1a64(bytes: &[u8]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for &b in bytes {
+        h ^= u64::from(b);
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    h
+}
+
+/// [`fnv1a64`] as 16 hex digits (as stored in JSON: exact in every JSON reader).
+pub fn digest(bytes: &[u8]) -> String {
+    format!("{:016x}", fnv1a64(bytes))
+}
+
+/// A run spec as a run directory's `config.ron` holds it.
+pub trait DirSpec: Clone + PartialEq + Serialize + DeserializeOwned {
+    /// The name of the experiment the run was made for. A label only: two specs that differ in
+    /// nothing else are the same run (Table 1's runs are also Figure 2's).
+    fn experiment(&self) -> &str;
+    /// Relabels the spec.
+    fn set_experiment(&mut self, name: &str);
+    /// The run's identity: [`digest`] of the canonical RON of the spec without its experiment
+    /// label (which does not define the run).
+    fn spec_hash(&self) -> String {
+        let mut s = self.clone();
+        s.set_experiment("");
+        digest(to_ron(&s).as_bytes())
+    }
+}
+
+/// What a checkpoint records of the run directory it was written in.
+///
+/// Checkpoints written before stamps existed load with an empty `spec_hash`; their cross-checks
+/// are skipped (there is nothing to check against), as before.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Stamp {
+    /// [`DirSpec::spec_hash`] of the run.
+    pub spec_hash: String,
+    /// Rows of `metrics.csv` the checkpoint covers (those up to its iteration or step).
+    pub metrics_rows: usize,
+    /// [`digest`] of those rows' canonical CSV (with its header).
+    pub metrics_digest: String,
+}
+
+impl Stamp {
+    /// The stamp of a checkpoint of `spec_hash` covering `rows` metrics rows whose canonical CSV
+    /// is `csv`.
+    pub fn new(spec_hash: String, rows: usize, csv: &str) -> Stamp {
+        Stamp {
+            spec_hash,
+            metrics_rows: rows,
+            metrics_digest: digest(csv.as_bytes()),
+        }
+    }
+
+    /// Whether it was written by a version without stamps.
+    pub fn is_legacy(&self) -> bool {
+        self.spec_hash.is_empty()
+    }
+
+    /// Checks that the checkpoint at `ck` was written for the run `spec_hash`.
+    pub fn check_owner(&self, ck: &Path, spec_hash: &str) -> Result<()> {
+        if self.is_legacy() || self.spec_hash == spec_hash {
+            return Ok(());
+        }
+        bail!(
+            "{} belongs to another run (its spec hash is {}, this directory's config.ron has \
+             {spec_hash}); put this run's checkpoint back, or delete it to restart this run from \
+             scratch",
+            ck.display(),
+            self.spec_hash
+        )
+    }
+
+    /// Checks the checkpoint at `ck` against the metrics read back from `metrics` (`None`: the
+    /// file is missing): `rows` rows up to the checkpoint, whose canonical CSV is `csv`.
+    pub fn check_metrics(
+        &self,
+        ck: &Path,
+        metrics: &Path,
+        rows: Option<usize>,
+        csv: &str,
+    ) -> Result<()> {
+        if self.is_legacy() {
+            return Ok(());
+        }
+        let restore = "put this run's metrics.csv back, or delete checkpoint.json to restart \
+                       this run from scratch";
+        match rows {
+            None if self.metrics_rows > 0 => bail!(
+                "{} is missing, but {} covers {} metrics rows; {restore}",
+                metrics.display(),
+                ck.display(),
+                self.metrics_rows
+            ),
+            Some(n) if n != self.metrics_rows => bail!(
+                "{} does not match {}: it holds {n} rows up to the checkpoint, the checkpoint \
+                 covers {} (truncated, or another run's?); {restore}",
+                metrics.display(),
+                ck.display(),
+                self.metrics_rows
+            ),
+            Some(_) if digest(csv.as_bytes()) != self.metrics_digest => bail!(
+                "{} does not match {}: its {} rows up to the checkpoint differ from those the \
+                 checkpoint was written with (another run's metrics?); {restore}",
+                metrics.display(),
+                ck.display(),
+                self.metrics_rows
+            ),
+            _ => Ok(()),
+        }
+    }
+}
+
+/// Checks that the summary at `path`, stamped `summary_hash`, belongs to the run `spec_hash`.
+/// A summary written before stamps (empty hash) is checked by `legacy_same`: whether its task,
+/// model or algorithm, samples and seed are the spec's.
+pub fn check_summary(
+    path: &Path,
+    summary_hash: &str,
+    spec_hash: &str,
+    legacy_same: bool,
+) -> Result<()> {
+    let why = if summary_hash.is_empty() {
+        if legacy_same {
+            return Ok(());
+        }
+        "its task, model, samples or seed differ".to_string()
+    } else if summary_hash != spec_hash {
+        format!("its spec hash is {summary_hash}, this directory's config.ron has {spec_hash}")
+    } else {
+        return Ok(());
+    };
+    bail!(
+        "{} belongs to another run ({why}); put this run's summary.json back, or {SUMMARY_REMEDY}",
+        path.display()
+    )
+}
+
+/// An exclusive lock on a directory, held until dropped (or the process ends).
+#[derive(Debug)]
+pub struct DirLock {
+    _file: File,
+}
+
+/// Locks `dir` (created if missing) for this process: `dir/dynode.lock`, holding our pid.
+/// Another holder, in this process or another, makes it an error naming its pid.
+pub fn lock_dir(dir: &Path) -> Result<DirLock> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let path = dir.join(files::LOCK);
+    let mut file = OpenOptions::new()
+        .write(true)
+        .create(true)
+        .truncate(false)
+        .open(&path)
+        .with_context(|| format!("opening lock file {}", path.display()))?;
+    match file.try_lock() {
+        Ok(()) => {
+            file.set_len(0)
+                .and_then(|()| file.write_all(std::process::id().to_string().as_bytes()))
+                .with_context(|| format!("writing lock file {}", path.display()))?;
+            Ok(DirLock { _file: file })
+        }
+        Err(std::fs::TryLockError::WouldBlock) => {
+            // The holder writes its pid just after locking: give it a moment.
+            let mut pid = String::new();
+            for _ in 0..50 {
+                pid = std::fs::read_to_string(&path).unwrap_or_default();
+                if !pid.trim().is_empty() {
+                    break;
+                }
+                std::thread::sleep(std::time::Duration::from_millis(10));
+            }
+            let pid = match pid.trim() {
+                "" => "unknown".to_string(),
+                p => p.to_string(),
+            };
+            bail!(
+                "{} is in use by pid {pid} (lock file {}); wait for it to finish, or use \
+                 another directory",
+                dir.display(),
+                path.display()
+            )
+        }
+        Err(std::fs::TryLockError::Error(e)) => {
+            Err(e).with_context(|| format!("locking {}", path.display()))
+        }
+    }
+}
+
+/// A claimed run directory: locked for this process while it lives.
+#[derive(Debug)]
+pub struct RunDir {
+    path: PathBuf,
+    _lock: DirLock,
+}
+
+impl RunDir {
+    /// The directory.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// A file of the directory.
+    pub fn file(&self, name: &str) -> PathBuf {
+        self.path.join(name)
+    }
+}
+
+/// Claims `dir` for `spec`: locks it, removes temporary files left by dead processes, and writes
+/// `config.ron`, or checks that the one there is the same run (possibly written by another
+/// experiment, whose label it keeps; a directory holding another run, of either kind, is
+/// refused, never overwritten).
+pub fn claim_dir<T: DirSpec>(spec: &T, dir: &Path) -> Result<RunDir> {
+    let lock = lock_dir(dir)?;
+    remove_stale_tmp(dir)?;
+    let path = dir.join(files::CONFIG);
+    if path.exists() {
+        let text = std::fs::read_to_string(&path)
+            .with_context(|| format!("reading {}", path.display()))?;
+        let why = match parse_ron::<T>(&text, &path) {
+            Ok(mut old) => {
+                old.set_experiment(spec.experiment());
+                if &old == spec {
+                    return Ok(RunDir {
+                        path: dir.to_path_buf(),
+                        _lock: lock,
+                    });
+                }
+                "its config.ron is another run's".to_string()
+            }
+            Err(e) => format!("its config.ron is not a config of this kind of run: {e}"),
+        };
+        bail!(
+            "{} holds a different run ({why}): refusing to overwrite it; use another --out \
+             directory or delete it",
+            dir.display(),
+        );
+    }
+    write_atomic(&path, to_ron(spec).as_bytes())?;
+    Ok(RunDir {
+        path: dir.to_path_buf(),
+        _lock: lock,
+    })
+}
+
+/// Reads a run directory's `config.ron`.
+pub fn read_spec<T: DirSpec>(dir: &Path) -> Result<T> {
+    let path = dir.join(files::CONFIG);
+    let text =
+        std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+    Ok(parse_ron(&text, &path)?)
+}
+
+/// Removes the temporary files of [`files::ATOMIC`] in `dir`: `NAME.<pid>.<n>.tmp`, and
+/// `NAME.tmp` of older versions. Only called with `dir` locked, so their writers are dead.
+fn remove_stale_tmp(dir: &Path) -> Result<()> {
+    let entries = std::fs::read_dir(dir).with_context(|| format!("listing {}", dir.display()))?;
+    for entry in entries {
+        let entry = entry.with_context(|| format!("listing {}", dir.display()))?;
+        let name = entry.file_name();
+        let Some(name) = name.to_str() else { continue };
+        if is_our_tmp(name) && entry.file_type().is_ok_and(|t| t.is_file()) {
+            let p = entry.path();
+            std::fs::remove_file(&p)
+                .with_context(|| format!("removing stale temporary file {}", p.display()))?;
+        }
+    }
+    Ok(())
+}
+
+/// Whether `name` is a temporary file of [`write_atomic`] for one of [`files::ATOMIC`].
+fn is_our_tmp(name: &str) -> bool {
+    let Some(stem) = name.strip_suffix(".tmp") else {
+        return false;
+    };
+    files::ATOMIC.iter().any(|f| {
+        stem == *f
+            || stem
+                .strip_prefix(f)
+                .and_then(|r| r.strip_prefix('.'))
+                .is_some_and(|r| {
+                    let mut parts = r.split('.');
+                    let num = |p: Option<&str>| {
+                        p.is_some_and(|p| !p.is_empty() && p.bytes().all(|b| b.is_ascii_digit()))
+                    };
+                    num(parts.next()) && num(parts.next()) && parts.next().is_none()
+                })
+    })
+}
+
+/// Writes `bytes` to `path` atomically: a temporary file in the same directory, then a rename.
+/// A `path` that exists and is not a regular file (a directory, symlink, device, ...) is
+/// refused, never replaced.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    write_atomic_with(path, |f| f.write_all(bytes))
+}
+
+/// [`write_atomic`] with the content written by `write` (a failure of `write`, like any other,
+/// removes the temporary file).
+fn write_atomic_with(
+    path: &Path,
+    write: impl FnOnce(&mut File) -> std::io::Result<()>,
+) -> Result<()> {
+    match std::fs::symlink_metadata(path) {
+        Ok(m) if !m.file_type().is_file() => bail!(
+            "{}: refusing to replace a {} with a file",
+            path.display(),
+            kind(&m.file_type())
+        ),
+        Ok(_) => {}
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+        Err(e) => return Err(e).with_context(|| format!("inspecting {}", path.display())),
+    }
+    let Some(name) = path.file_name() else {
+        bail!("{}: not a file name", path.display());
+    };
+    static SERIAL: AtomicU64 = AtomicU64::new(0);
+    let mut tmp_name = name.to_os_string();
+    tmp_name.push(format!(
+        ".{}.{}.tmp",
+        std::process::id(),
+        SERIAL.fetch_add(1, Ordering::Relaxed)
+    ));
+    let tmp = path.with_file_name(tmp_name);
+    // `create_new`: never follow something already at the temporary name.
+    let mut f = OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .open(&tmp)
+        .with_context(|| format!("creating {}", tmp.display()))?;
+    let written = write(&mut f)
+        .and_then(|()| f.sync_all())
+        .with_context(|| format!("writing {}", tmp.display()));
+    drop(f);
+    let done = written.and_then(|()| {
+        std::fs::rename(&tmp, path)
+            .with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))
+    });
+    if done.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    done
+}
+
+/// A file type in words, for messages.
+fn kind(t: &std::fs::FileType) -> &'static str {
+    use std::os::unix::fs::FileTypeExt as _;
+    if t.is_dir() {
+        "directory"
+    } else if t.is_symlink() {
+        "symbolic link"
+    } else if t.is_block_device() || t.is_char_device() {
+        "device"
+    } else if t.is_fifo() {
+        "named pipe"
+    } else if t.is_socket() {
+        "socket"
+    } else {
+        "non-regular file"
+    }
+}
+
+/// Writes `value` as JSON to `path` atomically.
+pub fn save_json<T: Serialize>(path: &Path, value: &T, pretty: bool) -> Result<()> {
+    let json = if pretty {
+        serde_json::to_vec_pretty(value)
+    } else {
+        serde_json::to_vec(value)
+    }
+    .with_context(|| format!("serialising {}", path.display()))?;
+    write_atomic(path, &json)
+}
+
+/// Reads JSON from `path`; a file that does not parse is an error saying it is corrupt or not
+/// `what`, then `remedy` (if any: say what to do only where it is true).
+pub fn load_json<T: DeserializeOwned>(path: &Path, what: &str, remedy: &str) -> Result<T> {
+    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    serde_json::from_slice(&bytes).with_context(|| {
+        let remedy = if remedy.is_empty() {
+            String::new()
+        } else {
+            format!(" ({remedy})")
+        };
+        format!("{} is corrupt or not {what}{remedy}", path.display())
+    })
+}
+
+/// Reads a three-column CSV file with a header line, one value per row from `row`; a row
+/// that does not parse is an error naming the file, the line and the row.
+pub(crate) fn read_csv3<T>(path: &Path, row: impl Fn(&[&str]) -> Result<T>) -> Result<Vec<T>> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let mut rows = Vec::new();
+    for (i, line) in text.lines().enumerate().skip(1) {
+        let bad = || {
+            format!(
+                "{}:{}: malformed metrics row {line:?}",
+                path.display(),
+                i + 1
+            )
+        };
+        let f: Vec<&str> = line.split(',').collect();
+        if f.len() != 3 {
+            bail!(bad());
+        }
+        rows.push(row(&f).with_context(bad)?);
+    }
+    Ok(rows)
+}
+
+/// Reads a run's metrics file with `read`, keeping the rows `covered` by its checkpoint, and
+/// checks them against the checkpoint's `stamp` (`ck` is the checkpoint's path); `csv` is the
+/// rows' canonical form. Rows after the checkpoint are dropped: metrics are written before
+/// their checkpoint, so an interruption between the two leaves some.
+pub fn resume_metrics<R>(
+    dir: &RunDir,
+    stamp: &Stamp,
+    read: impl Fn(&Path) -> Result<Vec<R>>,
+    covered: impl Fn(&R) -> bool,
+    csv: impl Fn(&[R]) -> String,
+) -> Result<Vec<R>> {
+    let path = dir.file(files::METRICS);
+    let (mut rows, present) = if path.exists() {
+        (read(&path)?, true)
+    } else {
+        (Vec::new(), false)
+    };
+    rows.retain(covered);
+    let n = present.then_some(rows.len());
+    stamp.check_metrics(&dir.file(files::CHECKPOINT), &path, n, &csv(&rows))?;
+    Ok(rows)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn scratch(name: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("dynode-rundir-{}-{name}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        dir
+    }
+
+    fn listing(dir: &Path) -> Vec<String> {
+        let mut v: Vec<String> = std::fs::read_dir(dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        v.sort();
+        v
+    }
+
+    fn quick_run() -> crate::run::RunSpec {
+        use crate::config::ConfigFile as _;
+        crate::config::ModelAccuracyConfig::from_ron(
+            include_str!("../../../configs/quick/table1.ron"),
+            Path::new("configs/quick/table1.ron"),
+        )
+        .unwrap()
+        .runs()
+        .remove(0)
+    }
+
+    #[test]
+    fn a_run_dir_is_shared_across_experiments_but_not_across_specs() {
+        let dir = scratch("claim");
+        let table1 = quick_run();
+        claim_dir(&table1, &dir).unwrap();
+        let mut fig2 = table1.clone();
+        fig2.experiment = "fig2".into();
+        claim_dir(&fig2, &dir).unwrap();
+        let kept = std::fs::read_to_string(dir.join(files::CONFIG)).unwrap();
+        assert_eq!(kept, to_ron(&table1), "the first experiment's label stays");
+        assert_eq!(
+            fig2.spec_hash(),
+            table1.spec_hash(),
+            "the label is not the run"
+        );
+        let mut other = fig2.clone();
+        other.samples += 1;
+        assert_ne!(other.spec_hash(), table1.spec_hash());
+        let err = claim_dir(&other, &dir).unwrap_err().to_string();
+        assert!(err.contains("holds a different run"), "{err}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn fnv1a64_matches_the_reference_values() {
+        assert_eq!(fnv1a64(b""), 0xcbf29ce484222325);
+        assert_eq!(fnv1a64(b"a"), 0xaf63dc4c8601ec8c);
+        assert_eq!(fnv1a64(b"foobar"), 0x85944171f73967e8);
+    }
+
+    #[test]
+    fn a_second_lock_names_the_holder_and_a_dropped_lock_is_free() {
+        let dir = scratch("lock");
+        let held = lock_dir(&dir).unwrap();
+        let e = lock_dir(&dir).unwrap_err().to_string();
+        let want = format!(
+            "{} is in use by pid {} (lock file {})",
+            dir.display(),
+            std::process::id(),
+            dir.join(files::LOCK).display()
+        );
+        assert!(e.starts_with(&want), "{e}");
+        drop(held);
+        lock_dir(&dir).unwrap();
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn temporary_names_are_unique_and_never_left_behind() {
+        let dir = scratch("tmp");
+        // No extension: no `X..tmp` beside it.
+        let target = dir.join("X");
+        write_atomic(&target, b"one").unwrap();
+        write_atomic(&target, b"two").unwrap();
+        assert_eq!(std::fs::read(&target).unwrap(), b"two");
+        assert_eq!(listing(&dir), ["X"]);
+        // A write failing half-way (as on a full disk) removes its temporary file and keeps the
+        // old content.
+        let e = write_atomic_with(&target, |f| {
+            f.write_all(b"par")?;
+            Err(std::io::Error::from_raw_os_error(28))
+        })
+        .unwrap_err();
+        let msg = format!("{e:#}");
+        assert!(
+            msg.contains("writing") && msg.contains("os error 28"),
+            "{msg}"
+        );
+        assert_eq!(msg.matches("os error").count(), 1, "{msg}");
+        assert_eq!(std::fs::read(&target).unwrap(), b"two");
+        assert_eq!(listing(&dir), ["X"]);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn only_regular_files_are_replaced() {
+        let dir = scratch("kinds");
+        let sub = dir.join("sub");
+        std::fs::create_dir(&sub).unwrap();
+        let real = dir.join("real");
+        std::fs::write(&real, b"kept").unwrap();
+        let link = dir.join("link");
+        std::os::unix::fs::symlink(&real, &link).unwrap();
+        for (p, what) in [(&sub, "directory"), (&link, "symbolic link")] {
+            let e = write_atomic(p, b"x").unwrap_err().to_string();
+            assert_eq!(
+                e,
+                format!("{}: refusing to replace a {what} with a file", p.display())
+            );
+        }
+        let e = write_atomic(Path::new("/dev/null"), b"x")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("refusing to replace a device"), "{e}");
+        assert!(sub.is_dir() && std::fs::read_link(&link).unwrap() == real);
+        assert_eq!(std::fs::read(&real).unwrap(), b"kept");
+        assert_eq!(listing(&dir), ["link", "real", "sub"]);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn claiming_removes_stale_temporary_files_only() {
+        let dir = scratch("stale");
+        let stale = [
+            "checkpoint.json.4242.0.tmp",
+            "metrics.csv.1.17.tmp",
+            "checkpoint.json.tmp",
+        ];
+        let kept = ["notes.tmp", "checkpoint.json.x.1.tmp", "data.json.1.2.tmp"];
+        for f in stale.iter().chain(&kept) {
+            std::fs::write(dir.join(f), b"partial").unwrap();
+        }
+        let _claimed = claim_dir(&quick_run(), &dir).unwrap();
+        let mut want: Vec<String> = kept.iter().map(|s| s.to_string()).collect();
+        want.extend([files::CONFIG.to_string(), files::LOCK.to_string()]);
+        want.sort();
+        assert_eq!(listing(&dir), want);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn stamps_catch_other_and_truncated_metrics() {
+        let (ck, m) = (Path::new("d/checkpoint.json"), Path::new("d/metrics.csv"));
+        let stamp = Stamp::new("h".into(), 2, "a\n1\n2\n");
+        stamp.check_owner(ck, "h").unwrap();
+        stamp.check_metrics(ck, m, Some(2), "a\n1\n2\n").unwrap();
+        let e = stamp.check_owner(ck, "g").unwrap_err().to_string();
+        assert!(
+            e.starts_with("d/checkpoint.json belongs to another run"),
+            "{e}"
+        );
+        let err = |rows: Option<usize>, csv: &str| {
+            stamp
+                .check_metrics(ck, m, rows, csv)
+                .unwrap_err()
+                .to_string()
+        };
+        assert!(err(None, "a\n").starts_with("d/metrics.csv is missing"));
+        assert!(err(Some(1), "a\n1\n").contains("holds 1 rows up to the checkpoint"));
+        assert!(err(Some(2), "a\n1\n3\n").contains("differ from those"));
+        // Stamps of older versions are not checked.
+        Stamp::default().check_owner(ck, "h").unwrap();
+        Stamp::default().check_metrics(ck, m, None, "").unwrap();
+    }
+
+    #[test]
+    fn summaries_of_other_runs_are_refused() {
+        let p = Path::new("d/summary.json");
+        check_summary(p, "h", "h", false).unwrap();
+        check_summary(p, "", "h", true).unwrap();
+        let e = check_summary(p, "g", "h", true).unwrap_err().to_string();
+        assert!(
+            e.starts_with("d/summary.json belongs to another run"),
+            "{e}"
+        );
+        assert!(check_summary(p, "", "h", false).is_err());
+    }
+}
