@@ -420,3 +420,76 @@ fn tiny_fig3_and_fig8_reproductions() {
     assert!(png.starts_with(b"\x89PNG") && png.len() > 10_000);
     let _ = std::fs::remove_dir_all(&root);
 }
+
+#[test]
+fn agent_resume_skip_and_report_refuse_files_of_other_runs() {
+    let root = tmp("crosscheck");
+    let config = root.join("agents.ron");
+    let two_seeds = AGENTS
+        .replace(r#"["sac", "dynode-sac"]"#, r#"["sac"]"#)
+        .replace("seeds: [0]", "seeds: [0, 1]");
+    std::fs::write(&config, &two_seeds).unwrap();
+    let (out, full) = (root.join("out"), root.join("full"));
+    let train = |out: &Path, extra: &[&str]| {
+        let mut args = vec![
+            "train-agent",
+            "--config",
+            s(&config),
+            "--out",
+            s(out),
+            "--quiet",
+        ];
+        args.extend_from_slice(extra);
+        dynode(&args)
+    };
+    train(&full, &[]).unwrap();
+    train(&out, &["--stop-after", "250"]).unwrap();
+    let (r0, r1) = (
+        out.join("runs/mountaincar-continuous/sac/seed0"),
+        out.join("runs/mountaincar-continuous/sac/seed1"),
+    );
+    let metrics = r0.join("metrics.csv");
+    let good = std::fs::read_to_string(&metrics).unwrap();
+    // Truncated metrics: an error naming the file; the run is not finished.
+    let cut: String = good.lines().take(3).map(|l| format!("{l}\n")).collect();
+    std::fs::write(&metrics, &cut).unwrap();
+    let msg = format!("{:#}", train(&out, &[]).unwrap_err());
+    assert!(
+        msg.contains(&format!("{} does not match", metrics.display())),
+        "{msg}"
+    );
+    assert!(!r0.join("summary.json").exists());
+    // Another seed's checkpoint.
+    std::fs::write(&metrics, &good).unwrap();
+    let ck = r0.join("checkpoint.json");
+    let good_ck = std::fs::read(&ck).unwrap();
+    std::fs::copy(r1.join("checkpoint.json"), &ck).unwrap();
+    let msg = format!("{:#}", train(&out, &[]).unwrap_err());
+    assert!(
+        msg.contains(&format!("{} belongs to another run", ck.display())),
+        "{msg}"
+    );
+    std::fs::write(&ck, &good_ck).unwrap();
+    train(&out, &[]).unwrap();
+    for seed in ["seed0", "seed1"] {
+        let run = format!("runs/mountaincar-continuous/sac/{seed}");
+        assert_eq!(
+            std::fs::read(out.join(&run).join("metrics.csv")).unwrap(),
+            std::fs::read(full.join(&run).join("metrics.csv")).unwrap()
+        );
+        assert_eq!(results(&out.join(&run)), results(&full.join(&run)));
+    }
+    // A swapped summary: skipping and report refuse it.
+    let summary = r0.join("summary.json");
+    std::fs::copy(r1.join("summary.json"), &summary).unwrap();
+    let want = format!("{} belongs to another run", summary.display());
+    let msg = format!("{:#}", train(&out, &[]).unwrap_err());
+    assert!(msg.contains(&want), "{msg}");
+    let rep = root.join("rep");
+    let msg = format!(
+        "{:#}",
+        dynode(&["report", s(&out), "--out", s(&rep)]).unwrap_err()
+    );
+    assert!(msg.contains(&want), "{msg}");
+    let _ = std::fs::remove_dir_all(&root);
+}

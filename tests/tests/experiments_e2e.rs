@@ -350,3 +350,164 @@ fn corrupt_config_and_checkpoint_give_clear_errors_and_keep_results() {
     assert!(other.join("summary.json").exists());
     let _ = std::fs::remove_dir_all(&root);
 }
+
+/// `train-model` arguments of a small MountainCar run (checkpoints at 25 hold two metrics rows).
+fn small_run(out: &Path, model: &str, samples: &str, extra: &[&str]) -> anyhow::Result<()> {
+    let mut args = vec![
+        "train-model",
+        "--task",
+        "mountaincar-continuous",
+        "--model",
+        model,
+        "--samples",
+        samples,
+        "--iterations",
+        "40",
+        "--hidden",
+        "16,16",
+        "--out",
+        s(out),
+    ];
+    args.extend_from_slice(extra);
+    dynode(&args)
+}
+
+/// The error of a command, with its causes.
+fn err_of(r: anyhow::Result<()>) -> String {
+    format!("{:#}", r.expect_err("the command should fail"))
+}
+
+#[test]
+fn resume_skip_evaluate_and_report_refuse_files_of_other_runs() {
+    let root = tmp("crosscheck");
+    let (a, b, full) = (root.join("a"), root.join("b"), root.join("full"));
+    let euler = "dynode-euler";
+    small_run(&full, euler, "300", &[]).unwrap();
+    // Two interrupted runs that differ only in their samples (the same model config).
+    small_run(&a, euler, "300", &["--stop-after", "25"]).unwrap();
+    small_run(&b, euler, "200", &["--stop-after", "25"]).unwrap();
+    let (metrics, ck) = (a.join("metrics.csv"), a.join("checkpoint.json"));
+    let good_metrics = std::fs::read(&metrics).unwrap();
+    let good_ck = std::fs::read(&ck).unwrap();
+    let text = String::from_utf8(good_metrics.clone()).unwrap();
+    let truncated = text
+        .lines()
+        .take(2)
+        .map(|l| format!("{l}\n"))
+        .collect::<String>();
+    let zeroed = vec![0u8; good_metrics.len()];
+    let other = std::fs::read(b.join("metrics.csv")).unwrap();
+    for (case, bytes, want) in [
+        (
+            "zeroed",
+            Some(zeroed.as_slice()),
+            "holds 0 rows up to the checkpoint",
+        ),
+        (
+            "truncated",
+            Some(truncated.as_bytes()),
+            "holds 1 rows up to the checkpoint",
+        ),
+        ("deleted", None, "metrics.csv is missing"),
+        ("swapped", Some(other.as_slice()), "differ from those"),
+    ] {
+        match bytes {
+            Some(b) => std::fs::write(&metrics, b).unwrap(),
+            None => std::fs::remove_file(&metrics).unwrap(),
+        }
+        let msg = err_of(small_run(&a, euler, "300", &[]));
+        assert!(
+            msg.contains(&format!("{} does not match", metrics.display()))
+                || msg.contains(&format!("{} is missing", metrics.display())),
+            "{case}: {msg}"
+        );
+        assert!(msg.contains(want), "{case}: {msg}");
+        // Nothing was deleted or rewritten.
+        assert_eq!(std::fs::read(&ck).unwrap(), good_ck, "{case}");
+        assert!(!a.join("summary.json").exists(), "{case}");
+    }
+    // Another run's checkpoint (same model config, other samples).
+    std::fs::write(&metrics, &good_metrics).unwrap();
+    std::fs::copy(b.join("checkpoint.json"), &ck).unwrap();
+    let msg = err_of(small_run(&a, euler, "300", &[]));
+    assert!(
+        msg.contains(&format!("{} belongs to another run", ck.display())),
+        "{msg}"
+    );
+    // Rows after the checkpoint (written just before an interruption) are dropped, as they
+    // should be: the run resumes and ends as the uninterrupted one.
+    std::fs::write(&ck, &good_ck).unwrap();
+    std::fs::write(&metrics, format!("{text}30,0.5,0.5\n")).unwrap();
+    small_run(&a, euler, "300", &[]).unwrap();
+    assert_eq!(
+        std::fs::read(&metrics).unwrap(),
+        std::fs::read(full.join("metrics.csv")).unwrap()
+    );
+    assert_eq!(results(&a), results(&full));
+
+    // A finished run whose summary.json is another run's: skipping and report refuse it.
+    small_run(&b, euler, "200", &[]).unwrap();
+    let summary = a.join("summary.json");
+    let good_summary = std::fs::read(&summary).unwrap();
+    std::fs::copy(b.join("summary.json"), &summary).unwrap();
+    let msg = err_of(small_run(&a, euler, "300", &[]));
+    assert!(
+        msg.contains(&format!("{} belongs to another run", summary.display())),
+        "{msg}"
+    );
+    let msg = err_of(dynode(&["report", s(&root), "--out", s(&root.join("rep"))]));
+    assert!(
+        msg.contains(&format!("{} belongs to another run", summary.display())),
+        "{msg}"
+    );
+    std::fs::write(&summary, &good_summary).unwrap();
+    dynode(&["report", s(&root), "--out", s(&root.join("rep"))]).unwrap();
+
+    // `evaluate` refuses a checkpoint of another model copied into a run directory.
+    let nn = root.join("nn");
+    small_run(&nn, "nn", "300", &[]).unwrap();
+    std::fs::copy(&ck, nn.join("checkpoint.json")).unwrap();
+    let msg = err_of(dynode(&["evaluate", s(&nn)]));
+    assert!(
+        msg.contains("belongs to another model: it holds dynode-euler")
+            && msg.contains("config.ron is nn"),
+        "{msg}"
+    );
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+#[test]
+fn outputs_never_replace_directories_or_links() {
+    let root = tmp("kinds");
+    let dir = root.join("taken");
+    std::fs::create_dir(&dir).unwrap();
+    std::fs::write(dir.join("keep"), b"x").unwrap();
+    let link = root.join("link");
+    std::os::unix::fs::symlink(dir.join("keep"), &link).unwrap();
+    for (out, what) in [(&dir, "directory"), (&link, "symbolic link")] {
+        let msg = err_of(dynode(&[
+            "collect",
+            "--task",
+            "mountaincar-continuous",
+            "--samples",
+            "10",
+            "--out",
+            s(out),
+        ]));
+        assert_eq!(
+            msg,
+            format!(
+                "{}: refusing to replace a {what} with a file",
+                out.display()
+            )
+        );
+    }
+    assert!(dir.join("keep").exists() && std::fs::read_link(&link).is_ok());
+    let mut names: Vec<_> = std::fs::read_dir(&root)
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    names.sort();
+    assert_eq!(names, ["link", "taken"], "no temporary file left");
+    let _ = std::fs::remove_dir_all(&root);
+}
