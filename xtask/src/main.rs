@@ -8,6 +8,10 @@
 //!   (`crates/dynode-mujoco/install-mujoco.sh`, idempotent), then
 //!   `cargo test --workspace --features dynode-experiments/mujoco ARGS` (the experiments' MuJoCo
 //!   tasks are tested too).
+//! - `faults [--kills N] [--seed S]`: the fault-injection test of run directories
+//!   (`crates/dynode-experiments/tests/processes.rs`) with N SIGKILLs per run kind instead of
+//!   CI's 5: real `dynode train-model` / `train-agent` processes killed at random points and
+//!   resumed must end byte-identical to uninterrupted runs.
 //! - `reproduce ARGS...`: `cargo run --release -p dynode-experiments --features mujoco --
 //!   reproduce ARGS...` (e.g. `cargo xtask reproduce table1 --quick --out results/quick`).
 
@@ -45,6 +49,16 @@ enum Command {
         #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
         args: Vec<String>,
     },
+    /// Kill real `dynode` runs N times at random points (SIGKILL), resume them, and check that
+    /// they end byte-identical to uninterrupted runs (docs/reliability.md).
+    Faults {
+        /// Kills per run kind (model, agent).
+        #[arg(long, default_value_t = 200)]
+        kills: usize,
+        /// Seed of the random kill delays.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
     /// Reproduce a table or figure: `dynode reproduce ARGS...` built in release mode, with the
     /// MuJoCo tasks.
     Reproduce {
@@ -60,8 +74,34 @@ fn main() -> Result<()> {
         Command::Tidy => tidy::run(&workspace_root()),
         Command::Bench(args) => bench::run(args),
         Command::Test { args } => test(&args),
+        Command::Faults { kills, seed } => faults(kills, seed),
         Command::Reproduce { args } => reproduce(&args),
     }
+}
+
+/// Runs the fault-injection test with `kills` kills per run kind and kill delays from `seed`.
+fn faults(kills: usize, seed: u64) -> Result<()> {
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let status = std::process::Command::new(cargo)
+        .current_dir(workspace_root())
+        .env("DYNODE_FAULT_KILLS", kills.to_string())
+        .env("DYNODE_FAULT_SEED", seed.to_string())
+        .args([
+            "test",
+            "-p",
+            "dynode-experiments",
+            "--test",
+            "processes",
+            "killed_runs_resume_to_identical_results",
+            "--",
+            "--nocapture",
+        ])
+        .status()?;
+    anyhow::ensure!(
+        status.success(),
+        "the fault-injection test failed ({status})"
+    );
+    Ok(())
 }
 
 /// Installs MuJoCo for dynode-mujoco's tests, then runs every test of the workspace, with the
