@@ -51,7 +51,8 @@ pub mod files {
 /// What to do about a corrupt or foreign `summary.json` (true for both run kinds: the run
 /// resumes from its checkpoint, which only re-evaluates it if the checkpoint is final).
 pub const SUMMARY_REMEDY: &str = "delete it and run the run again: it resumes from its \
-                                  checkpoint (only re-evaluating it if the checkpoint is final)";
+                                  checkpoint, which only re-evaluates it if the checkpoint is \
+                                  final";
 
 /// FNV-1a, 64 bits: a stable hash (unlike `std`'s hashers, the same on every build and machine).
 pub fn fnv1a64(bytes: &[u8]) -> u64 {

@@ -144,6 +144,23 @@ fn a_second_process_on_a_run_dir_or_out_is_refused() {
                 .exists()
         );
     }
+    // Slurm array tasks (`--index`) share their --out and lock only their own run directory.
+    let out = root.join("array");
+    let tasks: Vec<Child> = ["0", "1"]
+        .into_iter()
+        .map(|i| {
+            let mut c = train_agent(&agents, &out);
+            c.args(["--index", i]).spawn().unwrap()
+        })
+        .collect();
+    for t in tasks {
+        let o = t.wait_with_output().unwrap();
+        assert!(o.status.success(), "{}", stderr(&o));
+    }
+    for algo in ["sac", "dynode-sac"] {
+        let run = format!("runs/mountaincar-continuous/{algo}/seed0/summary.json");
+        assert!(out.join(run).exists(), "{algo}");
+    }
     let _ = std::fs::remove_dir_all(&root);
 }
 
