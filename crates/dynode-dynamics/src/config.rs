@@ -222,9 +222,69 @@ impl ModelConfig {
         }
     }
 
+    /// Network evaluations per training window: `H x m x stages` for DyNODE, 1 for the NN.
+    pub fn evaluations_per_window(&self) -> u128 {
+        match self.kind {
+            ModelKind::Nn => 1,
+            ModelKind::DyNode {
+                solver,
+                horizon,
+                substeps,
+            } => crate::limits::product(&[
+                horizon as u128,
+                substeps as u128,
+                solver.tableau().stages() as u128,
+            ]),
+        }
+    }
+
+    /// Checks the memory the sizes imply ([`crate::limits`]): the weights of the network and
+    /// the reward head, and the activations of one training step.
+    fn validate_sizes(&self) -> Result<()> {
+        use crate::limits::{ACTIVATION_BYTES, check, check_mlp, mlp_units, product};
+        let config = |(field, why): (String, String)| DynamicsError::Config { field, why };
+        check_mlp("hidden", &self.hidden, 1).map_err(config)?;
+        if let Some(r) = &self.reward_head {
+            check_mlp("reward_head.hidden", &r.hidden, 1).map_err(config)?;
+        }
+        let evals = self.evaluations_per_window();
+        let bytes = product(&[
+            self.batch_size as u128,
+            evals,
+            mlp_units(&self.hidden),
+            ACTIVATION_BYTES,
+        ]);
+        // Name the factor that is out of proportion.
+        let field = match self.kind {
+            ModelKind::DyNode {
+                horizon, substeps, ..
+            } if horizon.max(substeps) > self.batch_size => {
+                if horizon >= substeps {
+                    "kind.horizon"
+                } else {
+                    "kind.substeps"
+                }
+            }
+            _ => "batch_size",
+        };
+        check(bytes, "activations per training step", || {
+            format!(
+                "{} windows x {evals} network evaluations x {} units",
+                self.batch_size,
+                mlp_units(&self.hidden)
+            )
+        })
+        .map_err(|why| config((field.into(), why)))
+    }
+
     /// Checks every value; the error names the field.
     pub fn validate(&self) -> Result<()> {
-        let bad = |field: &'static str, why: String| Err(DynamicsError::Config { field, why });
+        let bad = |field: &'static str, why: String| {
+            Err(DynamicsError::Config {
+                field: field.into(),
+                why,
+            })
+        };
         if let ModelKind::DyNode {
             horizon, substeps, ..
         } = self.kind
@@ -278,7 +338,7 @@ impl ModelConfig {
                 format!("{:?}: need at least one layer, none of width 0", r.hidden),
             );
         }
-        Ok(())
+        self.validate_sizes()
     }
 }
 
@@ -327,5 +387,40 @@ mod tests {
         let mut c = ModelConfig::nn();
         c.dt = Some(0.0);
         assert!(c.validate().unwrap_err().to_string().contains("`dt`"));
+    }
+
+    #[test]
+    fn sizes_that_need_too_much_memory_name_the_field() {
+        let field = |c: &ModelConfig| match c.validate() {
+            Err(DynamicsError::Config { field, why }) => (field, why),
+            other => panic!("{other:?}"),
+        };
+        let mut c = ModelConfig::dynode_rk4();
+        c.hidden = vec![200, 100_000, 100_000];
+        let (f, why) = field(&c);
+        assert_eq!(f, "hidden[1]");
+        assert!(why.contains("GiB of weights"), "{why}");
+        let mut c = ModelConfig::nn();
+        c.batch_size = 1_000_000_000;
+        let (f, why) = field(&c);
+        assert_eq!(f, "batch_size");
+        assert!(why.contains("activations per training step"), "{why}");
+        let mut c = ModelConfig::dynode_euler();
+        c.kind = ModelKind::DyNode {
+            solver: Solver::Rk4,
+            horizon: 10_000_000,
+            substeps: 1,
+        };
+        assert_eq!(field(&c).0, "kind.horizon");
+        let mut c = ModelConfig::nn();
+        c.reward_head = Some(RewardHeadConfig {
+            hidden: vec![1 << 20; 2],
+            ..RewardHeadConfig::default()
+        });
+        assert_eq!(field(&c).0, "reward_head.hidden[0]");
+        // The paper's sizes are far below the limit.
+        let mut c = ModelConfig::dynode_euler();
+        c.batch_size = 4096;
+        c.validate().unwrap();
     }
 }

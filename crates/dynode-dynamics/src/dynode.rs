@@ -24,7 +24,7 @@ impl<T: Scalar> DyNode<T> {
     pub fn new(config: &ModelConfig, obs_dim: usize, act_dim: usize, env_dt: f64) -> Result<Self> {
         if !matches!(config.kind, ModelKind::DyNode { .. }) {
             return Err(DynamicsError::Config {
-                field: "kind",
+                field: "kind".into(),
                 why: format!("DyNode needs kind DyNode, got {:?}", config.kind),
             });
         }

@@ -8,8 +8,8 @@ pub enum DynamicsError {
     /// A config value is impossible; names the field.
     #[error("invalid model config: `{field}`: {why}")]
     Config {
-        /// The field, e.g. `kind.horizon`.
-        field: &'static str,
+        /// The field, e.g. `kind.horizon` or `hidden[1]`.
+        field: String,
         /// Why it is invalid.
         why: String,
     },
@@ -34,8 +34,13 @@ pub enum DynamicsError {
     #[error(transparent)]
     Ode(#[from] dynode_ode::OdeError),
     /// An open-loop prediction became NaN or infinite.
-    #[error("the model's prediction diverged (non-finite value) at step {step}, element {index}")]
+    #[error(
+        "the model's open-loop prediction diverged (non-finite value) at step {step}, element \
+         {index}, after {iteration} training iterations"
+    )]
     Diverged {
+        /// The model's training iterations so far (which checkpoint diverged).
+        iteration: u64,
         /// The rollout step (0-based).
         step: usize,
         /// The flat index in that step's `[batch, obs_dim]` output.

@@ -64,6 +64,7 @@ mod dataset;
 mod dynode;
 mod error;
 mod evaluate;
+pub mod limits;
 mod model;
 mod normalize;
 mod one_step;

@@ -186,14 +186,14 @@ impl<T: Scalar> Core<T> {
         config.validate()?;
         if obs_dim == 0 || act_dim == 0 {
             return Err(DynamicsError::Config {
-                field: "obs_dim/act_dim",
+                field: "obs_dim/act_dim".into(),
                 why: format!("obs_dim {obs_dim}, act_dim {act_dim}: both must be >= 1"),
             });
         }
         let dt = config.dt.unwrap_or(env_dt);
         if !(dt.is_finite() && dt > 0.0) {
             return Err(DynamicsError::Config {
-                field: "dt",
+                field: "dt".into(),
                 why: format!("{dt}: the control interval must be finite and > 0"),
             });
         }
@@ -466,7 +466,11 @@ impl<T: Scalar> Core<T> {
                 Ok(step(self, sv, av)?.to_vec())
             })?;
             if let Some(i) = next.iter().position(|v| !v.is_finite()) {
-                return Err(DynamicsError::Diverged { step: k, index: i });
+                return Err(DynamicsError::Diverged {
+                    iteration: self.iteration,
+                    step: k,
+                    index: i,
+                });
             }
             out.extend(Normalizer::denormalize(&next, &n.obs_mean, &n.obs_std));
             s = next;

@@ -19,7 +19,7 @@ impl<T: Scalar> NnModel<T> {
     pub fn new(config: &ModelConfig, obs_dim: usize, act_dim: usize, env_dt: f64) -> Result<Self> {
         if config.kind != ModelKind::Nn {
             return Err(DynamicsError::Config {
-                field: "kind",
+                field: "kind".into(),
                 why: format!("NnModel needs kind Nn, got {:?}", config.kind),
             });
         }

@@ -37,7 +37,7 @@ impl Algorithm {
             "mve-sac" => Ok(Algorithm::MveSac),
             "dynode-sac" => Ok(Algorithm::DynodeSac),
             other => Err(RlError::Config {
-                field: "algorithm",
+                field: "algorithm".into(),
                 why: format!("unknown algorithm {other:?}; known: sac, mve-sac, dynode-sac"),
             }),
         }
@@ -285,9 +285,78 @@ impl RlConfig {
         Some(m)
     }
 
+    /// Checks the memory the sizes imply ([`dynode_dynamics::limits`]): the networks, one
+    /// update's activations, the replay buffer, value expansion and the metrics records.
+    fn validate_sizes(&self, model: Option<&ModelConfig>) -> Result<()> {
+        use dynode_dynamics::limits::{
+            ACTIVATION_BYTES, ROW_BYTES, TRANSITION_BYTES, check, check_mlp, mlp_units, product,
+        };
+        let config = |(field, why): (String, String)| RlError::Config { field, why };
+        let s = &self.sac;
+        // The actor, two critics and their two targets.
+        check_mlp("sac.hidden", &s.hidden, NETWORKS).map_err(config)?;
+        let units = mlp_units(&s.hidden);
+        let batch = s.batch_size as u128;
+        check(
+            product(&[batch, NETWORKS, units, ACTIVATION_BYTES]),
+            "activations per update",
+            || format!("{batch} transitions x {NETWORKS} networks x {units} units"),
+        )
+        .map_err(|why| config(("sac.batch_size".into(), why)))?;
+        let capacity = self.replay_capacity as u128;
+        check(
+            product(&[capacity, TRANSITION_BYTES]),
+            "replay buffer",
+            || format!("{capacity} transitions"),
+        )
+        .map_err(|why| config(("replay_capacity".into(), why)))?;
+        let records = product(&[
+            self.total_steps as u128,
+            self.updates_per_step as u128,
+            TRAIN_METRICS,
+        ]) / self.log_every as u128;
+        check(product(&[records, ROW_BYTES]), "metrics records", || {
+            format!(
+                "{} env steps x {} updates per step x {TRAIN_METRICS} metrics every log_every \
+                 = {} updates",
+                self.total_steps, self.updates_per_step, self.log_every
+            )
+        })
+        .map_err(|why| config(("total_steps".into(), why)))?;
+        if let Some(m) = model {
+            // Each imagined step: the model, then the actor and the critics on its output.
+            let per_step = (m.evaluations_per_window() / m.horizon().max(1) as u128)
+                .max(1)
+                .saturating_mul(mlp_units(&m.hidden))
+                .saturating_add(NETWORKS.saturating_mul(units));
+            let h = self.mve.horizon as u128;
+            check(
+                product(&[batch, h, per_step, ACTIVATION_BYTES]),
+                "activations per value-expansion update",
+                || format!("{batch} transitions x {h} imagined steps x {per_step} units"),
+            )
+            .map_err(|why| config(("mve.horizon".into(), why)))?;
+        }
+        Ok(())
+    }
+
     /// Checks every value; the error names the field.
     pub fn validate(&self) -> Result<()> {
-        let bad = |field: &'static str, why: String| Err(RlError::Config { field, why });
+        let bad = |field: &'static str, why: String| {
+            Err(RlError::Config {
+                field: field.into(),
+                why,
+            })
+        };
+        if self.total_steps == 0 {
+            return bad("total_steps", "must be at least 1".into());
+        }
+        if self.updates_per_step == 0 {
+            return bad(
+                "updates_per_step",
+                "must be at least 1 (0 would never update the agent)".into(),
+            );
+        }
         if self.initial_action_repeat == 0 {
             return bad("initial_action_repeat", "must be at least 1".into());
         }
@@ -390,12 +459,26 @@ impl RlConfig {
                 }
                 _ => {}
             }
-            m.validate().map_err(|e| RlError::Config {
-                field: "model",
-                why: e.to_string(),
+            m.validate().map_err(|e| match e {
+                dynode_dynamics::DynamicsError::Config { field, why } => RlError::Config {
+                    field: format!("model.{field}"),
+                    why,
+                },
+                other => RlError::Config {
+                    field: "model".into(),
+                    why: other.to_string(),
+                },
             })?;
             if self.model_training.every == 0 {
                 return bad("model_training.every", "must be at least 1".into());
+            }
+            if self.model_training.steps == 0 && self.model_training.warmup_steps == 0 {
+                return bad(
+                    "model_training.steps",
+                    "model_training.steps and warmup_steps are both 0: the model would never \
+                     train"
+                        .into(),
+                );
             }
             if self.mve.horizon == 0 {
                 return bad(
@@ -404,9 +487,15 @@ impl RlConfig {
                 );
             }
         }
-        Ok(())
+        self.validate_sizes(self.model_config().as_ref())
     }
 }
+
+/// Networks of SAC whose size scales with `sac.hidden`: the actor, two critics, two targets.
+const NETWORKS: u128 = 5;
+
+/// Training metrics recorded per logged update (see [`crate::metrics`]).
+const TRAIN_METRICS: u128 = 7;
 
 #[cfg(test)]
 mod tests {
@@ -431,6 +520,45 @@ mod tests {
     }
 
     #[test]
+    fn sizes_that_need_too_much_memory_name_the_field() {
+        let field = |c: &RlConfig| match c.validate() {
+            Err(RlError::Config { field, why }) => {
+                assert!(why.contains("limit: 8 GiB"), "{field}: {why}");
+                field
+            }
+            other => panic!("{other:?}"),
+        };
+        let c = RlConfig {
+            replay_capacity: 1_000_000_000,
+            ..RlConfig::default()
+        };
+        assert_eq!(field(&c), "replay_capacity");
+        let mut c = RlConfig::default();
+        c.sac.batch_size = 100_000_000;
+        c.replay_capacity = 100_000_000;
+        assert_eq!(field(&c), "sac.batch_size");
+        let mut c = RlConfig::default();
+        c.sac.hidden = vec![100_000, 100_000];
+        assert_eq!(field(&c), "sac.hidden[0]");
+        let c = RlConfig {
+            total_steps: 1_000_000_000_000,
+            ..RlConfig::default()
+        };
+        assert_eq!(field(&c), "total_steps");
+        let mut c = RlConfig::new(Algorithm::MveSac);
+        c.mve.horizon = 1_000_000;
+        assert_eq!(field(&c), "mve.horizon");
+        let mut c = RlConfig::new(Algorithm::DynodeSac);
+        c.model = Some(ModelConfig {
+            hidden: vec![1 << 20; 3],
+            ..ModelConfig::dynode_rk4()
+        });
+        assert_eq!(field(&c), "model.hidden[0]");
+        // Value expansion with the paper's sizes is far below the limit.
+        RlConfig::new(Algorithm::DynodeSac).validate().unwrap();
+    }
+
+    #[test]
     fn bad_values_name_the_field() {
         let mut c = RlConfig::default();
         c.sac.tau = 0.0;
@@ -439,6 +567,27 @@ mod tests {
         c.model = Some(ModelConfig::dynode_euler());
         assert!(c.validate().unwrap_err().to_string().contains("model.kind"));
         assert!(Algorithm::parse("ppo").is_err());
+        let c = RlConfig {
+            updates_per_step: 0,
+            ..RlConfig::default()
+        };
+        assert!(
+            matches!(c.validate(), Err(RlError::Config { field, .. }) if field == "updates_per_step")
+        );
+        let mut c = RlConfig::new(Algorithm::DynodeSac);
+        c.model_training.steps = 0;
+        c.model_training.warmup_steps = 0;
+        assert!(
+            matches!(c.validate(), Err(RlError::Config { field, .. }) if field == "model_training.steps")
+        );
+        let mut c = RlConfig::new(Algorithm::DynodeSac);
+        c.model = Some(ModelConfig {
+            batch_size: 0,
+            ..ModelConfig::dynode_rk4()
+        });
+        assert!(
+            matches!(c.validate(), Err(RlError::Config { field, .. }) if field == "model.batch_size")
+        );
         assert_eq!(
             Algorithm::parse("dynode_sac").unwrap(),
             Algorithm::DynodeSac

@@ -9,8 +9,9 @@ pub enum RlError {
     /// A config value is impossible; names the field (e.g. `sac.tau`).
     #[error("invalid RL config: `{field}`: {why}")]
     Config {
-        /// The field, dotted path from the top of [`RlConfig`](crate::RlConfig).
-        field: &'static str,
+        /// The field, dotted path from the top of [`RlConfig`](crate::RlConfig), e.g.
+        /// `sac.hidden[0]`.
+        field: String,
         /// Why it is invalid.
         why: String,
     },
