@@ -1,7 +1,14 @@
 //! The `dynode` command-line interface (clap). [`main_with_args`] runs it in-process (the
-//! binary and the end-to-end tests both call it).
+//! binary and the end-to-end tests both call it); [`main_with_output`] sends its lines to any
+//! writer.
+//!
+//! Every line goes through [`Output`]: a closed stdout (`dynode tasks | head -1`) silences the
+//! rest and is not an error, another write error is reported once the command has written its
+//! files. Errors of clap itself (usage, unknown flags) are returned as [`clap::Error`] so that
+//! the binary prints them as clap formats them, with clap's exit code (2).
 
 use std::ffi::OsString;
+use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -11,9 +18,12 @@ use dynode_dynamics::{ModelConfig, evaluate, load_model};
 
 use crate::agent::AgentConfig;
 use crate::config::{
-    ConfigFile, DataConfig, EvalConfig, ModelAccuracyConfig, OutputConfig, parse_ron, to_ron,
+    ConfigError, ConfigFile, DataConfig, EvalConfig, ModelAccuracyConfig, OutputConfig, parse_ron,
+    to_ron,
 };
 use crate::fig3::Fig3Config;
+use crate::outln;
+use crate::output::{Output, note};
 use crate::run::{self, RunOptions, RunOutcome, RunSpec, files, write_atomic};
 use crate::sweep::SlurmCommand;
 use crate::{data, report, sweep};
@@ -200,7 +210,8 @@ struct ReportArgs {
 /// What `reproduce` can reproduce.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum Target {
-    /// Table 1: MPE at 200/500/3000 samples, 4 tasks x 3 models x 5 seeds.
+    /// Table 1: MPE of the NN baseline, DyNODE-Euler and DyNODE-RK4 at 200, 500 and 3000
+    /// samples on the paper's tasks (configs/table1.ron).
     Table1,
     /// Figure 2: MPE vs training samples.
     Fig2,
@@ -292,8 +303,30 @@ pub fn shipped_config(target: Target, quick: bool) -> (&'static str, &'static st
     }
 }
 
-/// Runs the CLI on `args` (the first one is the program name). Returns the process's result.
+/// Runs the CLI on `args` (the first one is the program name), printing to stdout. Returns the
+/// process's result; a usage error is a [`clap::Error`] (print it with its own `print`).
 pub fn main_with_args<I, T>(args: I) -> Result<()>
+where
+    I: IntoIterator<Item = T>,
+    T: Into<OsString> + Clone,
+{
+    main_with_output(args, &mut std::io::stdout().lock())
+}
+
+/// [`main_with_args`] with the lines going to `w`.
+pub fn main_with_output<I, T>(args: I, w: &mut dyn Write) -> Result<()>
+where
+    I: IntoIterator<Item = T>,
+    T: Into<OsString> + Clone,
+{
+    let mut out = Output::new(w);
+    let result = run_cli(args, &mut out);
+    let printed = out.finish();
+    result?;
+    Ok(printed?)
+}
+
+fn run_cli<I, T>(args: I, out: &mut Output) -> Result<()>
 where
     I: IntoIterator<Item = T>,
     T: Into<OsString> + Clone,
@@ -305,24 +338,25 @@ where
                 e.kind(),
                 clap::error::ErrorKind::DisplayHelp | clap::error::ErrorKind::DisplayVersion
             ) {
-                print!("{e}");
+                out.write(format_args!("{}", e.render()));
                 return Ok(());
             }
-            bail!("{e}");
+            return Err(e.into());
         }
     };
     match cli.command {
-        Command::Collect(a) => collect(a),
-        Command::TrainModel(a) => train_model(a),
-        Command::Evaluate(a) => evaluate_cmd(a),
-        Command::TrainAgent(a) => train_agent(a),
-        Command::Sweep(a) => sweep_cmd(a),
-        Command::Report(a) => report_cmd(a),
-        Command::Reproduce(a) => reproduce(a).map(|_| ()),
+        Command::Collect(a) => collect(a, out),
+        Command::TrainModel(a) => train_model(a, out),
+        Command::Evaluate(a) => evaluate_cmd(a, out),
+        Command::TrainAgent(a) => train_agent(a, out),
+        Command::Sweep(a) => sweep_cmd(a, out),
+        Command::Report(a) => report_cmd(a, out),
+        Command::Reproduce(a) => reproduce(a, out).map(|_| ()),
         Command::Tasks => {
             for name in crate::tasks::all() {
                 match crate::tasks::task_info(name) {
-                    Ok(t) => println!(
+                    Ok(t) => outln!(
+                        out,
                         "{:24} obs {} act {} dt {} s, {} steps  ({})",
                         t.name,
                         t.observation_spec.dim(),
@@ -331,7 +365,7 @@ where
                         t.max_episode_steps,
                         t.peer
                     ),
-                    Err(e) => println!("{name:24} not available: {e}"),
+                    Err(e) => outln!(out, "{name:24} not available: {e}"),
                 }
             }
             Ok(())
@@ -339,8 +373,21 @@ where
     }
 }
 
-fn collect(a: CollectArgs) -> Result<()> {
-    let name = crate::tasks::canonical(&a.task)?;
+/// The canonical name of a `--task` flag's value; the error names the flag.
+fn task_flag(task: &str) -> Result<&'static str> {
+    crate::tasks::canonical(task).with_context(|| format!("--task {task}"))
+}
+
+fn collect(a: CollectArgs, out: &mut Output) -> Result<()> {
+    let name = task_flag(&a.task)?;
+    if a.samples == 0 {
+        bail!("--samples 0: must be at least 1");
+    }
+    crate::config::check_samples(a.samples)
+        .map_err(|why| anyhow::anyhow!("--samples {}: {why}", a.samples))?;
+    if a.max_len == 0 {
+        bail!("--max-len 0: must be at least 1 (0 collects nothing)");
+    }
     let mut env = crate::tasks::make(name)?;
     let trajs = data::training_data(env.as_mut(), name, a.samples, a.max_len, a.seed)?;
     if let Some(p) = a.out.parent()
@@ -350,7 +397,8 @@ fn collect(a: CollectArgs) -> Result<()> {
     }
     let json = serde_json::to_vec(&trajs).context("serialising trajectories")?;
     write_atomic(&a.out, &json)?;
-    println!(
+    outln!(
+        out,
         "{} rollouts, {} transitions of {name} -> {}",
         trajs.len(),
         trajs.iter().map(|t| t.len()).sum::<usize>(),
@@ -359,7 +407,7 @@ fn collect(a: CollectArgs) -> Result<()> {
     Ok(())
 }
 
-fn train_model(a: TrainModelArgs) -> Result<()> {
+fn train_model(a: TrainModelArgs, out: &mut Output) -> Result<()> {
     let spec: RunSpec = if let Some(path) = &a.config {
         let text =
             std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
@@ -397,7 +445,8 @@ fn train_model(a: TrainModelArgs) -> Result<()> {
             eval: EvalConfig::default(),
             output: OutputConfig::default(),
         };
-        exp.validate(Path::new("<command line>"))?;
+        exp.validate(Path::new("<command line>"))
+            .map_err(|e| flag_error(e, &a))?;
         exp.runs().remove(0)
     };
     let t = Instant::now();
@@ -406,7 +455,8 @@ fn train_model(a: TrainModelArgs) -> Result<()> {
     };
     match run::execute(&spec, &a.out, &opts)? {
         RunOutcome::Finished(s) | RunOutcome::Skipped(s) => {
-            println!(
+            outln!(
+                out,
                 "{}: MPE {:.4} (normalized {:.4}, no-change {:.4}), {:.1} s -> {}",
                 spec.label(),
                 s.eval.mpe,
@@ -416,12 +466,52 @@ fn train_model(a: TrainModelArgs) -> Result<()> {
                 a.out.display()
             );
         }
-        RunOutcome::Stopped(it) => println!(
+        RunOutcome::Stopped(it) => outln!(
+            out,
             "{}: stopped at iteration {it}; run the same command again to resume",
             spec.label()
         ),
     }
     Ok(())
+}
+
+/// A validation error of `train-model`'s flags, naming the flag (or the `--model-config` file)
+/// instead of the equivalent config's field.
+fn flag_error(e: ConfigError, a: &TrainModelArgs) -> anyhow::Error {
+    let ConfigError::Invalid { field, reason, .. } = &e else {
+        return e.into();
+    };
+    let hidden = || {
+        let h = a.hidden.as_deref().unwrap_or_default();
+        h.iter().map(usize::to_string).collect::<Vec<_>>().join(",")
+    };
+    let flag = match field.as_str() {
+        "tasks[0]" => format!("--task {}", a.task),
+        "samples[0]" => format!("--samples {}", a.samples),
+        "eval.seed" | "seeds" => format!("--seed {}", a.seed),
+        "models[0].iterations" if a.iterations.is_some() => {
+            format!("--iterations {}", a.iterations.unwrap_or_default())
+        }
+        f if f.starts_with("models[0].hidden") && a.hidden.is_some() => {
+            format!("--hidden {}: {}", hidden(), &f["models[0].".len()..])
+        }
+        f if f.starts_with("models[0].") => match &a.model_config {
+            Some(p) => format!("{}: field `{}`", p.display(), &f["models[0].".len()..]),
+            None => {
+                let preset = a
+                    .model
+                    .to_possible_value()
+                    .map(|v| v.get_name().to_string());
+                format!(
+                    "--model {}: field `{}`",
+                    preset.unwrap_or_default(),
+                    &f["models[0].".len()..]
+                )
+            }
+        },
+        _ => return e.into(),
+    };
+    anyhow::anyhow!("{flag}: {reason}")
 }
 
 /// A one-run experiment config equivalent to `spec` (for validation).
@@ -438,7 +528,7 @@ fn experiment_of(spec: &RunSpec) -> ModelAccuracyConfig {
     }
 }
 
-fn evaluate_cmd(a: EvaluateArgs) -> Result<()> {
+fn evaluate_cmd(a: EvaluateArgs, out: &mut Output) -> Result<()> {
     let spec = run::read_spec(&a.run)?;
     let ck_path = a.run.join(files::CHECKPOINT);
     let ck = run::load_checkpoint(&ck_path)?;
@@ -455,8 +545,20 @@ fn evaluate_cmd(a: EvaluateArgs) -> Result<()> {
         eval.seed = s;
     }
     if eval.sequences == 0 || eval.horizon == 0 {
-        bail!("--sequences and --horizon must be at least 1");
+        bail!(
+            "--sequences {} --horizon {}: both must be at least 1",
+            eval.sequences,
+            eval.horizon
+        );
     }
+    eval.check_sizes().map_err(|(field, why)| {
+        let v = if field == "sequences" {
+            eval.sequences
+        } else {
+            eval.horizon
+        };
+        anyhow::anyhow!("--{field} {v}: {why}")
+    })?;
     let mut env = crate::tasks::make(&spec.task)?;
     let trajs = data::eval_trajectories(
         env.as_mut(),
@@ -466,8 +568,10 @@ fn evaluate_cmd(a: EvaluateArgs) -> Result<()> {
         eval.seed,
     )?;
     let set = data::eval_set(&trajs, eval.horizon)?;
-    let rep = evaluate(model.as_ref(), &set)?;
-    println!(
+    let rep = evaluate(model.as_ref(), &set)
+        .with_context(|| format!("evaluating {}", ck_path.display()))?;
+    outln!(
+        out,
         "{} (iteration {}): MPE {:.4}, normalized MPE {:.4} over {} x {} steps",
         spec.label(),
         model.iteration(),
@@ -486,10 +590,10 @@ fn load_experiment(path: &Path) -> Result<ModelAccuracyConfig> {
     Ok(ModelAccuracyConfig::load(path)?)
 }
 
-fn sweep_cmd(a: SweepArgs) -> Result<()> {
+fn sweep_cmd(a: SweepArgs, out: &mut Output) -> Result<()> {
     let config = load_experiment(&a.config)?;
     let slurm = (SlurmCommand::Sweep, a.slurm.as_deref(), a.index);
-    let Some(specs) = slurm_or_select(slurm, &config.name, &a.config, &a.out, config.runs())?
+    let Some(specs) = slurm_or_select(slurm, &config.name, &a.config, &a.out, config.runs(), out)?
     else {
         return Ok(());
     };
@@ -518,12 +622,17 @@ fn slurm_or_select<J>(
     config: &Path,
     out: &Path,
     mut specs: Vec<J>,
+    stdout: &mut Output,
 ) -> Result<Option<Vec<J>>> {
     if let Some(file) = slurm {
         let exe = std::env::current_exe().unwrap_or_else(|_| PathBuf::from("dynode"));
-        let script = sweep::slurm_script(command, name, config, out, specs.len(), &exe);
+        let script = sweep::slurm_script(command, name, config, out, specs.len(), &exe)?;
+        // Slurm opens the log files before the script runs: their directory must exist.
+        let logs = out.join("slurm");
+        std::fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;
         write_atomic(file, script.as_bytes())?;
-        println!(
+        outln!(
+            stdout,
             "wrote {} ({} array tasks); submit with `sbatch {}`",
             file.display(),
             specs.len(),
@@ -544,10 +653,12 @@ fn slurm_or_select<J>(
     Ok(Some(specs))
 }
 
-fn train_agent(a: TrainAgentArgs) -> Result<()> {
+fn train_agent(a: TrainAgentArgs, out: &mut Output) -> Result<()> {
     let config = AgentConfig::load(&a.config)?;
+    // The name rules of every experiment config (agent configs too).
+    crate::config::validate_name(&config.name, &a.config)?;
     let slurm = (SlurmCommand::TrainAgent, a.slurm.as_deref(), a.index);
-    let Some(specs) = slurm_or_select(slurm, &config.name, &a.config, &a.out, config.runs())?
+    let Some(specs) = slurm_or_select(slurm, &config.name, &a.config, &a.out, config.runs(), out)?
     else {
         return Ok(());
     };
@@ -556,7 +667,8 @@ fn train_agent(a: TrainAgentArgs) -> Result<()> {
     }
     run_locally(&specs, &a.out, a.jobs, a.stop_after, a.quiet)?;
     if !a.quiet {
-        println!(
+        outln!(
+            out,
             "{} agent runs in {}/runs/<task>/<algorithm>/seed<seed>; aggregate with `dynode \
              report {} --out DIR`",
             specs.len(),
@@ -571,7 +683,7 @@ fn finish_sweep<J: sweep::Job>(results: &[sweep::SweepResult<J>]) -> Result<()> 
     let failed: Vec<_> = results.iter().filter(|r| r.outcome.is_err()).collect();
     for r in &failed {
         if let Err(e) = &r.outcome {
-            eprintln!("error: {e:#}");
+            note(format_args!("error: {e:#}"));
         }
     }
     if let Some(Err(first)) = failed.first().map(|r| &r.outcome) {
@@ -584,20 +696,16 @@ fn finish_sweep<J: sweep::Job>(results: &[sweep::SweepResult<J>]) -> Result<()> 
     Ok(())
 }
 
-fn report_cmd(a: ReportArgs) -> Result<()> {
+fn report_cmd(a: ReportArgs, out: &mut Output) -> Result<()> {
     let c = report::collect(&a.runs)?;
     let files = report::write_report(&c, &a.out, a.fig4_samples)?;
-    print_report(&files);
+    print_report(&files, out);
     Ok(())
 }
 
-fn print_report(f: &report::ReportFiles) {
-    for p in [&f.table, &f.csv, &f.agent_table, &f.agent_csv]
-        .into_iter()
-        .flatten()
-        .chain(&f.plots)
-    {
-        println!("wrote:  {}", p.display());
+fn print_report(f: &report::ReportFiles, out: &mut Output) {
+    for p in report_files(f) {
+        outln!(out, "wrote:  {}", p.display());
     }
 }
 
@@ -649,7 +757,7 @@ fn available_tasks(tasks: &[String]) -> Result<(Vec<String>, Unavailable)> {
     Ok((ok, missing))
 }
 
-fn reproduce(a: ReproduceArgs) -> Result<Reproduction> {
+fn reproduce(a: ReproduceArgs, out: &mut Output) -> Result<Reproduction> {
     let t = Instant::now();
     let (label, text) = reproduction_config(&a)?;
     let path = PathBuf::from(&label);
@@ -667,10 +775,11 @@ fn reproduce(a: ReproduceArgs) -> Result<Reproduction> {
                 .filter(|s| ok.contains(&s.task))
                 .collect();
             let layout = "<task>/<model>/n<samples>/seed<seed>";
-            sweep_reproduction(&a, quick, &label, jobs, specs, missing, layout)?
+            sweep_reproduction(&a, quick, &label, jobs, specs, missing, layout, out)?
         }
         Target::Fig8 => {
             let config = AgentConfig::from_ron(&text, &path)?;
+            crate::config::validate_name(&config.name, &path)?;
             write_atomic(&a.out.join("config.ron"), to_ron(&config).as_bytes())?;
             let (ok, missing) = available_tasks(&config.tasks)?;
             let specs: Vec<_> = config
@@ -679,7 +788,7 @@ fn reproduce(a: ReproduceArgs) -> Result<Reproduction> {
                 .filter(|s| ok.contains(&s.task))
                 .collect();
             let layout = "<task>/<algorithm>/seed<seed>";
-            sweep_reproduction(&a, quick, &label, jobs, specs, missing, layout)?
+            sweep_reproduction(&a, quick, &label, jobs, specs, missing, layout, out)?
         }
         Target::Fig3 => {
             let config = Fig3Config::from_ron(&text, &path)?;
@@ -687,7 +796,7 @@ fn reproduce(a: ReproduceArgs) -> Result<Reproduction> {
             announce(&a, quick, 1, &label, &[]);
             let f = crate::fig3::reproduce(&config, &a.out, !a.quiet)?;
             for p in [&f.table, &f.summary, &f.plot, &f.recording] {
-                println!("wrote:  {}", p.display());
+                outln!(out, "wrote:  {}", p.display());
             }
             (vec![f.table, f.summary, f.plot, f.recording], Vec::new(), 1)
         }
@@ -702,7 +811,7 @@ fn reproduce(a: ReproduceArgs) -> Result<Reproduction> {
         jobs
     );
     write_atomic(&a.out.join("timing.txt"), timing.as_bytes())?;
-    print!("{timing}");
+    out.write(format_args!("{timing}"));
     Ok(Reproduction {
         files,
         unavailable,
@@ -713,6 +822,7 @@ fn reproduce(a: ReproduceArgs) -> Result<Reproduction> {
 /// Runs a sweep reproduction's specs (tasks not available here already left out, listed in
 /// the report), then reports on everything under `out/runs`; `layout` names the recordings'
 /// paths in the message.
+#[allow(clippy::too_many_arguments)]
 fn sweep_reproduction<J: sweep::Job>(
     a: &ReproduceArgs,
     quick: &str,
@@ -721,6 +831,7 @@ fn sweep_reproduction<J: sweep::Job>(
     specs: Vec<J>,
     missing: Unavailable,
     layout: &str,
+    out: &mut Output,
 ) -> Result<(Vec<PathBuf>, Unavailable, usize)> {
     announce(a, quick, specs.len(), label, &missing);
     let results = sweep::run_sweep(&specs, &a.out, jobs, &RunOptions::default(), !a.quiet);
@@ -729,8 +840,9 @@ fn sweep_reproduction<J: sweep::Job>(
     c.unavailable = missing.iter().cloned().collect();
     let rep = report::write_report(&c, &a.out, 1000)?;
     sweep_result?;
-    print_report(&rep);
-    println!(
+    print_report(&rep, out);
+    outln!(
+        out,
         "recordings: {}/runs/{layout}/recording.rrd (open with `rerun FILE`)",
         a.out.display()
     );
@@ -753,13 +865,13 @@ fn announce(
     label: &str,
     missing: &[(String, String)],
 ) {
-    eprintln!(
+    note(format_args!(
         "reproduce {}{quick}: {runs} runs from {label} -> {}",
         a.target.name(),
         a.out.display()
-    );
+    ));
     for (t, why) in missing {
-        eprintln!("note: {t} left out (shown as n/a): {why}");
+        note(format_args!("note: {t} left out (shown as n/a): {why}"));
     }
 }
 

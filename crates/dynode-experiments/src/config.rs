@@ -15,8 +15,8 @@ use serde::{Deserialize, Serialize};
 /// position or field, and the reason.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
-    /// The file could not be read.
-    #[error("{path}: cannot read config: {source}")]
+    /// The file could not be read (the OS error is the source: `{:#}` prints it once).
+    #[error("{path}: cannot read config")]
     Io {
         /// The file.
         path: PathBuf,
@@ -96,6 +96,53 @@ fn default_eval_seed() -> u64 {
     1_000_003
 }
 
+impl EvalConfig {
+    /// Checks the memory `sequences x horizon` held-out steps need ([`dynode_dynamics::limits`]);
+    /// the error names the field (`sequences` or `horizon`, whichever is larger).
+    pub fn check_sizes(&self) -> Result<(), (&'static str, String)> {
+        use dynode_dynamics::limits::{TRANSITION_BYTES, check, product};
+        let (n, h) = (self.sequences as u128, self.horizon as u128);
+        let field = if self.sequences > self.horizon {
+            "sequences"
+        } else {
+            "horizon"
+        };
+        check(
+            product(&[n, h, TRANSITION_BYTES]),
+            "held-out data and predictions",
+            || format!("{n} sequences x {h} steps"),
+        )
+        .map_err(|why| (field, why))
+    }
+}
+
+/// Checks the memory a training set of `samples` transitions needs
+/// ([`dynode_dynamics::limits`]).
+pub fn check_samples(samples: usize) -> Result<(), String> {
+    use dynode_dynamics::limits::{TRANSITION_BYTES, check, product};
+    check(
+        product(&[samples as u128, TRANSITION_BYTES]),
+        "training data",
+        || format!("{samples} transitions"),
+    )
+}
+
+/// Checks an experiment's `name`: non-empty, no slashes, no control characters (it goes into
+/// run directories' configs, reports and Slurm scripts).
+pub fn validate_name(name: &str, path: &Path) -> Result<(), ConfigError> {
+    if name.trim().is_empty() || name.contains(['/', '\\']) || name.chars().any(char::is_control) {
+        return Err(ConfigError::Invalid {
+            path: path.to_path_buf(),
+            field: "name".into(),
+            reason: format!(
+                "{name:?}: must be a non-empty name without slashes or control characters \
+                 (newlines, tabs, ...)"
+            ),
+        });
+    }
+    Ok(())
+}
+
 impl Default for EvalConfig {
     fn default() -> Self {
         EvalConfig {
@@ -168,8 +215,13 @@ pub struct ModelAccuracyConfig {
 }
 
 /// Checks a config's `models` list: at least one, each valid with at least one iteration,
-/// names distinct; errors name `path` and `models[i].field`.
-pub fn validate_models(models: &[ModelConfig], path: &Path) -> Result<(), ConfigError> {
+/// names distinct, and (with the `log_every` of their metrics) a metrics table that fits in
+/// memory; errors name `path` and `models[i].field`.
+pub fn validate_models(
+    models: &[ModelConfig],
+    log_every: Option<u64>,
+    path: &Path,
+) -> Result<(), ConfigError> {
     let bad = |field: String, reason: String| {
         Err(ConfigError::Invalid {
             path: path.to_path_buf(),
@@ -197,6 +249,18 @@ pub fn validate_models(models: &[ModelConfig], path: &Path) -> Result<(), Config
                 format!("models[{i}].iterations"),
                 "must be at least 1".into(),
             );
+        }
+        if let Some(log_every) = log_every {
+            use dynode_dynamics::limits::{ROW_BYTES, check, product};
+            let rows = u128::from(m.iterations / log_every.max(1)) + 1;
+            if let Err(why) = check(product(&[rows, ROW_BYTES]), "metrics rows", || {
+                format!(
+                    "{} iterations logged every {log_every} (output.log_every)",
+                    m.iterations
+                )
+            }) {
+                return bad(format!("models[{i}].iterations"), why);
+            }
         }
         if !names.insert(m.name()) {
             return bad(
@@ -245,7 +309,9 @@ pub fn parse_ron<T: serde::de::DeserializeOwned>(
             path: path.to_path_buf(),
             line: e.position.line,
             col: e.position.col,
-            reason: e.code.to_string(),
+            // ron writes names that are not Rust identifiers (`mve-sac`) as raw identifiers
+            // (`r#mve-sac`), which is not what a config may contain.
+            reason: e.code.to_string().replace("`r#", "`"),
         })
 }
 
@@ -269,12 +335,7 @@ impl ConfigFile for ModelAccuracyConfig {
                 reason,
             })
         };
-        if self.name.trim().is_empty() || self.name.contains(['/', '\\']) {
-            return bad(
-                "name".into(),
-                format!("{:?}: must be a non-empty name without slashes", self.name),
-            );
-        }
+        validate_name(&self.name, path)?;
         if self.tasks.is_empty() {
             return bad("tasks".into(), "need at least one task".into());
         }
@@ -289,7 +350,10 @@ impl ConfigFile for ModelAccuracyConfig {
                 Err(e) => return bad(format!("tasks[{i}]"), e.to_string()),
             }
         }
-        validate_models(&self.models, path)?;
+        if self.output.log_every == 0 {
+            return bad("output.log_every".into(), "must be at least 1".into());
+        }
+        validate_models(&self.models, Some(self.output.log_every), path)?;
         if self.samples.is_empty() {
             return bad("samples".into(), "need at least one sample size".into());
         }
@@ -297,6 +361,9 @@ impl ConfigFile for ModelAccuracyConfig {
         for (i, &n) in self.samples.iter().enumerate() {
             if n == 0 {
                 return bad(format!("samples[{i}]"), "must be at least 1".into());
+            }
+            if let Err(why) = check_samples(n) {
+                return bad(format!("samples[{i}]"), why);
             }
             if n < max_h {
                 return bad(
@@ -332,6 +399,9 @@ impl ConfigFile for ModelAccuracyConfig {
                 "must be at least 1 (paper: 200)".into(),
             );
         }
+        if let Err((field, why)) = self.eval.check_sizes() {
+            return bad(format!("eval.{field}"), why);
+        }
         if self.seeds.contains(&self.eval.seed) {
             return bad(
                 "eval.seed".into(),
@@ -340,9 +410,6 @@ impl ConfigFile for ModelAccuracyConfig {
                     self.eval.seed
                 ),
             );
-        }
-        if self.output.log_every == 0 {
-            return bad("output.log_every".into(), "must be at least 1".into());
         }
         Ok(())
     }

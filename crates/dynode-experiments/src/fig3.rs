@@ -74,12 +74,7 @@ impl ConfigFile for Fig3Config {
                 reason,
             })
         };
-        if self.name.trim().is_empty() || self.name.contains(['/', '\\']) {
-            return bad(
-                "name".into(),
-                format!("{:?}: must be a non-empty name without slashes", self.name),
-            );
-        }
+        crate::config::validate_name(&self.name, path)?;
         if self.agent.algorithm != Algorithm::Sac {
             return bad(
                 "agent.algorithm".into(),
@@ -115,6 +110,15 @@ impl ConfigFile for Fig3Config {
             if d.episodes == 0 {
                 return bad(format!("{name}.episodes"), "must be at least 1".into());
             }
+            // Every episode can last the task's longest episode.
+            let steps = dynode_envs::task_info(TASK).map_or(1000, |t| t.max_episode_steps);
+            let transitions = d.episodes.saturating_mul(steps);
+            if let Err(why) = crate::config::check_samples(transitions) {
+                return bad(
+                    format!("{name}.episodes"),
+                    format!("{} episodes of up to {steps} steps: {why}", d.episodes),
+                );
+            }
         }
         if self.eval.random {
             return bad(
@@ -128,7 +132,7 @@ impl ConfigFile for Fig3Config {
                 "equals data.seed: keep the held-out episodes apart".into(),
             );
         }
-        crate::config::validate_models(&self.models, path)
+        crate::config::validate_models(&self.models, None, path)
     }
 }
 
@@ -275,12 +279,14 @@ pub fn reproduce(config: &Fig3Config, out: &Path, progress: bool) -> Result<Fig3
         AgentOutcome::Stopped(step) => bail!("the SAC run stopped at step {step}"),
     };
     if progress {
-        eprintln!(
-            "fig3: SAC {} steps, final eval return {:?} ({:.1} s)",
+        crate::output::note(format_args!(
+            "fig3: SAC {} steps, final eval return {} ({:.1} s)",
             agent.steps,
-            agent.final_eval_return,
+            agent
+                .final_eval_return
+                .map_or("none".to_string(), |r| format!("{r:.1}")),
             t.elapsed().as_secs_f64()
-        );
+        ));
     }
     let trainer = crate::agent::load_trainer(&dir)?;
     let train = policy_rollouts(&trainer, &config.data).context("collecting policy data")?;
@@ -311,11 +317,11 @@ pub fn reproduce(config: &Fig3Config, out: &Path, progress: bool) -> Result<Fig3
         let rep = evaluate(model.as_ref(), &set).context("evaluating the model")?;
         let pred = model.rollout(&set.start, &set.actions, set.sequences)?;
         if progress {
-            eprintln!(
+            crate::output::note(format_args!(
                 "fig3: {} MPE {:.4} ({train_seconds:.1} s)",
                 m.name(),
                 rep.mpe
-            );
+            ));
         }
         lines.push((m.name().to_string(), sequence0(&set, &pred)));
         models.push(Fig3Model {

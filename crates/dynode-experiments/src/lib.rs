@@ -37,13 +37,15 @@
 //!   either kind, in parallel or as a Slurm script.
 //! - [`fig3`]: the MountainCar phase-space figure (SAC policy data, NN vs DyNODE).
 //! - [`report`]: aggregation, Table 1; [`plot`]: PNG figures; [`record`]: Rerun recordings.
-//! - [`cli`]: the command-line interface.
+//! - [`cli`]: the command-line interface; [`output`]: its stdout (a closed pipe is not an
+//!   error).
 
 pub mod agent;
 pub mod cli;
 pub mod config;
 pub mod data;
 pub mod fig3;
+pub mod output;
 pub mod plot;
 pub mod record;
 pub mod report;

@@ -6,7 +6,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::mpsc;
 use std::time::Instant;
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::agent::{AgentOutcome, AgentRunSpec};
@@ -164,7 +164,10 @@ pub fn run_sweep<J: Job>(
             if progress && !bar.is_hidden() {
                 bar.println(line);
             } else if progress {
-                eprintln!("[{:7.1} s] {line}", start.elapsed().as_secs_f64());
+                crate::output::note(format_args!(
+                    "[{:7.1} s] {line}",
+                    start.elapsed().as_secs_f64()
+                ));
             }
             bar.inc(1);
             results[i] = Some(outcome);
@@ -194,6 +197,11 @@ pub enum SlurmCommand {
 
 /// A Slurm job-array script running each run of `config` as one array task, then a note on
 /// how to build the report. `dynode` is the path of the binary to call.
+///
+/// Everything in the shell part is shell-quoted ([`shell_quote`]). The `#SBATCH` lines are
+/// parsed by Slurm, not the shell, so what goes there is made safe instead: the job name is
+/// `name` reduced to `[A-Za-z0-9._-]`, and an output directory that Slurm's `--output` cannot
+/// hold (whitespace, quotes, backslashes, `%`, control characters) is an error.
 pub fn slurm_script(
     command: SlurmCommand,
     name: &str,
@@ -201,35 +209,247 @@ pub fn slurm_script(
     out: &Path,
     runs: usize,
     dynode: &Path,
-) -> String {
+) -> Result<String> {
+    if runs == 0 {
+        anyhow::bail!("the config has no runs: nothing to submit");
+    }
     // Agent runs: a 100k-step DyNODE-SAC run takes ~3.4 h on one core (docs/results.md).
     let (invocation, time) = match command {
-        SlurmCommand::Sweep => ("sweep", "02:00:00"),
-        SlurmCommand::TrainAgent => ("train-agent --config", "08:00:00"),
+        SlurmCommand::Sweep => (&["sweep"][..], "02:00:00"),
+        SlurmCommand::TrainAgent => (&["train-agent", "--config"][..], "08:00:00"),
     };
     let abs = |p: &Path| std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf());
-    let (config, out, dynode) = (abs(config), abs(out), abs(dynode));
-    format!(
+    let utf8 = |flag: &str, p: &Path| {
+        p.to_str()
+            .map(str::to_string)
+            .with_context(|| format!("{flag} {}: not valid UTF-8", p.display()))
+    };
+    let (config, out, dynode) = (
+        utf8("the config path", &abs(config))?,
+        utf8("--out", &abs(out))?,
+        utf8("the dynode binary's path", &abs(dynode))?,
+    );
+    if let Some(c) = out
+        .chars()
+        .find(|c| c.is_whitespace() || c.is_control() || "\"'\\%".contains(*c))
+    {
+        anyhow::bail!(
+            "--out {}: the Slurm script's `#SBATCH --output` cannot hold {c:?} (Slurm parses \
+             that line itself and expands `%`); use an output directory without whitespace, \
+             quotes, backslashes, `%` or control characters",
+            shell_quote(&out)
+        );
+    }
+    let job: String = name
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || "._-".contains(c) {
+                c
+            } else {
+                '_'
+            }
+        })
+        .take(64)
+        .collect();
+    let q = |s: &str| shell_quote(s);
+    let slurm_dir = format!("{out}/slurm");
+    let mut exec: Vec<String> = vec![q(&dynode)];
+    exec.extend(invocation.iter().map(|s| s.to_string()));
+    exec.extend([q(&config), "--out".into(), q(&out)]);
+    Ok(format!(
         "#!/bin/bash\n\
-         # Slurm job array for the dynode sweep `{name}`: one array task per run ({runs} runs).\n\
+         # Slurm job array for the dynode sweep {name}: one array task per run ({runs} runs).\n\
          # Submit with `sbatch THIS_FILE`; when all tasks are done, aggregate with\n\
-         #   {dynode} report {out}/runs --out {out}/report\n\
-         #SBATCH --job-name=dynode-{name}\n\
+         #   {report}\n\
+         #SBATCH --job-name=dynode-{job}\n\
          #SBATCH --array=0-{last}\n\
          #SBATCH --cpus-per-task=1\n\
          #SBATCH --mem=2G\n\
          #SBATCH --time={time}\n\
          #SBATCH --output={out}/slurm/%A_%a.log\n\
          set -euo pipefail\n\
-         mkdir -p {out}/slurm\n\
-         exec {dynode} {invocation} {config} --out {out} --index \"$SLURM_ARRAY_TASK_ID\" --jobs 1\n",
-        name = name,
-        runs = runs,
-        last = runs.saturating_sub(1),
-        config = config.display(),
-        out = out.display(),
-        dynode = dynode.display(),
-        invocation = invocation,
-        time = time,
-    )
+         mkdir -p {slurm_dir}\n\
+         exec {exec} --index \"$SLURM_ARRAY_TASK_ID\" --jobs 1\n",
+        // In a comment: a quoted, escaped one-line form (no newline can end the comment).
+        name = q(name),
+        report = [
+            q(&dynode),
+            "report".into(),
+            q(&format!("{out}/runs")),
+            "--out".into(),
+            q(&format!("{out}/report")),
+        ]
+        .join(" "),
+        last = runs - 1,
+        slurm_dir = q(&slurm_dir),
+        exec = exec.join(" "),
+    ))
+}
+
+/// `s` as one bash word on one line: as it is when it only holds safe characters, in single
+/// quotes otherwise, and in ANSI-C quotes (`$'...'`, escaping) when it holds control
+/// characters such as a newline.
+pub fn shell_quote(s: &str) -> String {
+    let safe = |c: char| c.is_ascii_alphanumeric() || "_./:=@+,-".contains(c);
+    if !s.is_empty() && s.chars().all(safe) {
+        return s.to_string();
+    }
+    if !s.chars().any(char::is_control) {
+        return format!("'{}'", s.replace('\'', r"'\''"));
+    }
+    let mut q = String::from("$'");
+    for c in s.chars() {
+        match c {
+            '\\' => q.push_str(r"\\"),
+            '\'' => q.push_str(r"\'"),
+            '\n' => q.push_str(r"\n"),
+            '\t' => q.push_str(r"\t"),
+            '\r' => q.push_str(r"\r"),
+            c if c.is_control() => {
+                let mut buf = [0u8; 4];
+                for b in c.encode_utf8(&mut buf).bytes() {
+                    q.push_str(&format!("\\x{b:02x}"));
+                }
+            }
+            c => q.push(c),
+        }
+    }
+    q.push('\'');
+    q
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Runs `script` with bash in `dir` and returns the argv its `exec` line passes to the
+    /// fake binary `dynode` (which prints each argument on its own line).
+    fn argv_of(script: &str, dir: &Path) -> Vec<String> {
+        let path = dir.join("job.sh");
+        std::fs::write(&path, script).unwrap();
+        let check = std::process::Command::new("bash")
+            .arg("-n")
+            .arg(&path)
+            .output()
+            .unwrap();
+        assert!(check.status.success(), "bash -n: {check:?}\n{script}");
+        let run = std::process::Command::new("bash")
+            .arg(&path)
+            .current_dir(dir)
+            .env("SLURM_ARRAY_TASK_ID", "3")
+            .output()
+            .unwrap();
+        assert!(run.status.success(), "{run:?}\n{script}");
+        let text = String::from_utf8(run.stdout).unwrap();
+        text.lines().map(str::to_string).collect()
+    }
+
+    /// The `#SBATCH` lines of the block Slurm reads (comments from the top until the first
+    /// other line).
+    fn sbatch_block(script: &str) -> Vec<&str> {
+        script
+            .lines()
+            .skip(1)
+            .take_while(|l| l.starts_with('#'))
+            .filter(|l| l.starts_with("#SBATCH"))
+            .collect()
+    }
+
+    #[test]
+    fn hostile_names_and_paths_neither_inject_nor_end_the_sbatch_block() {
+        let root = std::env::temp_dir().join(format!("dynode-slurm-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
+        // A directory name with spaces, `$(...)`, backquotes and quotes, for the binary and
+        // the config.
+        let odd = root.join("a b $(touch pwned1) `touch pwned2` 'q' \"d\"");
+        std::fs::create_dir_all(&odd).unwrap();
+        let fake = odd.join("dynode");
+        std::fs::write(&fake, "#!/bin/sh\nprintf '%s\\n' \"$@\"\n").unwrap();
+        let chmod = std::process::Command::new("chmod")
+            .arg("+x")
+            .arg(&fake)
+            .status()
+            .unwrap();
+        assert!(chmod.success());
+        let config = odd.join("my\nconfig $(touch pwned3).ron");
+        let out = root.join("out$(touch_pwned4)");
+        let name = "x\n$(touch pwned5)\n#SBATCH --wrap=evil\necho injected";
+        for (command, invocation) in [
+            (SlurmCommand::Sweep, &["sweep"][..]),
+            (SlurmCommand::TrainAgent, &["train-agent", "--config"][..]),
+        ] {
+            let script = slurm_script(command, name, &config, &out, 7, &fake).unwrap();
+            assert_eq!(
+                sbatch_block(&script),
+                [
+                    "#SBATCH --job-name=dynode-x___touch_pwned5___SBATCH_--wrap_evil_echo_injected",
+                    "#SBATCH --array=0-6",
+                    "#SBATCH --cpus-per-task=1",
+                    "#SBATCH --mem=2G",
+                    &format!(
+                        "#SBATCH --time={}",
+                        if invocation.len() == 1 {
+                            "02:00:00"
+                        } else {
+                            "08:00:00"
+                        }
+                    ),
+                    &format!("#SBATCH --output={}/slurm/%A_%a.log", out.display()),
+                ],
+                "{script}"
+            );
+            let mut expected: Vec<String> = invocation.iter().map(|s| s.to_string()).collect();
+            expected.extend(
+                [s(&config), "--out", s(&out), "--index", "3", "--jobs", "1"].map(String::from),
+            );
+            // The config path has a newline: compare the argv, not the printed lines.
+            let printed = argv_of(&script, &root).join("\n");
+            assert_eq!(printed, expected.join("\n"), "{script}");
+            assert!(out.join("slurm").is_dir());
+        }
+        let mut names: Vec<_> = std::fs::read_dir(&root)
+            .unwrap()
+            .chain(std::fs::read_dir(&odd).unwrap())
+            .map(|e| e.unwrap().file_name().into_string().unwrap())
+            .collect();
+        names.sort();
+        assert!(
+            names
+                .iter()
+                .all(|n| !n.contains("pwned") || n.contains("$(")),
+            "{names:?}"
+        );
+        // Paths Slurm's `#SBATCH --output` cannot hold are refused, naming --out.
+        for bad in ["with space", "new\nline", "per%cent", "quo\"te"] {
+            let e = slurm_script(SlurmCommand::Sweep, "n", &config, &root.join(bad), 1, &fake)
+                .unwrap_err()
+                .to_string();
+            assert!(
+                e.starts_with("--out ") && e.contains("#SBATCH --output"),
+                "{e}"
+            );
+        }
+        let _ = std::fs::remove_dir_all(&root);
+    }
+
+    fn s(p: &Path) -> &str {
+        p.to_str().unwrap()
+    }
+
+    #[test]
+    fn shell_quote_is_one_word_on_one_line() {
+        assert_eq!(shell_quote("/a/b-c_d.ron"), "/a/b-c_d.ron");
+        assert_eq!(shell_quote(""), "''");
+        assert_eq!(shell_quote("it's"), r"'it'\''s'");
+        assert_eq!(shell_quote("a\nb'\\"), r"$'a\nb\'\\'");
+        for s in ["$(rm -rf /)", "a b", "x\n`y`\r\x07", "'\"'"] {
+            let out = std::process::Command::new("bash")
+                .arg("-c")
+                .arg(format!("printf '%s' {}", shell_quote(s)))
+                .output()
+                .unwrap();
+            assert_eq!(String::from_utf8(out.stdout).unwrap(), s);
+            assert!(!shell_quote(s).contains('\n'));
+        }
+    }
 }
