@@ -488,7 +488,10 @@ fn flag_error(e: ConfigError, a: &TrainModelArgs) -> anyhow::Error {
     let flag = match field.as_str() {
         "tasks[0]" => format!("--task {}", a.task),
         "samples[0]" => format!("--samples {}", a.samples),
-        "eval.seed" | "seeds" => format!("--seed {}", a.seed),
+        "eval.seed" => {
+            let why = "is the seed of the held-out evaluation data: use another";
+            return anyhow::anyhow!("--seed {}: {why}", a.seed);
+        }
         "models[0].iterations" if a.iterations.is_some() => {
             format!("--iterations {}", a.iterations.unwrap_or_default())
         }
@@ -530,10 +533,6 @@ fn experiment_of(spec: &RunSpec) -> ModelAccuracyConfig {
 
 fn evaluate_cmd(a: EvaluateArgs, out: &mut Output) -> Result<()> {
     let spec = run::read_spec(&a.run)?;
-    let ck_path = a.run.join(files::CHECKPOINT);
-    let ck = run::load_checkpoint(&ck_path)?;
-    let model = load_model(&ck.model)
-        .with_context(|| format!("restoring checkpoint {}", ck_path.display()))?;
     let mut eval = spec.eval.clone();
     if let Some(s) = a.sequences {
         eval.sequences = s;
@@ -559,6 +558,10 @@ fn evaluate_cmd(a: EvaluateArgs, out: &mut Output) -> Result<()> {
         };
         anyhow::anyhow!("--{field} {v}: {why}")
     })?;
+    let ck_path = a.run.join(files::CHECKPOINT);
+    let ck = run::load_checkpoint(&ck_path)?;
+    let model = load_model(&ck.model)
+        .with_context(|| format!("restoring checkpoint {}", ck_path.display()))?;
     let mut env = crate::tasks::make(&spec.task)?;
     let trajs = data::eval_trajectories(
         env.as_mut(),
