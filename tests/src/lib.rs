@@ -20,11 +20,19 @@ pub fn tmp(name: &str) -> PathBuf {
     dir
 }
 
-/// Runs the `dynode` CLI in-process with `args` (without the program name).
+/// Runs the `dynode` CLI in-process with `args` (without the program name); its stdout is
+/// dropped.
 pub fn dynode(args: &[&str]) -> anyhow::Result<()> {
+    dynode_stdout(args).0
+}
+
+/// Runs the `dynode` CLI in-process with `args`; the result and what it printed to stdout.
+pub fn dynode_stdout(args: &[&str]) -> (anyhow::Result<()>, String) {
     let mut all = vec!["dynode"];
     all.extend_from_slice(args);
-    dynode_experiments::cli::main_with_args(all)
+    let mut stdout = Vec::new();
+    let r = dynode_experiments::cli::main_with_output(all, &mut stdout);
+    (r, String::from_utf8_lossy(&stdout).into_owned())
 }
 
 /// A path as `&str`, for CLI arguments.

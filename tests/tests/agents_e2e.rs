@@ -420,3 +420,91 @@ fn tiny_fig3_and_fig8_reproductions() {
     assert!(png.starts_with(b"\x89PNG") && png.len() > 10_000);
     let _ = std::fs::remove_dir_all(&root);
 }
+
+#[test]
+fn oversized_and_do_nothing_agent_settings_are_refused() {
+    let root = tmp("agent-sizes");
+    let bad = root.join("bad.ron");
+    let out = root.join("out");
+    for (from, to, field, reason) in [
+        (
+            "total_steps: 400,",
+            "total_steps: 400, updates_per_step: 0,",
+            "rl.updates_per_step",
+            "at least 1",
+        ),
+        (
+            "total_steps: 400,",
+            "total_steps: 400, replay_capacity: 1000000000,",
+            "rl.replay_capacity",
+            "of replay buffer",
+        ),
+        (
+            "sac: (hidden: [16, 16]",
+            "sac: (hidden: [16, 100000, 100000]",
+            "rl.sac.hidden[1]",
+            "of weights",
+        ),
+        (
+            "sac: (hidden: [16, 16], batch_size: 16)",
+            "sac: (hidden: [16, 16], batch_size: 100000000), replay_capacity: 100000000",
+            "rl.sac.batch_size",
+            "activations per update",
+        ),
+        (
+            "total_steps: 400,",
+            "total_steps: 1000000000000,",
+            "rl.total_steps",
+            "metrics records",
+        ),
+        (
+            "horizon: 3, start_step",
+            "horizon: 10000000, start_step",
+            "rl.mve.horizon",
+            "value-expansion",
+        ),
+        (
+            "hidden: [16, 16], batch_size: 16)),",
+            "hidden: [1048576, 1048576], batch_size: 16)),",
+            "rl.model.hidden[0]",
+            "of weights",
+        ),
+        (
+            "steps: 5, warmup_steps: 20",
+            "steps: 0, warmup_steps: 0",
+            "rl.model_training.steps",
+            "never train",
+        ),
+        (
+            "name: \"e2e-agents\"",
+            "name: \"a\\n#SBATCH --wrap=x\"",
+            "name",
+            "control characters",
+        ),
+    ] {
+        let text = AGENTS.replace(from, to);
+        assert_ne!(text, AGENTS, "{from}");
+        std::fs::write(&bad, text).unwrap();
+        let e = dynode(&["train-agent", "--config", s(&bad), "--out", s(&out)]).unwrap_err();
+        let msg = format!("{e:#}");
+        assert!(
+            msg.contains(&format!("bad.ron: field `{field}`")) && msg.contains(reason),
+            "{field}: {msg}"
+        );
+    }
+    assert!(!out.exists(), "nothing may be written for a refused config");
+    // Figure 3's episode counts are bounded the same way.
+    let bad3 = root.join("fig3.ron");
+    std::fs::write(
+        &bad3,
+        FIG3.replace("episodes: 2, seed: 11", "episodes: 100000000, seed: 11"),
+    )
+    .unwrap();
+    let e = dynode(&["reproduce", "fig3", "--config", s(&bad3), "--out", s(&out)]).unwrap_err();
+    let msg = format!("{e:#}");
+    assert!(
+        msg.contains("field `data.episodes`") && msg.contains("limit: 8 GiB"),
+        "{msg}"
+    );
+    let _ = std::fs::remove_dir_all(&root);
+}

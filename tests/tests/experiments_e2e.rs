@@ -2,13 +2,15 @@
 //! `dynode_experiments::cli::main_with_args`): a small reproduction profile produces its table,
 //! plots and recordings and gives identical metrics when run again; an interrupted run resumes
 //! bit for bit; corrupt configs and checkpoints give clear errors and leave earlier results
-//! untouched; a written `.rrd` decodes back to the logged values.
+//! untouched; a written `.rrd` decodes back to the logged values; bad input (oversized or
+//! do-nothing settings, hostile names and paths for Slurm scripts) is refused with errors that
+//! name the file or flag, the field and the reason.
 
 use std::path::{Path, PathBuf};
 
 use dynode_experiments::record::read_scalars;
 use dynode_experiments::run::{RunSummary, read_metrics, read_summary};
-use dynode_tests::{dynode, s, tmp};
+use dynode_tests::{dynode, dynode_stdout, s, tmp};
 
 /// A profile even smaller than `configs/quick/table1.ron`, to keep the test fast: two tasks,
 /// three small models, two sample sizes, one seed, a short evaluation.
@@ -193,7 +195,7 @@ fn interrupted_run_resumes_bit_for_bit() {
     let run = |v: Vec<String>| {
         let mut all = vec!["dynode".to_string()];
         all.extend(v);
-        dynode_experiments::cli::main_with_args(all)
+        dynode_experiments::cli::main_with_output(all, &mut std::io::sink())
     };
     run(with(&full, &[])).unwrap();
     run(with(&cut, &["--stop-after", "17"])).unwrap();
@@ -348,5 +350,319 @@ fn corrupt_config_and_checkpoint_give_clear_errors_and_keep_results() {
     // The other interrupted runs were resumed and finished.
     let other = out.join("runs/mountaincar-continuous/nn/n300/seed0");
     assert!(other.join("summary.json").exists());
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+/// A tiny one-run profile (well under a second) for the bad-input tests.
+const TINY: &str = r#"(
+    name: "tiny",
+    tasks: ["mountaincar-continuous"],
+    models: [(kind: Nn, hidden: [8], iterations: 3)],
+    samples: [50],
+    seeds: [0],
+    data: (max_len: 50),
+    eval: (sequences: 1, horizon: 5, seed: 77),
+    output: (checkpoint_every: 0, log_every: 1, recording: false),
+)
+"#;
+
+/// `{e:#}` of a failing CLI call.
+fn error_of(args: &[&str]) -> String {
+    format!("{:#}", dynode(args).expect_err("must fail"))
+}
+
+#[test]
+fn oversized_and_do_nothing_settings_are_refused_before_anything_runs() {
+    let root = tmp("sizes");
+    let bad = root.join("bad.ron");
+    let out = root.join("out");
+    for (from, to, field, reason) in [
+        (
+            "hidden: [8]",
+            "hidden: [8, 100000, 100000]",
+            "models[0].hidden[1]",
+            "of weights",
+        ),
+        (
+            "iterations: 3)",
+            "iterations: 3, batch_size: 1000000000)",
+            "models[0].batch_size",
+            "activations",
+        ),
+        (
+            "samples: [50]",
+            "samples: [1000000000000]",
+            "samples[0]",
+            "of training data",
+        ),
+        (
+            "sequences: 1,",
+            "sequences: 1000000000,",
+            "eval.sequences",
+            "held-out",
+        ),
+        (
+            "horizon: 5,",
+            "horizon: 1000000000,",
+            "eval.horizon",
+            "held-out",
+        ),
+        (
+            "iterations: 3)",
+            "iterations: 100000000000)",
+            "models[0].iterations",
+            "metrics rows",
+        ),
+        (
+            "iterations: 3)",
+            "iterations: 0)",
+            "models[0].iterations",
+            "at least 1",
+        ),
+        (
+            "sequences: 1,",
+            "sequences: 0,",
+            "eval.sequences",
+            "at least 1",
+        ),
+        (
+            "log_every: 1,",
+            "log_every: 0,",
+            "output.log_every",
+            "at least 1",
+        ),
+        (
+            "hidden: [8]",
+            "hidden: []",
+            "models[0].hidden",
+            "at least one layer",
+        ),
+        (
+            "name: \"tiny\"",
+            "name: \"a\\nb\"",
+            "name",
+            "control characters",
+        ),
+    ] {
+        let text = TINY.replace(from, to);
+        assert_ne!(text, TINY, "{from}");
+        std::fs::write(&bad, text).unwrap();
+        let msg = error_of(&["sweep", s(&bad), "--out", s(&out)]);
+        assert!(
+            msg.contains(&format!("bad.ron: field `{field}`")) && msg.contains(reason),
+            "{field}: {msg}"
+        );
+        if reason != "at least 1" && field != "name" && !reason.contains("layer") {
+            assert!(msg.contains("limit: 8 GiB"), "{msg}");
+        }
+    }
+    assert!(!out.exists(), "nothing may be written for a refused config");
+    // Flags that bypass config files are checked the same way and named.
+    let m = |args: &[&str]| error_of(args);
+    let o = s(&out);
+    let msg = m(&[
+        "collect",
+        "--task",
+        "cartpole-swingup",
+        "--samples",
+        "1000000000000",
+        "--out",
+        o,
+    ]);
+    assert!(
+        msg.starts_with("--samples 1000000000000: ") && msg.contains("PiB"),
+        "{msg}"
+    );
+    let msg = m(&[
+        "collect",
+        "--task",
+        "cartpole-swingup",
+        "--max-len",
+        "0",
+        "--out",
+        o,
+    ]);
+    assert!(msg.starts_with("--max-len 0: "), "{msg}");
+    let msg = m(&["train-model", "--hidden", "100000,100000", "--out", o]);
+    assert!(
+        msg.starts_with("--hidden 100000,100000: hidden[0]: 100000 units need ~"),
+        "{msg}"
+    );
+    let msg = m(&["train-model", "--samples", "1000000000000", "--out", o]);
+    assert!(msg.starts_with("--samples 1000000000000: "), "{msg}");
+    let msg = m(&["train-model", "--iterations", "0", "--out", o]);
+    assert!(
+        msg.starts_with("--iterations 0: must be at least 1"),
+        "{msg}"
+    );
+    assert!(!out.exists());
+    // `evaluate` checks its flags before loading anything.
+    let run = root.join("run");
+    dynode(&[
+        "train-model",
+        "--task",
+        "mountaincar-continuous",
+        "--model",
+        "nn",
+        "--samples",
+        "50",
+        "--iterations",
+        "2",
+        "--hidden",
+        "8",
+        "--out",
+        s(&run),
+    ])
+    .unwrap();
+    for (flag, field) in [("--sequences", "sequences"), ("--horizon", "horizon")] {
+        let msg = m(&["evaluate", s(&run), flag, "10000000000"]);
+        assert!(
+            msg.starts_with(&format!("--{field} 10000000000: ")) && msg.contains("limit: 8 GiB"),
+            "{msg}"
+        );
+    }
+    let msg = m(&["evaluate", s(&run), "--sequences", "0"]);
+    assert!(msg.contains("must be at least 1"), "{msg}");
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+#[test]
+fn messages_name_the_flag_once_without_doubled_prefixes_or_raw_identifiers() {
+    let root = tmp("messages");
+    let out = root.join("out");
+    // `--task` errors name the flag, not a config field.
+    let msg = error_of(&["train-model", "--task", "nope", "--out", s(&out)]);
+    assert!(
+        msg.starts_with("--task nope: unknown task \"nope\"; known: "),
+        "{msg}"
+    );
+    assert!(
+        !msg.contains("<command line>") && !msg.contains("tasks[0]"),
+        "{msg}"
+    );
+    let msg = error_of(&["collect", "--task", "nope", "--out", s(&out)]);
+    assert!(msg.starts_with("--task nope: unknown task"), "{msg}");
+    // clap's own errors come back as clap errors (the binary prints them as they are).
+    let e = dynode(&["train-model", "--smaples", "3"]).unwrap_err();
+    let usage = e.downcast_ref::<clap::Error>().expect("a clap error");
+    assert_eq!(usage.exit_code(), 2);
+    let text = usage.to_string();
+    assert!(
+        text.starts_with("error: ") && !text.contains("error: error:"),
+        "{text}"
+    );
+    // An OS error is printed once.
+    let missing = root.join("missing.ron");
+    let msg = error_of(&["sweep", s(&missing), "--out", s(&out)]);
+    assert_eq!(msg.matches("No such file or directory").count(), 1, "{msg}");
+    assert!(msg.contains("missing.ron"), "{msg}");
+    let msg = error_of(&[
+        "reproduce",
+        "table1",
+        "--config",
+        s(&missing),
+        "--out",
+        s(&out),
+    ]);
+    assert_eq!(msg.matches("No such file or directory").count(), 1, "{msg}");
+    // Enum names as a config writes them, not as raw identifiers.
+    let agents = root.join("agents.ron");
+    std::fs::write(
+        &agents,
+        r#"(name: "a", tasks: ["mountaincar-continuous"], algorithms: ["sac"], seeds: [0],
+            rl: (algorithm: ppo))"#,
+    )
+    .unwrap();
+    let msg = error_of(&["train-agent", "--config", s(&agents), "--out", s(&out)]);
+    assert!(msg.contains("`mve-sac`") && !msg.contains("r#"), "{msg}");
+    // Help texts do not hard-code counts that drift from the shipped configs.
+    let (r, help) = dynode_stdout(&["reproduce", "--help"]);
+    r.unwrap();
+    assert!(
+        help.contains("table1") && !help.contains("4 tasks"),
+        "{help}"
+    );
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+#[test]
+fn slurm_scripts_quote_hostile_names_and_paths() {
+    use dynode_experiments::sweep::shell_quote;
+    let root = tmp("slurm");
+    let config = root.join("c $(touch pwned1).ron");
+    std::fs::write(
+        &config,
+        TINY.replace(
+            "name: \"tiny\"",
+            "name: \"x $(touch pwned2) `touch pwned3`\"",
+        ),
+    )
+    .unwrap();
+    let out = root.join("out$(touch_pwned4)");
+    let script_path = root.join("job.sh");
+    let (r, stdout) = dynode_stdout(&[
+        "sweep",
+        s(&config),
+        "--out",
+        s(&out),
+        "--slurm",
+        s(&script_path),
+    ]);
+    r.unwrap();
+    assert!(stdout.contains("1 array tasks"), "{stdout}");
+    assert!(
+        out.join("slurm").is_dir(),
+        "Slurm needs the log directory before the job starts"
+    );
+    let script = std::fs::read_to_string(&script_path).unwrap();
+    assert!(
+        script.contains("#SBATCH --job-name=dynode-x___touch_pwned2___touch_pwned3_\n"),
+        "{script}"
+    );
+    // Run the command part with the binary replaced by a printer of its argv.
+    let exe = std::env::current_exe().unwrap();
+    let exe = shell_quote(s(&exe));
+    assert!(script.contains(&format!("exec {exe} sweep ")), "{script}");
+    let script = script.replace(&format!("exec {exe} "), "printf '%s\\n' ");
+    std::fs::write(&script_path, &script).unwrap();
+    let syntax = std::process::Command::new("bash")
+        .arg("-n")
+        .arg(&script_path)
+        .status()
+        .unwrap();
+    assert!(syntax.success());
+    let run = std::process::Command::new("bash")
+        .arg(&script_path)
+        .current_dir(&root)
+        .env("SLURM_ARRAY_TASK_ID", "0")
+        .output()
+        .unwrap();
+    assert!(run.status.success(), "{run:?}");
+    assert_eq!(
+        String::from_utf8(run.stdout).unwrap(),
+        format!(
+            "sweep\n{}\n--out\n{}\n--index\n0\n--jobs\n1\n",
+            s(&config),
+            s(&out)
+        )
+    );
+    for name in std::fs::read_dir(&root).unwrap() {
+        let name = name.unwrap().file_name().into_string().unwrap();
+        assert!(!name.starts_with("pwned"), "injected: {name}");
+    }
+    // An output directory Slurm's #SBATCH --output cannot hold is refused, naming --out.
+    let spaced = root.join("with space");
+    let msg = error_of(&[
+        "sweep",
+        s(&config),
+        "--out",
+        s(&spaced),
+        "--slurm",
+        s(&script_path),
+    ]);
+    assert!(
+        msg.starts_with("--out ") && msg.contains("#SBATCH --output"),
+        "{msg}"
+    );
     let _ = std::fs::remove_dir_all(&root);
 }
