@@ -46,6 +46,19 @@ pub enum DynamicsError {
         /// The flat index in that step's `[batch, obs_dim]` output.
         index: usize,
     },
+    /// The solver failed in an open-loop prediction (the learned field blew up).
+    #[error(
+        "the model's open-loop prediction failed at step {step}, after {iteration} training \
+         iterations"
+    )]
+    RolloutFailed {
+        /// The model's training iterations so far.
+        iteration: u64,
+        /// The rollout step (0-based).
+        step: usize,
+        /// What the solver found.
+        source: dynode_ode::OdeError,
+    },
     /// A checkpoint that does not fit this model.
     #[error("checkpoint: {0}")]
     Checkpoint(String),

@@ -458,13 +458,23 @@ impl<T: Scalar> Core<T> {
         Normalizer::normalize_into(actions, &n.act_mean, &n.act_std, &mut act);
         let mut out = Vec::with_capacity(horizon * batch * o);
         for k in 0..horizon {
-            let next = self.tape.no_grad(|| -> Result<Vec<T>> {
-                let sv = self.tape.constant(&s, batch, o);
-                let av = self
-                    .tape
-                    .constant(&act[k * batch * a..(k + 1) * batch * a], batch, a);
-                Ok(step(self, sv, av)?.to_vec())
-            })?;
+            let next = self
+                .tape
+                .no_grad(|| -> Result<Vec<T>> {
+                    let sv = self.tape.constant(&s, batch, o);
+                    let av = self
+                        .tape
+                        .constant(&act[k * batch * a..(k + 1) * batch * a], batch, a);
+                    Ok(step(self, sv, av)?.to_vec())
+                })
+                .map_err(|e| match e {
+                    DynamicsError::Ode(source) => DynamicsError::RolloutFailed {
+                        iteration: self.iteration,
+                        step: k,
+                        source,
+                    },
+                    other => other,
+                })?;
             if let Some(i) = next.iter().position(|v| !v.is_finite()) {
                 return Err(DynamicsError::Diverged {
                     iteration: self.iteration,

@@ -310,3 +310,36 @@ fn exploding_training_is_reported_with_the_iteration() {
         "{msg}"
     );
 }
+
+#[test]
+fn a_diverging_rollout_names_the_iteration_and_step() {
+    let data = linear_dataset(3, 20, 0.05, 5);
+    let dynode = ModelKind::DyNode {
+        solver: Solver::Euler,
+        horizon: 3,
+        substeps: 1,
+    };
+    for kind in [ModelKind::Nn, dynode] {
+        let mut m = dynode_dynamics::build_model(&small_config(kind), 2, 1, 0.05).unwrap();
+        m.fit_normalizer(&data).unwrap();
+        for _ in 0..3 {
+            m.train_step(&data).unwrap();
+        }
+        // A finite f64 start that overflows the model's f32: the first prediction is not finite.
+        let err = m.rollout(&[1e300, 0.0], &[0.0, 0.0], 1).unwrap_err();
+        match &err {
+            dynode_dynamics::DynamicsError::Diverged {
+                iteration, step, ..
+            }
+            | dynode_dynamics::DynamicsError::RolloutFailed {
+                iteration, step, ..
+            } => assert_eq!((*iteration, *step), (3, 0)),
+            other => panic!("{other}"),
+        }
+        let msg = err.to_string();
+        assert!(
+            msg.contains("at step 0, ") && msg.contains("after 3 training iterations"),
+            "{msg}"
+        );
+    }
+}
