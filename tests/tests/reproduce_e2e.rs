@@ -50,7 +50,10 @@ fn reproduce_reports_only_its_configs_runs_and_replaces_stale_outputs() {
         table.contains("over 30 steps, 3 held-out sequences"),
         "table1.md must state the protocol used: {table}"
     );
-    assert!(out.join("fig2.png").exists(), "two sample sizes: a Figure 2");
+    assert!(
+        out.join("fig2.png").exists(),
+        "two sample sizes: a Figure 2"
+    );
 
     reproduce(&b).unwrap();
     let table = std::fs::read_to_string(out.join("table1.md")).unwrap();
@@ -61,14 +64,20 @@ fn reproduce_reports_only_its_configs_runs_and_replaces_stale_outputs() {
     let csv = std::fs::read_to_string(out.join("runs.csv")).unwrap();
     let rows: Vec<&str> = csv.lines().skip(1).collect();
     assert_eq!(rows.len(), 1, "config b has one run: {csv}");
-    assert!(rows[0].starts_with("mountaincar-continuous,nn,250,0,"), "{csv}");
+    assert!(
+        rows[0].starts_with("mountaincar-continuous,nn,250,0,"),
+        "{csv}"
+    );
     assert!(
         !out.join("fig2.png").exists(),
         "one sample size: the earlier fig2.png is stale and removed"
     );
     assert!(out.join("fig4.png").exists());
     // Config a's runs stay on disk (nothing is deleted), only unreported.
-    assert!(out.join("runs/mountaincar-continuous/nn/n200/seed0/summary.json").exists());
+    assert!(
+        out.join("runs/mountaincar-continuous/nn/n200/seed0/summary.json")
+            .exists()
+    );
     let config = std::fs::read_to_string(out.join("config.ron")).unwrap();
     assert!(config.contains("name: \"b\""), "{config}");
     std::fs::remove_dir_all(&dir).unwrap();

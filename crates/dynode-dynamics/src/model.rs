@@ -186,14 +186,14 @@ impl<T: Scalar> Core<T> {
         config.validate()?;
         if obs_dim == 0 || act_dim == 0 {
             return Err(DynamicsError::Config {
-                field: "obs_dim/act_dim",
+                field: "obs_dim/act_dim".into(),
                 why: format!("obs_dim {obs_dim}, act_dim {act_dim}: both must be >= 1"),
             });
         }
         let dt = config.dt.unwrap_or(env_dt);
         if !(dt.is_finite() && dt > 0.0) {
             return Err(DynamicsError::Config {
-                field: "dt",
+                field: "dt".into(),
                 why: format!("{dt}: the control interval must be finite and > 0"),
             });
         }
@@ -461,15 +461,29 @@ impl<T: Scalar> Core<T> {
         Normalizer::normalize_into(actions, &n.act_mean, &n.act_std, &mut act);
         let mut out = Vec::with_capacity(horizon * batch * o);
         for k in 0..horizon {
-            let next = self.tape.no_grad(|| -> Result<Vec<T>> {
-                let sv = self.tape.constant(&s, batch, o);
-                let av = self
-                    .tape
-                    .constant(&act[k * batch * a..(k + 1) * batch * a], batch, a);
-                Ok(step(self, sv, av)?.to_vec())
-            })?;
+            let next = self
+                .tape
+                .no_grad(|| -> Result<Vec<T>> {
+                    let sv = self.tape.constant(&s, batch, o);
+                    let av = self
+                        .tape
+                        .constant(&act[k * batch * a..(k + 1) * batch * a], batch, a);
+                    Ok(step(self, sv, av)?.to_vec())
+                })
+                .map_err(|e| match e {
+                    DynamicsError::Ode(source) => DynamicsError::RolloutFailed {
+                        iteration: self.iteration,
+                        step: k,
+                        source,
+                    },
+                    other => other,
+                })?;
             if let Some(i) = next.iter().position(|v| !v.is_finite()) {
-                return Err(DynamicsError::Diverged { step: k, index: i });
+                return Err(DynamicsError::Diverged {
+                    iteration: self.iteration,
+                    step: k,
+                    index: i,
+                });
             }
             out.extend(Normalizer::denormalize(&next, &n.obs_mean, &n.obs_std));
             s = next;

@@ -215,7 +215,11 @@ fn checkpoints_round_trip_and_resume_bit_for_bit() {
             assert_eq!(ma.loss.to_bits(), mb.loss.to_bits());
             // Measured without grad_clip too (it used to be NaN unless clipping was on).
             assert!(cfg.grad_clip.is_none());
-            assert!(ma.grad_norm.is_finite() && ma.grad_norm > 0.0, "{}", ma.grad_norm);
+            assert!(
+                ma.grad_norm.is_finite() && ma.grad_norm > 0.0,
+                "{}",
+                ma.grad_norm
+            );
             assert_eq!(ma.grad_norm.to_bits(), mb.grad_norm.to_bits());
         }
         let obs = [0.1, 0.2];
@@ -313,4 +317,37 @@ fn exploding_training_is_reported_with_the_iteration() {
         msg.contains("non-finite") || msg.contains("diverged"),
         "{msg}"
     );
+}
+
+#[test]
+fn a_diverging_rollout_names_the_iteration_and_step() {
+    let data = linear_dataset(3, 20, 0.05, 5);
+    let dynode = ModelKind::DyNode {
+        solver: Solver::Euler,
+        horizon: 3,
+        substeps: 1,
+    };
+    for kind in [ModelKind::Nn, dynode] {
+        let mut m = dynode_dynamics::build_model(&small_config(kind), 2, 1, 0.05).unwrap();
+        m.fit_normalizer(&data).unwrap();
+        for _ in 0..3 {
+            m.train_step(&data).unwrap();
+        }
+        // A finite f64 start that overflows the model's f32: the first prediction is not finite.
+        let err = m.rollout(&[1e300, 0.0], &[0.0, 0.0], 1).unwrap_err();
+        match &err {
+            dynode_dynamics::DynamicsError::Diverged {
+                iteration, step, ..
+            }
+            | dynode_dynamics::DynamicsError::RolloutFailed {
+                iteration, step, ..
+            } => assert_eq!((*iteration, *step), (3, 0)),
+            other => panic!("{other}"),
+        }
+        let msg = err.to_string();
+        assert!(
+            msg.contains("at step 0, ") && msg.contains("after 3 training iterations"),
+            "{msg}"
+        );
+    }
 }

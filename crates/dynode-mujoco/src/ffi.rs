@@ -242,13 +242,26 @@ impl Lib {
     }
 }
 
-/// MuJoCo's warnings, on stderr (see `Lib::open`).
+/// MuJoCo's warnings, on stderr, each distinct message once per process (see `Lib::open`;
+/// a sweep loads cheetah's XML once per run). Write failures are ignored: a warning must not
+/// become a panic.
 #[cfg(dynode_mujoco_shim)]
 unsafe extern "C" fn warning_to_stderr(msg: *const c_char) {
-    if !msg.is_null() {
-        // SAFETY: MuJoCo passes a NUL-terminated message.
-        let msg = unsafe { CStr::from_ptr(msg) }.to_string_lossy();
-        eprintln!("MuJoCo warning: {msg}");
+    use std::io::Write as _;
+    static SEEN: std::sync::Mutex<std::collections::BTreeSet<String>> =
+        std::sync::Mutex::new(std::collections::BTreeSet::new());
+    if msg.is_null() {
+        return;
+    }
+    // SAFETY: MuJoCo passes a NUL-terminated message.
+    let msg = unsafe { CStr::from_ptr(msg) }
+        .to_string_lossy()
+        .into_owned();
+    let first = SEEN
+        .lock()
+        .map_or(true, |mut seen| seen.insert(msg.clone()));
+    if first {
+        let _ = writeln!(std::io::stderr().lock(), "MuJoCo warning: {msg}");
     }
 }
 
