@@ -57,7 +57,7 @@ pub fn check(bytes: u128, object: &str, subject: impl FnOnce() -> String) -> Res
     }
     Err(format!(
         "{} need {} of {object} (limit: {} GiB of estimated memory, see \
-         docs/reliability-bad-input.md)",
+         docs/reliability.md)",
         subject(),
         human(bytes),
         MEMORY_LIMIT >> 30
