@@ -11,6 +11,9 @@ use std::time::{Duration, Instant};
 
 use rand::{Rng as _, SeedableRng as _};
 
+mod common;
+use common::{DYNODE, scratch};
+
 /// A model run with frequent checkpoints (about a second in the dev profile).
 fn model_spec(iterations: u64) -> String {
     format!(
@@ -52,16 +55,9 @@ fn agent_config(steps: u64) -> String {
     )
 }
 
-/// A fresh, empty directory for this process and `name`.
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("dynode-proc-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
 
 fn dynode(args: &[&Path]) -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_dynode"));
+    let mut c = Command::new(DYNODE);
     c.args(args).stdout(Stdio::null()).stderr(Stdio::piped());
     c
 }

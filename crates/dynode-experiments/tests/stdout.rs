@@ -2,18 +2,11 @@
 //! pipe (code 0, files still written), one clear error on other write errors (code 1), and
 //! clap's usage errors printed once with clap's exit code 2.
 
-use std::path::PathBuf;
 use std::process::{Command, Output, Stdio};
 
-const DYNODE: &str = env!("CARGO_BIN_EXE_dynode");
+mod common;
+use common::{DYNODE, scratch};
 
-/// A fresh directory under the system temp dir.
-fn tmp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("dynode-stdout-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
 
 /// Runs `dynode args` with stdout a pipe whose reading end is already closed: every write to
 /// it fails with EPIPE (`dynode ... | head -0`, deterministically).
@@ -74,7 +67,7 @@ fn a_full_stdout_is_one_clear_error() {
 
 #[test]
 fn reproduce_with_a_closed_stdout_still_writes_its_files() {
-    let root = tmp("reproduce");
+    let root = scratch("stdout-reproduce");
     let config = root.join("tiny.ron");
     std::fs::write(
         &config,
