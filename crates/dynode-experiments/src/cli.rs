@@ -692,21 +692,31 @@ fn train_agent(a: TrainAgentArgs, out: &mut Output) -> Result<()> {
     Ok(())
 }
 
+/// Fails if any run failed, printing each error once: a single failure is the command's error;
+/// several are listed on stderr, then counted. (The live progress line only says which run
+/// failed.)
 fn finish_sweep<J: sweep::Job>(results: &[sweep::SweepResult<J>]) -> Result<()> {
-    let failed: Vec<_> = results.iter().filter(|r| r.outcome.is_err()).collect();
-    for r in &failed {
-        if let Err(e) = &r.outcome {
-            note(format_args!("error: {e:#}"));
+    let errors: Vec<&anyhow::Error> = results
+        .iter()
+        .filter_map(|r| r.outcome.as_ref().err())
+        .collect();
+    match errors.as_slice() {
+        [] => Ok(()),
+        [only] => bail!(
+            "1 of {} runs failed (the others are kept): {only:#}",
+            results.len()
+        ),
+        many => {
+            for e in many {
+                note(format_args!("error: {e:#}"));
+            }
+            bail!(
+                "{} of {} runs failed (each shown above); the others are kept",
+                many.len(),
+                results.len()
+            )
         }
     }
-    if let Some(Err(first)) = failed.first().map(|r| &r.outcome) {
-        bail!(
-            "{} of {} runs failed (see above; the first: {first:#}); the others are kept",
-            failed.len(),
-            results.len()
-        );
-    }
-    Ok(())
 }
 
 fn report_cmd(a: ReportArgs, out: &mut Output) -> Result<()> {

@@ -159,7 +159,11 @@ pub fn run_sweep<J: Job>(
         for (i, outcome) in rx {
             let line = match &outcome {
                 Ok(o) => format!("done    {} {}", specs[i].label(), J::describe(o)),
-                Err(e) => format!("FAILED  {}: {e:#}", specs[i].label()),
+                // The error itself is printed once, when the sweep ends (`finish_sweep`).
+                Err(_) => format!(
+                    "FAILED  {} (its error follows when the sweep ends)",
+                    specs[i].label()
+                ),
             };
             if progress && !bar.is_hidden() {
                 bar.println(line);

@@ -7,7 +7,6 @@ use std::process::{Command, Output, Stdio};
 mod common;
 use common::{DYNODE, scratch};
 
-
 /// Runs `dynode args` with stdout a pipe whose reading end is already closed: every write to
 /// it fails with EPIPE (`dynode ... | head -0`, deterministically).
 fn with_closed_stdout(args: &[&str]) -> Output {
@@ -138,4 +137,53 @@ fn usage_errors_are_clap_s_own_with_exit_code_2() {
         stderr(&o),
         "error: /nonexistent/x.ron: cannot read config: No such file or directory (os error 2)\n"
     );
+}
+
+/// A sweep's failed runs: each error is printed once (it used to appear in the live progress
+/// line, again in a list, and a third time inside the final summary line), with or without
+/// the progress output.
+#[test]
+fn a_failed_run_is_reported_once() {
+    let root = scratch("sweep-failure");
+    let config = root.join("c.ron");
+    std::fs::write(
+        &config,
+        r#"(
+    name: "once",
+    tasks: ["mountaincar-continuous"],
+    models: [(kind: Nn, hidden: [8], iterations: 3)],
+    samples: [50, 60],
+    seeds: [0],
+    data: (max_len: 50),
+    eval: (sequences: 1, horizon: 5, seed: 1),
+    output: (checkpoint_every: 0, log_every: 1, recording: false),
+)"#,
+    )
+    .unwrap();
+    let out = root.join("out");
+    // Another file where the first run's config.ron belongs: that run fails, the other finishes.
+    let taken = out.join("runs/mountaincar-continuous/nn/n50/seed0");
+    std::fs::create_dir_all(&taken).unwrap();
+    std::fs::write(taken.join("config.ron"), "not a run").unwrap();
+    for quiet in [true, false] {
+        let mut cmd = Command::new(DYNODE);
+        cmd.arg("sweep").arg(&config).arg("--out").arg(&out);
+        if quiet {
+            cmd.arg("--quiet");
+        }
+        let o = cmd.output().unwrap();
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(1), "{err}");
+        assert_eq!(
+            err.matches("holds a different run").count(),
+            1,
+            "quiet {quiet}: {err}"
+        );
+        assert!(err.contains("1 of 2 runs failed"), "{err}");
+    }
+    assert!(
+        out.join("runs/mountaincar-continuous/nn/n60/seed0/summary.json")
+            .exists()
+    );
+    std::fs::remove_dir_all(&root).unwrap();
 }
