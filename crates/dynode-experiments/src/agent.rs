@@ -34,7 +34,7 @@ use crate::config::{ConfigError, ConfigFile};
 use crate::run::RunOptions;
 use crate::rundir::{
     DirSpec, RunDir, SUMMARY_REMEDY, Stamp, check_summary, claim_dir, files, load_json, read_csv3,
-    resume_metrics, save_json, write_atomic,
+    resume_metrics, run_dir_of, save_json, stored_spec_hash, write_atomic,
 };
 
 /// What an agent run writes besides its metrics and summary.
@@ -449,7 +449,12 @@ pub fn read_agent_summary(dir: &Path) -> Result<AgentSummary> {
 pub fn check_agent_summary_of(spec: &AgentRunSpec, s: &AgentSummary, path: &Path) -> Result<()> {
     let same =
         s.task == spec.task && s.algorithm == spec.rl.algorithm.name() && s.seed == spec.rl.seed;
-    check_summary(path, &s.spec_hash, &spec.spec_hash(), same)
+    check_summary(
+        path,
+        &s.spec_hash,
+        &stored_spec_hash(run_dir_of(path))?,
+        same,
+    )
 }
 
 /// Refuses a summary with a non-finite evaluation return: JSON would store it as `null`, which
@@ -476,7 +481,7 @@ pub fn execute(spec: &AgentRunSpec, dir: &Path, opts: &RunOptions) -> Result<Age
 
 fn execute_inner(spec: &AgentRunSpec, dir: &Path, opts: &RunOptions) -> Result<AgentOutcome> {
     let dir = claim_dir(spec, dir)?;
-    let hash = spec.spec_hash();
+    let hash = dir.spec_hash().to_string();
     let summary_path = dir.file(files::SUMMARY);
     if summary_path.exists() {
         let s = read_agent_summary(dir.path())?;

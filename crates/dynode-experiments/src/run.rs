@@ -30,7 +30,7 @@ use crate::config::{DataConfig, EvalConfig, OutputConfig};
 use crate::data;
 use crate::rundir::{
     self, DirSpec, RunDir, SUMMARY_REMEDY, Stamp, check_summary, claim_dir, files, load_json,
-    read_csv3, resume_metrics, save_json, write_atomic,
+    read_csv3, resume_metrics, run_dir_of, save_json, stored_spec_hash, write_atomic,
 };
 
 /// Everything that determines a run's results.
@@ -231,7 +231,12 @@ pub fn check_summary_of(spec: &RunSpec, s: &RunSummary, path: &Path) -> Result<(
         && s.model == spec.model.name()
         && s.samples == spec.samples
         && s.seed == spec.seed;
-    check_summary(path, &s.spec_hash, &spec.spec_hash(), same)
+    check_summary(
+        path,
+        &s.spec_hash,
+        &stored_spec_hash(run_dir_of(path))?,
+        same,
+    )
 }
 
 /// Loads `checkpoint.json`; a corrupt file is an error naming it, followed by `remedy` (what to
@@ -268,7 +273,8 @@ pub fn check_checkpoint(
             spec.model.name(),
         );
     }
-    ck.stamp.check_owner(path, &spec.spec_hash())
+    ck.stamp
+        .check_owner(path, &stored_spec_hash(run_dir_of(path))?)
 }
 
 impl DirSpec for RunSpec {
@@ -288,7 +294,7 @@ pub fn execute(spec: &RunSpec, dir: &Path, opts: &RunOptions) -> Result<RunOutco
 
 fn execute_inner(spec: &RunSpec, dir: &Path, opts: &RunOptions) -> Result<RunOutcome> {
     let dir = claim_dir(spec, dir)?;
-    let hash = spec.spec_hash();
+    let hash = dir.spec_hash().to_string();
     let summary_path = dir.file(files::SUMMARY);
     if summary_path.exists() {
         let s = read_summary(dir.path())?;

@@ -76,13 +76,41 @@ pub trait DirSpec: Clone + PartialEq + Serialize + DeserializeOwned {
     fn experiment(&self) -> &str;
     /// Relabels the spec.
     fn set_experiment(&mut self, name: &str);
-    /// The run's identity: [`digest`] of the canonical RON of the spec without its experiment
-    /// label (which does not define the run).
+    /// The run's identity as a new run directory stores it: [`spec_hash_of_text`] of the
+    /// spec's canonical RON (what [`claim_dir`] writes as `config.ron`).
     fn spec_hash(&self) -> String {
-        let mut s = self.clone();
-        s.set_experiment("");
-        digest(to_ron(&s).as_bytes())
+        spec_hash_of_text(&to_ron(self))
     }
+}
+
+/// The identity of the run a `config.ron` text describes: [`digest`] of the text without its
+/// top-level `experiment:` line (the label does not define the run: Table 1's runs are also
+/// Figure 2's).
+///
+/// A run directory is checked against the hash of the config.ron it *stores* ([`RunDir`],
+/// [`stored_spec_hash`]), not of the spec as this version would write it: a later version that
+/// adds a field with a default to the spec still accepts the directory's config.ron as the same
+/// run ([`claim_dir`] compares parsed specs), and its checkpoints and summaries still match.
+pub fn spec_hash_of_text(text: &str) -> String {
+    let kept: String = text
+        .lines()
+        .filter(|l| !l.starts_with("    experiment:"))
+        .flat_map(|l| [l, "\n"])
+        .collect();
+    digest(kept.as_bytes())
+}
+
+/// The run directory holding the file at `path`.
+pub fn run_dir_of(path: &Path) -> &Path {
+    path.parent().unwrap_or(Path::new("."))
+}
+
+/// [`spec_hash_of_text`] of the `config.ron` stored in `dir`.
+pub fn stored_spec_hash(dir: &Path) -> Result<String> {
+    let path = dir.join(files::CONFIG);
+    let text =
+        std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+    Ok(spec_hash_of_text(&text))
 }
 
 /// What a checkpoint records of the run directory it was written in.
@@ -250,6 +278,7 @@ pub fn lock_dir(dir: &Path) -> Result<DirLock> {
 #[derive(Debug)]
 pub struct RunDir {
     path: PathBuf,
+    spec_hash: String,
     _lock: DirLock,
 }
 
@@ -257,6 +286,12 @@ impl RunDir {
     /// The directory.
     pub fn path(&self) -> &Path {
         &self.path
+    }
+
+    /// The identity of its run: [`spec_hash_of_text`] of its stored config.ron, which its
+    /// checkpoints and summaries are stamped with and checked against.
+    pub fn spec_hash(&self) -> &str {
+        &self.spec_hash
     }
 
     /// A file of the directory.
@@ -282,6 +317,7 @@ pub fn claim_dir<T: DirSpec>(spec: &T, dir: &Path) -> Result<RunDir> {
                 if &old == spec {
                     return Ok(RunDir {
                         path: dir.to_path_buf(),
+                        spec_hash: spec_hash_of_text(&text),
                         _lock: lock,
                     });
                 }
@@ -295,9 +331,11 @@ pub fn claim_dir<T: DirSpec>(spec: &T, dir: &Path) -> Result<RunDir> {
             dir.display(),
         );
     }
-    write_atomic(&path, to_ron(spec).as_bytes())?;
+    let text = to_ron(spec);
+    write_atomic(&path, text.as_bytes())?;
     Ok(RunDir {
         path: dir.to_path_buf(),
+        spec_hash: spec_hash_of_text(&text),
         _lock: lock,
     })
 }
@@ -519,6 +557,26 @@ mod tests {
         .unwrap()
         .runs()
         .remove(0)
+    }
+
+    #[test]
+    fn a_run_dir_keeps_the_identity_of_the_config_it_stores() {
+        // An older version's config.ron, without a field this version writes (its default).
+        let dir = scratch("stored-identity");
+        let spec = quick_run();
+        let text = to_ron(&spec);
+        let full_data = "    data: (\n        max_len: 200,\n    ),\n";
+        assert!(text.contains(full_data), "{text}");
+        let old = text.replace(full_data, "    data: (),\n");
+        write_atomic(&dir.join(files::CONFIG), old.as_bytes()).unwrap();
+        let claimed = claim_dir(&spec, &dir).unwrap();
+        // The same run, checked against what the directory stores (its checkpoints and summaries
+        // were stamped with it), not against this version's canonical text.
+        assert_eq!(claimed.spec_hash(), spec_hash_of_text(&old));
+        assert_eq!(stored_spec_hash(&dir).unwrap(), spec_hash_of_text(&old));
+        assert_ne!(claimed.spec_hash(), spec.spec_hash());
+        drop(claimed);
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]
