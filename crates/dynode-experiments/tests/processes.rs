@@ -55,7 +55,6 @@ fn agent_config(steps: u64) -> String {
     )
 }
 
-
 fn dynode(args: &[&Path]) -> Command {
     let mut c = Command::new(DYNODE);
     c.args(args).stdout(Stdio::null()).stderr(Stdio::piped());

@@ -7,7 +7,6 @@ use std::process::{Command, Output, Stdio};
 mod common;
 use common::{DYNODE, scratch};
 
-
 /// Runs `dynode args` with stdout a pipe whose reading end is already closed: every write to
 /// it fails with EPIPE (`dynode ... | head -0`, deterministically).
 fn with_closed_stdout(args: &[&str]) -> Output {
