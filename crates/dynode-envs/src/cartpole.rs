@@ -11,7 +11,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 
 use crate::check;
-use crate::dmc::{Sigmoid, SoftLimit, tolerance};
+use crate::dmc::{Sigmoid, SoftLimit, newton_2dof, tolerance};
 use crate::draw::{Color, Drawing};
 use crate::env::{BoxSpec, Env, EnvError, StepOutcome};
 
@@ -59,9 +59,10 @@ pub enum CartpoleTask {
     Balance,
 }
 
-/// The time derivative of `[x, th, xd, thd]` under force `force`, slider limit included.
+/// The time derivative of `[x, th, xd, thd]` under force `force`, slider limit included, with
+/// the limit force as MuJoCo's Newton solver finds it from the warmstart `ws`.
 #[inline]
-fn derivative(s: &[f64; 4], force: f64) -> [f64; 4] {
+fn derivative(s: &[f64; 4], force: f64, ws: &[f64; 2]) -> [f64; 4] {
     let [x, th, xd, thd] = *s;
     let (sn, cs) = th.sin_cos();
     let m01 = ML * cs;
@@ -69,19 +70,21 @@ fn derivative(s: &[f64; 4], force: f64) -> [f64; 4] {
     let (i00, i01, i11) = (M11 / det, -m01 / det, M00 / det);
     let f0 = force - SLIDER_DAMPING * xd + ML * sn * thd * thd;
     let f1 = POLE_MASS * GRAVITY * POLE_COM * sn - HINGE_DAMPING * thd;
-    let mut a0 = i00 * f0 + i01 * f1;
-    let mut a1 = i01 * f0 + i11 * f1;
-    let fc = SLIDER_LIMIT.force(x, xd, a0, i00);
-    if fc != 0.0 {
-        a0 += i00 * fc;
-        a1 += i01 * fc;
-    }
-    [xd, thd, a0, a1]
+    let a0 = i00 * f0 + i01 * f1;
+    let a1 = i01 * f0 + i11 * f1;
+    let Some(row) = SLIDER_LIMIT.row(x, xd) else {
+        return [xd, thd, a0, a1];
+    };
+    let m = [[M00, m01], [m01, M11]];
+    let [b0, b1] = newton_2dof(&m, &[f0, f1], &[a0, a1], ws, 0, &row);
+    [xd, thd, b0, b1]
 }
 
-/// One RK4 step of `h` with the force held constant.
+/// One RK4 step of `h` with the force held constant, as `mj_RungeKutta` does it: every stage
+/// warm-starts the solver from `ws` (MuJoCo's `qacc_warmstart`), which the step then sets to
+/// the last stage's acceleration.
 #[inline]
-pub(crate) fn rk4_step(s: &[f64; 4], force: f64, h: f64) -> [f64; 4] {
+pub(crate) fn rk4_step(s: &[f64; 4], force: f64, h: f64, ws: &mut [f64; 2]) -> [f64; 4] {
     let add = |a: &[f64; 4], k: &[f64; 4], c: f64| {
         [
             a[0] + c * k[0],
@@ -90,10 +93,11 @@ pub(crate) fn rk4_step(s: &[f64; 4], force: f64, h: f64) -> [f64; 4] {
             a[3] + c * k[3],
         ]
     };
-    let k1 = derivative(s, force);
-    let k2 = derivative(&add(s, &k1, h / 2.0), force);
-    let k3 = derivative(&add(s, &k2, h / 2.0), force);
-    let k4 = derivative(&add(s, &k3, h), force);
+    let k1 = derivative(s, force, ws);
+    let k2 = derivative(&add(s, &k1, h / 2.0), force, ws);
+    let k3 = derivative(&add(s, &k2, h / 2.0), force, ws);
+    let k4 = derivative(&add(s, &k3, h), force, ws);
+    *ws = [k4[2], k4[3]];
     let mut out = [0.0; 4];
     for i in 0..4 {
         out[i] = s[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
@@ -123,6 +127,9 @@ fn observe(s: &[f64; 4]) -> [f64; 5] {
 pub struct Cartpole {
     task: CartpoleTask,
     state: [f64; 4],
+    /// MuJoCo's `qacc_warmstart`: the solver's start, so part of the dynamics (zero after
+    /// reset, as in dm_control; kept by `set_state`, as writing `qpos`/`qvel` keeps it).
+    qacc_warmstart: [f64; 2],
     obs: [f64; 5],
     steps: usize,
     rng: ChaCha8Rng,
@@ -137,6 +144,7 @@ impl Cartpole {
         let mut env = Self {
             task,
             state: [0.0; 4],
+            qacc_warmstart: [0.0; 2],
             obs: [0.0; 5],
             steps: 0,
             rng: ChaCha8Rng::seed_from_u64(0),
@@ -208,6 +216,7 @@ impl Env for Cartpole {
         let xd = 0.01 * self.randn();
         let thd = 0.01 * self.randn();
         self.state = [x, th, xd, thd];
+        self.qacc_warmstart = [0.0; 2];
         self.obs = observe(&self.state);
         self.steps = 0;
         &self.obs
@@ -216,7 +225,12 @@ impl Env for Cartpole {
     fn step(&mut self, action: &[f64]) -> Result<StepOutcome<'_>, EnvError> {
         check::action(action, 1)?;
         let u = action[0];
-        self.state = rk4_step(&self.state, GEAR * u.clamp(-1.0, 1.0), TIMESTEP);
+        self.state = rk4_step(
+            &self.state,
+            GEAR * u.clamp(-1.0, 1.0),
+            TIMESTEP,
+            &mut self.qacc_warmstart,
+        );
         self.obs = observe(&self.state);
         self.steps += 1;
         Ok(StepOutcome {

@@ -92,22 +92,24 @@ impl SoftLimit {
         }
     }
 
-    /// The generalised constraint force on the dof (0 when the limit is inactive), given its
-    /// position `q`, velocity `v`, unconstrained acceleration `a0` and `inv_m = (M^-1)_jj`.
+    /// The limit's constraint row at position `q`, velocity `v` (`None` when inactive: MuJoCo
+    /// adds the row only when `dist < margin = 0`). Computed per RK4 stage, as MuJoCo's
+    /// `mj_forward` does at each stage.
     #[inline]
-    pub fn force(&self, q: f64, v: f64, a0: f64, inv_m: f64) -> f64 {
+    pub fn row(&self, q: f64, v: f64) -> Option<LimitRow> {
         // Distance to the violated bound (negative when active) and the Jacobian sign.
         let (r, jc) = if q > self.hi {
             (self.hi - q, -1.0)
         } else if q < self.lo {
             (q - self.lo, 1.0)
         } else {
-            return 0.0;
+            return None;
         };
         if r >= 0.0 {
-            return 0.0;
+            return None;
         }
         let dist = r.abs();
+        // The impedance depends on the violation within the solimp width.
         let imp = if dist >= SOLIMP_WIDTH {
             SOLIMP_DMAX
         } else {
@@ -122,8 +124,314 @@ impl SoftLimit {
         };
         let aref = -self.b * (jc * v) - self.k * imp * r;
         let reg = (1.0 - imp) / imp * self.invweight0;
-        let f = ((aref - jc * a0) / (inv_m + reg)).max(0.0);
-        jc * f
+        Some(LimitRow {
+            jc,
+            aref,
+            reg,
+            d: 1.0 / reg,
+        })
+    }
+
+    /// The exact generalised constraint force on the dof (0 when the limit is inactive), given
+    /// its position `q`, velocity `v`, unconstrained acceleration `a0` and `inv_m = (M^-1)_jj`:
+    /// the closed-form optimum `max(0, (aref - J a0) / (A + R))` of MuJoCo's convex problem with
+    /// one row. MuJoCo's Newton solver reaches it only when it iterates to convergence; see
+    /// [`newton_2dof`] for what it actually returns.
+    #[inline]
+    pub fn force(&self, q: f64, v: f64, a0: f64, inv_m: f64) -> f64 {
+        let Some(row) = self.row(q, v) else {
+            return 0.0;
+        };
+        let f = ((row.aref - row.jc * a0) / (inv_m + row.reg)).max(0.0);
+        row.jc * f
+    }
+}
+
+/// One active limit row: Jacobian sign `jc` on its dof, reference acceleration `aref`,
+/// regulariser `R = (1 - imp) / imp * dof_invweight0` and `D = 1 / R`.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct LimitRow {
+    pub jc: f64,
+    pub aref: f64,
+    pub reg: f64,
+    pub d: f64,
+}
+
+/// `mjOption` defaults (not overridden by the dm_control XMLs): `tolerance`, `ls_tolerance`,
+/// `ls_iterations`, `iterations`.
+const SOLVER_TOLERANCE: f64 = 1e-8;
+const LS_TOLERANCE: f64 = 0.01;
+const LS_ITERATIONS: usize = 50;
+const SOLVER_ITERATIONS: usize = 100;
+
+#[inline]
+fn mul2(m: &[[f64; 2]; 2], v: &[f64; 2]) -> [f64; 2] {
+    [
+        m[0][0] * v[0] + m[0][1] * v[1],
+        m[1][0] * v[0] + m[1][1] * v[1],
+    ]
+}
+
+#[inline]
+fn solve2(m: &[[f64; 2]; 2], v: &[f64; 2]) -> [f64; 2] {
+    let det = m[0][0] * m[1][1] - m[0][1] * m[1][0];
+    [
+        (m[1][1] * v[0] - m[0][1] * v[1]) / det,
+        (m[0][0] * v[1] - m[1][0] * v[0]) / det,
+    ]
+}
+
+#[inline]
+fn dot2(a: &[f64; 2], b: &[f64; 2]) -> f64 {
+    a[0] * b[0] + a[1] * b[1]
+}
+
+/// A line-search point: step, cost change, first and second derivative.
+#[derive(Debug, Clone, Copy)]
+struct LsPoint {
+    alpha: f64,
+    cost: f64,
+    d0: f64,
+    d1: f64,
+}
+
+/// MuJoCo's constraint solver (`mj_fwdConstraint` with the default Newton solver:
+/// `warmstart`, `mj_solPrimal`, `PrimalSearch` of engine_solver.c) for a 2-dof system with one
+/// limit row on dof `dof`, returning `qacc`. Ported step by step, not replaced by the closed
+/// form, because MuJoCo stops early: warm-started from the previous step's `qacc` with the row
+/// inactive there, its first Newton step ignores the row, the line search stops at the kink
+/// and the improvement test ends the solve up to ~1e-3 away from the optimum (measured: the
+/// 2.5e-6-per-step discrepancy of the closed form). `m` is the mass matrix, `qfrc` the smooth
+/// force, `qacc_smooth = M^-1 qfrc`, `ws` MuJoCo's `qacc_warmstart`.
+pub(crate) fn newton_2dof(
+    m: &[[f64; 2]; 2],
+    qfrc: &[f64; 2],
+    qacc_smooth: &[f64; 2],
+    ws: &[f64; 2],
+    dof: usize,
+    row: &LimitRow,
+) -> [f64; 2] {
+    let mut j = [0.0; 2];
+    j[dof] = row.jc;
+    let dd = row.d;
+    // Constraint cost and force of an inequality row at jar = J qacc - aref.
+    let constraint = |jar: f64| -> (f64, f64, bool) {
+        if jar < 0.0 {
+            (0.5 * dd * jar * jar, -dd * jar, true)
+        } else {
+            (0.0, 0.0, false)
+        }
+    };
+    let gauss = |ma: &[f64; 2], qacc: &[f64; 2]| -> f64 {
+        0.5 * (ma[0] - qfrc[0]) * (qacc[0] - qacc_smooth[0])
+            + 0.5 * (ma[1] - qfrc[1]) * (qacc[1] - qacc_smooth[1])
+    };
+
+    // warmstart: the better of qacc_warmstart and qacc_smooth.
+    let cost_ws = constraint(dot2(&j, ws) - row.aref).0 + gauss(&mul2(m, ws), ws);
+    let cost_smooth = constraint(dot2(&j, qacc_smooth) - row.aref).0;
+    let mut qacc = if cost_ws > cost_smooth {
+        *qacc_smooth
+    } else {
+        *ws
+    };
+
+    // One island holding both dofs: scale = 1 / sum of M's diagonal.
+    let scale = 1.0 / (m[0][0] + m[1][1]);
+    let tol = SOLVER_TOLERANCE;
+    let mut ma = mul2(m, &qacc);
+    let mut jaref = dot2(&j, &qacc) - row.aref;
+    let gradient_of = |ma: &[f64; 2], jaref: f64| -> ([f64; 2], [[f64; 2]; 2]) {
+        let (_, f, active) = constraint(jaref);
+        let grad = [ma[0] - qfrc[0] - j[0] * f, ma[1] - qfrc[1] - j[1] * f];
+        let mut h = *m;
+        if active {
+            h[dof][dof] += dd;
+        }
+        (grad, h)
+    };
+    let (mut grad, mut h) = gradient_of(&ma, jaref);
+    let mut mgrad = solve2(m, &grad);
+    let norm = |v: &[f64; 2]| dot2(v, v).sqrt();
+    // Zero-iteration exits: duality-gap certificate (and gradient), then Newton decrement.
+    let flg_gradient = scale * norm(&grad) < tol;
+    let mut done = flg_gradient && (0.5 * scale * dot2(&grad, &mgrad)).max(0.0) < tol;
+    if !done {
+        mgrad = solve2(&h, &grad);
+        done = flg_gradient && (0.5 * scale * dot2(&grad, &mgrad)).max(0.0) < tol;
+    }
+    let mut search = [-mgrad[0], -mgrad[1]];
+    let mut iter = 0;
+    while !done && iter < SOLVER_ITERATIONS {
+        let (alpha, ls_improvement, mv, jv) = line_search(
+            m,
+            qfrc,
+            &ma,
+            jaref,
+            &j,
+            dd,
+            &search,
+            scale,
+            tol * LS_TOLERANCE,
+        );
+        if alpha == 0.0 {
+            break;
+        }
+        for i in 0..2 {
+            qacc[i] += alpha * search[i];
+            ma[i] += alpha * mv[i];
+        }
+        jaref += alpha * jv;
+        (grad, h) = gradient_of(&ma, jaref);
+        mgrad = solve2(&h, &grad);
+        let improvement = scale * ls_improvement;
+        let gradient = scale * norm(&grad);
+        let decrement = (0.5 * scale * dot2(&grad, &mgrad)).max(0.0);
+        iter += 1;
+        if (improvement > 0.0 && improvement < tol) || gradient < tol || decrement < tol {
+            break;
+        }
+        search = [-mgrad[0], -mgrad[1]];
+    }
+    qacc
+}
+
+/// The cost along a search direction, as `PrimalPrepare` sets it up: Gauss plus one
+/// inequality row, relative to the cost at `alpha = 0`.
+struct LsCost {
+    jaref: f64,
+    jv: f64,
+    g: [f64; 2],
+    q: [f64; 3],
+    evals: usize,
+}
+
+impl LsCost {
+    /// `PrimalEval`.
+    fn eval(&mut self, alpha: f64) -> LsPoint {
+        self.evals += 1;
+        let x = self.jaref + alpha * self.jv;
+        let cost0 = if self.jaref < 0.0 { self.q[0] } else { 0.0 };
+        let (mut t0, mut t1, mut t2) = (0.0, self.g[0], self.g[1]);
+        let mut cost = 0.0;
+        if x < 0.0 {
+            t0 += self.q[0] - cost0;
+            t1 += self.q[1];
+            t2 += self.q[2];
+        } else {
+            cost -= cost0;
+        }
+        cost += alpha * alpha * t2 + alpha * t1 + t0;
+        let d1 = 2.0 * t2;
+        LsPoint {
+            alpha,
+            cost,
+            d0: 2.0 * alpha * t2 + t1,
+            // MuJoCo's mjMINVAL guard (cannot trigger here: M is positive definite).
+            d1: if d1 <= 0.0 { 1e-15 } else { d1 },
+        }
+    }
+
+    /// `updateBracket`: moves `p` to the best candidate on its side; its next Newton point.
+    fn update_bracket(&mut self, p: &mut LsPoint, cands: &[LsPoint; 3]) -> Option<LsPoint> {
+        let mut flag = false;
+        for c in cands {
+            if (p.d0 < 0.0 && c.d0 < 0.0 && p.d0 < c.d0)
+                || (p.d0 > 0.0 && c.d0 > 0.0 && p.d0 > c.d0)
+            {
+                *p = *c;
+                flag = true;
+            }
+        }
+        flag.then(|| self.eval(p.alpha - p.d0 / p.d1))
+    }
+}
+
+/// MuJoCo's `PrimalSearch` (Newton line search on the piecewise-quadratic cost along
+/// `search`) for one inequality row; returns `(alpha, improvement, M search, J search)`.
+#[allow(clippy::too_many_arguments)]
+fn line_search(
+    m: &[[f64; 2]; 2],
+    qfrc: &[f64; 2],
+    ma: &[f64; 2],
+    jaref: f64,
+    j: &[f64; 2],
+    dd: f64,
+    v: &[f64; 2],
+    scale: f64,
+    tolerance: f64,
+) -> (f64, f64, [f64; 2], f64) {
+    let mv = mul2(m, v);
+    let jv = dot2(j, v);
+    let snorm = dot2(v, v).sqrt();
+    if snorm < 1e-15 {
+        // mjMINVAL: search vector too small.
+        return (0.0, 0.0, mv, jv);
+    }
+    let gtol = tolerance * snorm / scale;
+    let dj0 = dd * jaref;
+    let mut ls = LsCost {
+        jaref,
+        jv,
+        g: [dot2(v, ma) - dot2(qfrc, v), 0.5 * dot2(v, &mv)],
+        q: [0.5 * (jaref * dj0), jv * dj0, 0.5 * (jv * dd * jv)],
+        evals: 0,
+    };
+    let found = |p: LsPoint| (p.alpha, -p.cost, mv, jv);
+
+    let p0 = ls.eval(0.0);
+    let mut p1 = ls.eval(p0.alpha - p0.d0 / p0.d1);
+    if p1.d0.abs() < gtol && (p1.alpha == 0.0 || p1.cost < 0.0) {
+        return found(p1);
+    }
+    let dir = if p1.d0 < 0.0 { 1.0 } else { -1.0 };
+
+    // One-sided search.
+    let mut p2 = p0;
+    while p1.d0 * dir <= -gtol && ls.evals < LS_ITERATIONS {
+        p2 = p1;
+        p1 = ls.eval(p1.alpha - p1.d0 / p1.d1);
+        if p1.d0.abs() < gtol && p1.cost < 0.0 {
+            return found(p1);
+        }
+    }
+    if ls.evals >= LS_ITERATIONS {
+        return found(p1);
+    }
+
+    // Bracketed search.
+    let mut p2next = p1;
+    let mut p1next = ls.eval(p1.alpha - p1.d0 / p1.d1);
+    while ls.evals < LS_ITERATIONS {
+        let pmid = ls.eval(0.5 * (p1.alpha + p2.alpha));
+        let cands = [p1next, p2next, pmid];
+        let mut best: Option<LsPoint> = None;
+        for c in cands {
+            if c.d0.abs() < gtol && best.is_none_or(|b| c.cost < b.cost) {
+                best = Some(c);
+            }
+        }
+        if let Some(b) = best {
+            return found(b);
+        }
+        let b1 = ls.update_bracket(&mut p1, &cands);
+        if let Some(n) = b1 {
+            p1next = n;
+        }
+        let b2 = ls.update_bracket(&mut p2, &cands);
+        if let Some(n) = b2 {
+            p2next = n;
+        }
+        if b1.is_none() && b2.is_none() {
+            return found(pmid);
+        }
+    }
+    if p1.cost <= p2.cost && p1.cost < 0.0 {
+        found(p1)
+    } else if p2.cost <= p1.cost && p2.cost < 0.0 {
+        found(p2)
+    } else {
+        (0.0, 0.0, mv, jv)
     }
 }
 

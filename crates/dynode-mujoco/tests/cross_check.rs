@@ -13,12 +13,6 @@ use rand_chacha::ChaCha8Rng;
 /// ~1e-12 per step; from arbitrary states (fast spins) errors grow with the steps: 1e-9 over 25
 /// steps (measured maxima are printed and in docs/results.md).
 const TOL: f64 = 1e-9;
-/// Cartpole trajectories that enter the slider limit (|x| > 1.8): measured here, the pure-Rust
-/// limit force and MuJoCo's differ by up to ~2.5e-6 in one step when the cart's velocity
-/// reverses inside the limit (not MuJoCo's solver tolerance: tightening it to 1e-15 changes
-/// nothing), a known discrepancy of dynode-envs' cartpole reported to its owner; bounded here
-/// so it cannot grow unnoticed. Elsewhere in the limit the agreement is ~1e-16.
-const CARTPOLE_LIMIT_TOL: f64 = 1e-5;
 const STATES: usize = 40;
 const STEPS: usize = 25;
 
@@ -85,10 +79,9 @@ fn cartpole_matches_mujoco() {
     );
     assert!((2..STATES).contains(&limit_trajectories));
     assert!(worst <= TOL, "cartpole deviates by {worst:e}");
-    assert!(
-        worst_limit <= CARTPOLE_LIMIT_TOL,
-        "cartpole in the limit: {worst_limit:e}"
-    );
+    // Same tolerance in the limit: dynode-envs ports MuJoCo's Newton solver, warmstart included
+    // (measured 1.3e-15; the closed-form limit force it replaced was off by 2.5e-6 in one step).
+    assert!(worst_limit <= TOL, "cartpole in the limit: {worst_limit:e}");
 }
 
 #[test]
