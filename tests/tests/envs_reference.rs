@@ -48,6 +48,37 @@ fn cartpole_swingup_matches_dm_control() {
     );
 }
 
+/// Replays a limit fixture (`record_reference.py --limits`) and checks that every trajectory
+/// reaches the slider limit: |x| > 1.8 - margin (margin 0) at some recorded step, so the file
+/// keeps testing the limit. The closed-form limit force dynode-envs had before missed the
+/// acceptance on these files (1.7e-6 swingup, 4.3e-6 balance: docs/envs.md).
+fn assert_limits_replay(name: &str, task: &str) {
+    let r = replay(name);
+    assert_passes(&r, task, 200);
+    let json = std::fs::read_to_string(fixture(name)).unwrap();
+    let file: dynode_envs::reference::ReferenceFile = serde_json::from_str(&json).unwrap();
+    let limit = dynode_envs::cartpole::SLIDER_RANGE;
+    for t in &file.trajectories {
+        let qpos = t.qpos.as_ref().expect("dm_control positions recorded");
+        let steps = qpos.iter().filter(|q| q[0].abs() > limit).count();
+        assert!(
+            steps > 0,
+            "{name} seed {}: never in the slider limit",
+            t.seed
+        );
+    }
+}
+
+#[test]
+fn cartpole_swingup_in_the_slider_limit_matches_dm_control() {
+    assert_limits_replay("dmc_cartpole_swingup_limits.json", "cartpole-swingup");
+}
+
+#[test]
+fn cartpole_balance_in_the_slider_limit_matches_dm_control() {
+    assert_limits_replay("dmc_cartpole_balance_limits.json", "cartpole-balance");
+}
+
 #[test]
 fn cartpole_balance_matches_dm_control() {
     let r = replay("dmc_cartpole_balance.json");

@@ -314,6 +314,35 @@ mod tests {
         assert!((M11 - 0.03442459).abs() < 1e-8);
     }
 
+    /// A state where MuJoCo's solver stops early (stage 2 of an RK4 step in the cross-check: the
+    /// cart inside the lower limit, its velocity reversing, warm-started from the previous
+    /// step): MuJoCo 4.0.1's `qacc` (`mj_forward` with this `qacc_warmstart`, one iteration) is
+    /// 7.7e-4 from the exact optimum. The port matches it; the closed form does not.
+    #[test]
+    fn limit_solver_stops_where_mujoco_stops() {
+        let s = [
+            -1.8761408596953295,
+            -3.5109101666380744,
+            -0.06058650653006539,
+            0.08379665290115254,
+        ];
+        let ws = [14.892199335478118, 25.314316899118776];
+        let mujoco = [12.930720377793929, 22.65752791491127];
+        let d = derivative(&s, -GEAR, &ws);
+        assert!((d[2] - mujoco[0]).abs() < 1e-12 && (d[3] - mujoco[1]).abs() < 1e-12);
+        // The exact optimum from the same state (also what a cold start finds).
+        let cold = derivative(&s, -GEAR, &[0.0; 2]);
+        assert!((cold[3] - mujoco[1]).abs() > 5e-4, "{cold:?}");
+        let (sn, cs) = s[1].sin_cos();
+        let det = M00 * M11 - ML * cs * ML * cs;
+        let f0 = -GEAR - SLIDER_DAMPING * s[2] + ML * sn * s[3] * s[3];
+        let f1 = POLE_MASS * GRAVITY * POLE_COM * sn - HINGE_DAMPING * s[3];
+        let (i00, i01) = (M11 / det, -ML * cs / det);
+        let fc = SLIDER_LIMIT.force(s[0], s[2], i00 * f0 + i01 * f1, i00);
+        let exact = i01 * f0 + M00 / det * f1 + i01 * fc;
+        assert!((exact - cold[3]).abs() < 1e-12, "{exact} vs {}", cold[3]);
+    }
+
     #[test]
     fn bad_input_leaves_env_unchanged() {
         let mut env = Cartpole::new(CartpoleTask::Swingup);
