@@ -199,9 +199,9 @@ struct LsPoint {
 /// `warmstart`, `mj_solPrimal`, `PrimalSearch` of engine_solver.c) for a 2-dof system with one
 /// limit row on dof `dof`, returning `qacc`. Ported step by step, not replaced by the closed
 /// form, because MuJoCo stops early: warm-started from the previous step's `qacc` with the row
-/// inactive there, its first Newton step ignores the row, the line search stops at the kink
-/// and the improvement test ends the solve up to ~1e-3 away from the optimum (measured: the
-/// 2.5e-6-per-step discrepancy of the closed form). `m` is the mass matrix, `qfrc` the smooth
+/// inactive there, its first Newton direction ignores the row, and after that line search the
+/// Newton decrement is already below tolerance, up to ~1e-3 from the optimum in `qacc`
+/// (measured: the 2.5e-6-per-step discrepancy of the closed form). `m` is the mass matrix, `qfrc` the smooth
 /// force, `qacc_smooth = M^-1 qfrc`, `ws` MuJoCo's `qacc_warmstart`.
 pub(crate) fn newton_2dof(
     m: &[[f64; 2]; 2],
@@ -461,5 +461,39 @@ mod tests {
         assert!(lim.force(-1.01, 0.0, 0.0, 1.0) > 0.0);
         // Moving away fast from the bound with a large away-acceleration: no pull (one-sided).
         assert_eq!(lim.force(1.0001, -100.0, -1e4, 1.0), 0.0);
+    }
+
+    /// Cold-started (from `qacc_smooth`), the solver port reaches the closed-form optimum:
+    /// one exact Newton step when the row is active there, a zero-iteration exit otherwise.
+    #[test]
+    fn newton_from_smooth_reaches_the_closed_form() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let lim = SoftLimit::new(-1.0, 1.0, 0.08, 0.9);
+        let mut active = 0;
+        for _ in 0..2000 {
+            let m01 = rng.random_range(-0.05..0.05);
+            let m = [[1.1, m01], [m01, 0.0344]];
+            let qfrc = [rng.random_range(-20.0..20.0), rng.random_range(-1.0..1.0)];
+            let side = if rng.random::<bool>() { 1.0 } else { -1.0 };
+            // Near either bound, inside the solimp width too.
+            let q = side * rng.random_range(0.99..1.05);
+            let v = rng.random_range(-3.0..3.0);
+            let smooth = solve2(&m, &qfrc);
+            let Some(row) = lim.row(q, v) else { continue };
+            let inv = solve2(&m, &[1.0, 0.0]);
+            let f = lim.force(q, v, smooth[0], inv[0]);
+            active += usize::from(f != 0.0);
+            let exact = [smooth[0] + inv[0] * f, smooth[1] + inv[1] * f];
+            let got = newton_2dof(&m, &qfrc, &smooth, &smooth, 0, &row);
+            let scale = 1.0 + exact[0].abs().max(exact[1].abs());
+            for i in 0..2 {
+                assert!(
+                    (got[i] - exact[i]).abs() < 1e-12 * scale,
+                    "{got:?} vs {exact:?}"
+                );
+            }
+        }
+        assert!(active > 100, "only {active} cases with the limit pushing");
     }
 }
