@@ -199,10 +199,11 @@ struct LsPoint {
 /// `warmstart`, `mj_solPrimal`, `PrimalSearch` of engine_solver.c) for a 2-dof system with one
 /// limit row on dof `dof`, returning `qacc`. Ported step by step, not replaced by the closed
 /// form, because MuJoCo stops early: warm-started from the previous step's `qacc` with the row
-/// inactive there, its first Newton direction ignores the row, and after that line search the
-/// Newton decrement is already below tolerance, up to ~1e-3 from the optimum in `qacc`
-/// (measured: the 2.5e-6-per-step discrepancy of the closed form). `m` is the mass matrix, `qfrc` the smooth
-/// force, `qacc_smooth = M^-1 qfrc`, `ws` MuJoCo's `qacc_warmstart`.
+/// inactive at that start, its first Newton direction ignores the row, and after that line
+/// search the Newton decrement is already below tolerance, up to ~1e-3 from the optimum in
+/// `qacc` (the 2.5e-6-per-step discrepancy the closed form had). `m` is the mass matrix, `qfrc`
+/// the smooth force, `qacc_smooth = M^-1 qfrc`, `ws` MuJoCo's `qacc_warmstart`. Checked against
+/// MuJoCo 4.0.1 (cross_check.rs, the `_limits` fixtures).
 pub(crate) fn newton_2dof(
     m: &[[f64; 2]; 2],
     qfrc: &[f64; 2],
