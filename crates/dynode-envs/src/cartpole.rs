@@ -254,6 +254,16 @@ impl Env for Cartpole {
         Ok(())
     }
 
+    fn solver_state(&self) -> &[f64] {
+        &self.qacc_warmstart
+    }
+
+    fn set_solver_state(&mut self, solver: &[f64]) -> Result<(), EnvError> {
+        check::solver_state(solver, 2)?;
+        self.qacc_warmstart.copy_from_slice(solver);
+        Ok(())
+    }
+
     fn reward(&self, obs: &[f64], action: &[f64], next_obs: &[f64]) -> Result<f64, EnvError> {
         check::transition(obs, action, next_obs, 5, 1)?;
         let next: &[f64; 5] = next_obs.try_into().expect("length checked");
@@ -306,6 +316,49 @@ impl Env for Cartpole {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// In the slider limit the next step depends on the solver's warm start (the state of
+    /// `limit_solver_stops_where_mujoco_stops`: the cart in the lower limit, its velocity
+    /// reversing): a copy restored from `state` and `solver_state` continues bit for bit, one
+    /// with another warm start does not (which is why checkpoints save both).
+    #[test]
+    fn state_and_solver_state_restore_a_run_in_the_limit() {
+        let s = [
+            -1.8761408596953295,
+            -3.5109101666380744,
+            -0.06058650653006539,
+            0.08379665290115254,
+        ];
+        let ws = [14.892199335478118, 25.314316899118776];
+        let mut env = Cartpole::new(CartpoleTask::Swingup);
+        env.reset(Some(3));
+        env.set_state(&s).unwrap();
+        env.set_solver_state(&ws).unwrap();
+        assert_eq!(env.solver_state(), ws);
+        let mut cold = env.clone();
+        cold.set_solver_state(&[0.0; 2]).unwrap();
+        let first = env.step(&[-1.0]).unwrap().obs.to_vec();
+        assert_ne!(
+            cold.step(&[-1.0]).unwrap().obs,
+            first,
+            "the warm start matters here"
+        );
+        let (state, solver) = (env.state().to_vec(), env.solver_state().to_vec());
+        let mut restored = Cartpole::new(CartpoleTask::Swingup);
+        restored.reset(Some(9));
+        restored.set_state(&state).unwrap();
+        restored.set_solver_state(&solver).unwrap();
+        let actions = [-1.0, -1.0, 1.0, -0.3, 1.0, -1.0, 0.5, -0.2];
+        let run = |e: &mut Cartpole| -> Vec<f64> {
+            actions
+                .iter()
+                .flat_map(|&a| e.step(&[a]).unwrap().obs.to_vec())
+                .collect()
+        };
+        assert_eq!(run(&mut restored), run(&mut env), "bit for bit");
+        assert!(restored.set_solver_state(&[0.0]).is_err());
+        assert!(restored.set_solver_state(&[f64::NAN, 0.0]).is_err());
+    }
 
     #[test]
     fn constants_match_mujoco() {

@@ -50,6 +50,17 @@ pub fn action(action: &[f64], expected: usize) -> Result<(), EnvError> {
     Ok(())
 }
 
+/// A solver state ([`crate::Env::solver_state`]) of `expected` finite values.
+pub fn solver_state(solver: &[f64], expected: usize) -> Result<(), EnvError> {
+    if solver.len() != expected || solver.iter().any(|v| !v.is_finite()) {
+        return Err(EnvError::SolverState {
+            expected,
+            got: solver.len(),
+        });
+    }
+    Ok(())
+}
+
 /// A physics state to set: `expected` elements, all finite.
 pub fn state(state: &[f64], expected: usize) -> Result<(), EnvError> {
     if state.len() != expected {

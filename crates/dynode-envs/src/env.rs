@@ -30,6 +30,14 @@ pub enum EnvError {
         /// Length passed.
         got: usize,
     },
+    /// A solver state ([`Env::solver_state`]) does not have the env's length, or is not finite.
+    #[error("solver state (warm start) has length {got}, expected {expected}, or is not finite")]
+    SolverState {
+        /// Length of the env's solver state.
+        expected: usize,
+        /// Length passed.
+        got: usize,
+    },
     /// A physics state component is NaN or infinite.
     #[error("physics state[{index}] is not finite ({value})")]
     NonFiniteState {
@@ -141,6 +149,18 @@ pub trait Env: Send {
     fn state(&self) -> &[f64];
     /// Sets the physics state (and recomputes the observation); does not change the step count.
     fn set_state(&mut self, state: &[f64]) -> Result<(), EnvError>;
+    /// The constraint solver's warm start (MuJoCo's `qacc_warmstart`): besides [`state`](Env::state)
+    /// the one thing the next step depends on, since MuJoCo's solver stops early from where it
+    /// starts. Empty for envs without a solver. A checkpoint saves both, so that a resumed run
+    /// continues bit for bit (`set_state`, then [`set_solver_state`](Env::set_solver_state)).
+    fn solver_state(&self) -> &[f64] {
+        &[]
+    }
+    /// Restores [`solver_state`](Env::solver_state) (after `set_state`); its length must be the
+    /// env's.
+    fn set_solver_state(&mut self, solver: &[f64]) -> Result<(), EnvError> {
+        check::solver_state(solver, 0)
+    }
 
     /// The reward of the transition `obs --action--> next_obs`, computed from observations only.
     /// `action` is the raw (unclipped) action, as the peers' rewards use it.

@@ -601,6 +601,16 @@ impl Env for MujocoEnv {
         Ok(())
     }
 
+    fn solver_state(&self) -> &[f64] {
+        self.sim.qacc_warmstart()
+    }
+
+    fn set_solver_state(&mut self, solver: &[f64]) -> Result<(), EnvError> {
+        check::solver_state(solver, self.sim.sizes().nv)?;
+        self.sim.qacc_warmstart_mut().copy_from_slice(solver);
+        Ok(())
+    }
+
     fn reward(&self, obs: &[f64], action: &[f64], next_obs: &[f64]) -> Result<f64, EnvError> {
         check::transition(
             obs,

@@ -750,6 +750,10 @@ impl Sim {
     pub fn qacc_warmstart(&self) -> &[f64] {
         slice(self.dp.qacc_warmstart, self.sizes.nv)
     }
+    /// Mutable warm start (nv), e.g. to restore a checkpoint's.
+    pub fn qacc_warmstart_mut(&mut self) -> &mut [f64] {
+        slice_mut(self.dp.qacc_warmstart, self.sizes.nv)
+    }
 }
 
 impl Clone for Sim {

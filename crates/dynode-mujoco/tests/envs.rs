@@ -69,6 +69,36 @@ fn specs_seeding_clones_and_state_round_trips() {
             let r2 = c.step(&act).unwrap().reward;
             assert_eq!((env.state(), r1), (c.state(), r2), "{name}");
         }
+        // A fresh env restored from state and solver warm start (what a checkpoint saves)
+        // continues bit-identically, contacts included.
+        for _ in 0..30 {
+            env.step(&act).unwrap();
+        }
+        let (s, ws) = (env.state().to_vec(), env.solver_state().to_vec());
+        assert_eq!(ws.len(), 9, "{name}: qacc_warmstart has nv values");
+        let mut fresh = make(name).unwrap();
+        fresh.reset(Some(11));
+        fresh.set_state(&s).unwrap();
+        fresh.set_solver_state(&ws).unwrap();
+        for k in 0..40 {
+            let a = [
+                0.9,
+                -0.7,
+                0.2,
+                -1.0,
+                0.6,
+                if k % 2 == 0 { 1.0 } else { -1.0 },
+            ];
+            let r1 = env.step(&a).unwrap().reward;
+            let r2 = fresh.step(&a).unwrap().reward;
+            assert_eq!(
+                (env.state(), r1),
+                (fresh.state(), r2),
+                "{name}: restored, step {k}"
+            );
+        }
+        assert!(fresh.set_solver_state(&[0.0; 2]).is_err());
+
         // Actions are clipped by MuJoCo to the ctrlrange [-1, 1].
         let mut d = env.box_clone();
         let mut e = env.box_clone();

@@ -47,6 +47,12 @@ pub struct EpisodeState {
     pub obs: Vec<f64>,
     /// The env's physics state (in checkpoints; empty while running).
     pub physics: Vec<f64>,
+    /// The env's constraint-solver warm start (`Env::solver_state`; in checkpoints, empty while
+    /// running). Checkpoints of older versions lack it: they resume with the warm start that
+    /// `reset` + `set_state` leave, which differs from the saved run's only while a constraint
+    /// (e.g. cartpole's slider limit) is active.
+    #[serde(default)]
+    pub solver: Vec<f64>,
 }
 
 /// One evaluation: the step and the returns of its episodes.

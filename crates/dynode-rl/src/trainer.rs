@@ -124,6 +124,7 @@ impl Trainer {
                 ret: 0.0,
                 obs,
                 physics: Vec::new(),
+                solver: Vec::new(),
             },
             evals: Vec::new(),
             batch: Batch::default(),
@@ -266,6 +267,7 @@ impl Trainer {
                 ret: 0.0,
                 obs: obs.to_vec(),
                 physics: Vec::new(),
+                solver: Vec::new(),
             };
         }
 
@@ -418,6 +420,7 @@ impl Trainer {
     pub fn checkpoint(&self) -> Checkpoint {
         let mut episode = self.episode.clone();
         episode.physics = self.env.state().to_vec();
+        episode.solver = self.env.solver_state().to_vec();
         Checkpoint {
             format: CHECKPOINT_FORMAT.into(),
             version: CHECKPOINT_VERSION,
@@ -436,8 +439,9 @@ impl Trainer {
     }
 
     /// Resumes a run from a checkpoint, on a fresh env of the same task. The env is reset
-    /// with the episode's seed and set to the saved physics state; an error if that does not
-    /// reproduce the saved observation bit for bit (an env with hidden state).
+    /// with the episode's seed and set to the saved physics state and solver warm start; an
+    /// error if that does not reproduce the saved observation bit for bit (an env with hidden
+    /// state).
     pub fn from_checkpoint(ckpt: &Checkpoint, env: Box<dyn Env>) -> Result<Self> {
         if ckpt.format != CHECKPOINT_FORMAT || ckpt.version != CHECKPOINT_VERSION {
             return Err(RlError::Checkpoint(format!(
@@ -472,6 +476,9 @@ impl Trainer {
         t.sac.load_state(&ckpt.sac)?;
         t.env.reset(Some(ckpt.episode.seed));
         t.env.set_state(&ckpt.episode.physics)?;
+        if !ckpt.episode.solver.is_empty() {
+            t.env.set_solver_state(&ckpt.episode.solver)?;
+        }
         if t.env.observation() != &ckpt.episode.obs[..] {
             return Err(RlError::Checkpoint(
                 "the env's physics state does not reproduce the saved observation".into(),
@@ -484,6 +491,7 @@ impl Trainer {
         t.episodes_done = ckpt.episodes_done;
         t.episode = ckpt.episode.clone();
         t.episode.physics.clear();
+        t.episode.solver.clear();
         t.evals = ckpt.evals.clone();
         Ok(t)
     }
