@@ -1,5 +1,6 @@
 //! Workloads of dynode-autodiff: `nn_onestep_b128` (the NN baseline's training step) and the
-//! faer matrix-product rate on the same shapes, which gives the roofline fraction.
+//! faer matrix-product rate on the same shapes, which gives the roofline fraction, and the
+//! fraction of the core's FMA peak the step's products reach.
 
 use dynode_autodiff::{Activation, Adam, AdamConfig, Mlp, MlpConfig, Module, Scalar, Tape};
 use rand::SeedableRng;
@@ -117,6 +118,16 @@ pub fn roofline_details(gemms: &[Gemm], steps_per_s: f64, secs: f64) -> Vec<Stri
             steps_per_s * t_mm,
             flops * steps_per_s / 1e9
         ),
+        match super::fma_peak_gflops() {
+            Some(peak) => format!(
+                "fraction of the FMA peak {:.2} (products {:.1} GFLOP/s achieved, bound {:.1} \
+                 steps/s at the peak of {peak:.1} GFLOP/s)",
+                flops * steps_per_s / 1e9 / peak,
+                flops * steps_per_s / 1e9,
+                peak * 1e9 / flops
+            ),
+            None => "fraction of the FMA peak: not measured".into(),
+        },
     ]
 }
 

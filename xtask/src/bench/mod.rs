@@ -2,7 +2,9 @@
 //!
 //! Prints one line per workload, `<name> <steps_per_s>`, in the format (and with the names) of
 //! `shared/bench/torch_reference.py`, so the two outputs compare line by line. Extra detail
-//! (FLOPs per step, roofline fraction) follows, each line starting with `#`.
+//! (FLOPs per step, roofline fraction against faer's rate on the same products, fraction of the
+//! core's FMA peak, and the machine: CPU model, SIMD level, peak measured in the same run)
+//! follows, each line starting with `#`.
 //! Each crate's workloads live in the module named after it.
 
 mod autodiff;
@@ -10,6 +12,7 @@ mod dynamics;
 mod envs;
 mod mujoco;
 mod ode;
+mod peak;
 mod rl;
 
 use std::process::Command;
@@ -114,6 +117,8 @@ pub fn run(args: BenchArgs) -> Result<()> {
             args.names
         );
     }
+    // Measured before the workloads: their details report the fraction of it they reach.
+    let machine = peak::machine();
     let mut details = Vec::new();
     for w in selected {
         let m = (w.run)(args.secs);
@@ -129,7 +134,21 @@ pub fn run(args: BenchArgs) -> Result<()> {
     for d in details {
         println!("{d}");
     }
+    let peak = machine
+        .peak_gflops
+        .map_or("not measured (no vector FMA)".into(), |p| {
+            format!("{p:.1} GFLOP/s per core (measured in this run)")
+        });
+    println!(
+        "# machine: {}; SIMD {}; f32 FMA peak {peak}",
+        machine.cpu, machine.simd
+    );
     Ok(())
+}
+
+/// The core's measured f32 FMA peak, GFLOP/s (see [`peak`]).
+pub fn fma_peak_gflops() -> Option<f64> {
+    peak::machine().peak_gflops
 }
 
 /// Calls `step` 5 times to warm up, then as often as fits in `secs`; returns calls per second.
