@@ -317,19 +317,23 @@ impl Env for Cartpole {
 mod tests {
     use super::*;
 
-    /// In the slider limit the next step depends on the solver's warm start (the state of
-    /// `limit_solver_stops_where_mujoco_stops`: the cart in the lower limit, its velocity
-    /// reversing): a copy restored from `state` and `solver_state` continues bit for bit, one
-    /// with another warm start does not (which is why checkpoints save both).
+    /// A state and warm start where MuJoCo's solver stops early (stage 2 of an RK4 step in the
+    /// cross-check: the cart inside the lower limit, its velocity reversing, warm-started from
+    /// the previous step).
+    const LIMIT_STATE: [f64; 4] = [
+        -1.8761408596953295,
+        -3.5109101666380744,
+        -0.06058650653006539,
+        0.08379665290115254,
+    ];
+    const LIMIT_WARMSTART: [f64; 2] = [14.892199335478118, 25.314316899118776];
+
+    /// In the slider limit the next step depends on the solver's warm start (at `LIMIT_STATE`):
+    /// a copy restored from `state` and `solver_state` continues bit for bit, one with another
+    /// warm start does not (which is why checkpoints save both).
     #[test]
     fn state_and_solver_state_restore_a_run_in_the_limit() {
-        let s = [
-            -1.8761408596953295,
-            -3.5109101666380744,
-            -0.06058650653006539,
-            0.08379665290115254,
-        ];
-        let ws = [14.892199335478118, 25.314316899118776];
+        let (s, ws) = (LIMIT_STATE, LIMIT_WARMSTART);
         let mut env = Cartpole::new(CartpoleTask::Swingup);
         env.reset(Some(3));
         env.set_state(&s).unwrap();
@@ -367,19 +371,12 @@ mod tests {
         assert!((M11 - 0.03442459).abs() < 1e-8);
     }
 
-    /// A state where MuJoCo's solver stops early (stage 2 of an RK4 step in the cross-check: the
-    /// cart inside the lower limit, its velocity reversing, warm-started from the previous
-    /// step): MuJoCo 4.0.1's `qacc` (`mj_forward` with this `qacc_warmstart`, one iteration) is
-    /// 7.7e-4 from the exact optimum. The port matches it; the closed form does not.
+    /// At `LIMIT_STATE` and `LIMIT_WARMSTART`, MuJoCo 4.0.1's `qacc` (`mj_forward` with this
+    /// `qacc_warmstart`, one iteration) is 7.7e-4 from the exact optimum. The port matches it;
+    /// the closed form does not.
     #[test]
     fn limit_solver_stops_where_mujoco_stops() {
-        let s = [
-            -1.8761408596953295,
-            -3.5109101666380744,
-            -0.06058650653006539,
-            0.08379665290115254,
-        ];
-        let ws = [14.892199335478118, 25.314316899118776];
+        let (s, ws) = (LIMIT_STATE, LIMIT_WARMSTART);
         let mujoco = [12.930720377793929, 22.65752791491127];
         let d = derivative(&s, -GEAR, &ws);
         assert!((d[2] - mujoco[0]).abs() < 1e-12 && (d[3] - mujoco[1]).abs() < 1e-12);

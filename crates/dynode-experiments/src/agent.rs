@@ -34,7 +34,7 @@ use crate::config::{ConfigError, ConfigFile};
 use crate::run::RunOptions;
 use crate::rundir::{
     DirSpec, RunDir, SUMMARY_REMEDY, Stamp, check_summary, claim_dir, files, load_json, read_csv3,
-    resume_metrics, run_dir_of, save_json, stored_spec_hash, write_atomic,
+    resume_metrics, save_json, write_atomic,
 };
 
 /// What an agent run writes besides its metrics and summary.
@@ -305,7 +305,7 @@ pub struct AgentSummary {
     pub evals: Vec<EvalRecord>,
     /// Timings (differ between identical runs).
     pub timing: AgentTiming,
-    /// [`DirSpec::spec_hash`] of the run (empty in summaries of older versions).
+    /// [`RunDir::spec_hash`] of the run (empty in summaries of older versions).
     #[serde(default)]
     pub spec_hash: String,
 }
@@ -444,17 +444,18 @@ pub fn read_agent_summary(dir: &Path) -> Result<AgentSummary> {
     )
 }
 
-/// Checks that the summary `s`, read from `path`, is `spec`'s: by its spec hash, or for a
-/// summary of an older version by its task, algorithm and seed.
-pub fn check_agent_summary_of(spec: &AgentRunSpec, s: &AgentSummary, path: &Path) -> Result<()> {
+/// Checks that the summary `s`, read from `path`, is `spec`'s, whose run directory has the
+/// identity `spec_hash`: by its spec hash, or for a summary of an older version by its task,
+/// algorithm and seed.
+pub fn check_agent_summary_of(
+    spec: &AgentRunSpec,
+    spec_hash: &str,
+    s: &AgentSummary,
+    path: &Path,
+) -> Result<()> {
     let same =
         s.task == spec.task && s.algorithm == spec.rl.algorithm.name() && s.seed == spec.rl.seed;
-    check_summary(
-        path,
-        &s.spec_hash,
-        &stored_spec_hash(run_dir_of(path))?,
-        same,
-    )
+    check_summary(path, &s.spec_hash, spec_hash, same)
 }
 
 /// Refuses a summary with a non-finite evaluation return: JSON would store it as `null`, which
@@ -485,7 +486,7 @@ fn execute_inner(spec: &AgentRunSpec, dir: &Path, opts: &RunOptions) -> Result<A
     let summary_path = dir.file(files::SUMMARY);
     if summary_path.exists() {
         let s = read_agent_summary(dir.path())?;
-        check_agent_summary_of(spec, &s, &summary_path)?;
+        check_agent_summary_of(spec, &hash, &s, &summary_path)?;
         return Ok(AgentOutcome::Skipped(Box::new(s)));
     }
     let env = crate::tasks::make(&spec.task)?;

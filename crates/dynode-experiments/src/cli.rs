@@ -563,7 +563,8 @@ fn evaluate_cmd(a: EvaluateArgs, out: &mut Output) -> Result<()> {
     let ck = run::load_checkpoint(&ck_path, "")?;
     let task = crate::tasks::task_info(&spec.task)?;
     let (od, ad) = (task.observation_spec.dim(), task.action_spec.dim());
-    run::check_checkpoint(&spec, &ck, &ck_path, od, ad)?;
+    let hash = crate::rundir::stored_spec_hash(&a.run)?;
+    run::check_checkpoint(&spec, &hash, &ck, &ck_path, od, ad)?;
     let model = load_model(&ck.model)
         .with_context(|| format!("restoring checkpoint {}", ck_path.display()))?;
     let mut env = crate::tasks::make(&spec.task)?;

@@ -10,7 +10,7 @@ use anyhow::{Context, Result};
 
 use crate::agent::AgentSummary;
 use crate::run::RunSummary;
-use crate::rundir::{SUMMARY_REMEDY, files, read_spec, write_atomic};
+use crate::rundir::{SUMMARY_REMEDY, files, read_spec, stored_spec_hash, write_atomic};
 
 /// The paper's Table 1 rows: (samples, paper task label, our task name (`None`: a task we do not
 /// have), [NN, DyNODE-Euler, DyNODE-RK4] as (mean, std)).
@@ -280,11 +280,11 @@ fn read_any_summary(dir: &Path) -> Result<Summary> {
     let value: serde_json::Value = serde_json::from_str(&text).with_context(corrupt)?;
     Ok(if value.get("algorithm").is_some() {
         let s: AgentSummary = serde_json::from_value(value).with_context(corrupt)?;
-        crate::agent::check_agent_summary_of(&read_spec(dir)?, &s, &path)?;
+        crate::agent::check_agent_summary_of(&read_spec(dir)?, &stored_spec_hash(dir)?, &s, &path)?;
         Summary::Agent(Box::new(s))
     } else {
         let s: RunSummary = serde_json::from_value(value).with_context(corrupt)?;
-        crate::run::check_summary_of(&read_spec(dir)?, &s, &path)?;
+        crate::run::check_summary_of(&read_spec(dir)?, &stored_spec_hash(dir)?, &s, &path)?;
         Summary::Model(Box::new(s))
     })
 }

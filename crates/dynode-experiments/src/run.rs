@@ -30,7 +30,7 @@ use crate::config::{DataConfig, EvalConfig, OutputConfig};
 use crate::data;
 use crate::rundir::{
     self, DirSpec, RunDir, SUMMARY_REMEDY, Stamp, check_summary, claim_dir, files, load_json,
-    read_csv3, resume_metrics, run_dir_of, save_json, stored_spec_hash, write_atomic,
+    read_csv3, resume_metrics, save_json, write_atomic,
 };
 
 /// Everything that determines a run's results.
@@ -113,7 +113,7 @@ pub struct RunSummary {
     pub eval: EvalReport,
     /// Timings (differ between identical runs).
     pub timing: Timing,
-    /// [`DirSpec::spec_hash`] of the run (empty in summaries of older versions).
+    /// [`RunDir::spec_hash`] of the run (empty in summaries of older versions).
     #[serde(default)]
     pub spec_hash: String,
 }
@@ -224,19 +224,20 @@ fn save_checkpoint(
     save_json(&dir.file(files::CHECKPOINT), &ck, false)
 }
 
-/// Checks that the summary `s`, read from `path`, is `spec`'s: by its spec hash, or for a
-/// summary of an older version by its task, model, samples and seed.
-pub fn check_summary_of(spec: &RunSpec, s: &RunSummary, path: &Path) -> Result<()> {
+/// Checks that the summary `s`, read from `path`, is `spec`'s, whose run directory has the
+/// identity `spec_hash` ([`RunDir::spec_hash`], [`crate::rundir::stored_spec_hash`]): by its
+/// spec hash, or for a summary of an older version by its task, model, samples and seed.
+pub fn check_summary_of(
+    spec: &RunSpec,
+    spec_hash: &str,
+    s: &RunSummary,
+    path: &Path,
+) -> Result<()> {
     let same = s.task == spec.task
         && s.model == spec.model.name()
         && s.samples == spec.samples
         && s.seed == spec.seed;
-    check_summary(
-        path,
-        &s.spec_hash,
-        &stored_spec_hash(run_dir_of(path))?,
-        same,
-    )
+    check_summary(path, &s.spec_hash, spec_hash, same)
 }
 
 /// Loads `checkpoint.json`; a corrupt file is an error naming it, followed by `remedy` (what to
@@ -245,10 +246,12 @@ pub fn load_checkpoint(path: &Path, remedy: &str) -> Result<RunCheckpoint> {
     load_json(path, "a dynode model-run checkpoint", remedy)
 }
 
-/// Checks that the checkpoint at `path` belongs to `spec`, on a task of `obs_dim` and `act_dim`:
-/// the same model config and sizes, and (if stamped) the same run.
+/// Checks that the checkpoint at `path` belongs to `spec` (run-directory identity `spec_hash`),
+/// on a task of `obs_dim` and `act_dim`: the same model config and sizes, and (if stamped) the
+/// same run.
 pub fn check_checkpoint(
     spec: &RunSpec,
+    spec_hash: &str,
     ck: &RunCheckpoint,
     path: &Path,
     obs_dim: usize,
@@ -273,8 +276,7 @@ pub fn check_checkpoint(
             spec.model.name(),
         );
     }
-    ck.stamp
-        .check_owner(path, &stored_spec_hash(run_dir_of(path))?)
+    ck.stamp.check_owner(path, spec_hash)
 }
 
 impl DirSpec for RunSpec {
@@ -298,7 +300,7 @@ fn execute_inner(spec: &RunSpec, dir: &Path, opts: &RunOptions) -> Result<RunOut
     let summary_path = dir.file(files::SUMMARY);
     if summary_path.exists() {
         let s = read_summary(dir.path())?;
-        check_summary_of(spec, &s, &summary_path)?;
+        check_summary_of(spec, &hash, &s, &summary_path)?;
         return Ok(RunOutcome::Skipped(Box::new(s)));
     }
     let mut env = crate::tasks::make(&spec.task)?;
@@ -316,7 +318,7 @@ fn execute_inner(spec: &RunSpec, dir: &Path, opts: &RunOptions) -> Result<RunOut
     let ck_path = dir.file(files::CHECKPOINT);
     let (mut model, mut rows, mut last_loss, mut train_seconds) = if ck_path.exists() {
         let ck = load_checkpoint(&ck_path, "delete it to restart this run from scratch")?;
-        check_checkpoint(spec, &ck, &ck_path, od, ad)?;
+        check_checkpoint(spec, &hash, &ck, &ck_path, od, ad)?;
         let model = load_model(&ck.model)
             .with_context(|| format!("restoring checkpoint {}", ck_path.display()))?;
         let it = model.iteration();

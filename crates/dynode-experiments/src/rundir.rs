@@ -13,7 +13,7 @@
 //!   target and renames it over; a failed write removes its temporary file, claiming a
 //!   directory removes those of dead processes, and only regular files are ever replaced.
 //! - **Every file belongs to the spec.** Checkpoints and summaries carry the spec's hash
-//!   ([`DirSpec::spec_hash`]); a checkpoint also records how many metrics rows it covers and a
+//!   ([`RunDir::spec_hash`]); a checkpoint also records how many metrics rows it covers and a
 //!   digest of them ([`Stamp`]). Resuming or skipping a run checks all of them, so a metrics,
 //!   checkpoint or summary file of another run, or a truncated one, is an error naming the file,
 //!   never silently mixed in. Nothing is deleted.
@@ -76,11 +76,6 @@ pub trait DirSpec: Clone + PartialEq + Serialize + DeserializeOwned {
     fn experiment(&self) -> &str;
     /// Relabels the spec.
     fn set_experiment(&mut self, name: &str);
-    /// The run's identity as a new run directory stores it: [`spec_hash_of_text`] of the
-    /// spec's canonical RON (what [`claim_dir`] writes as `config.ron`).
-    fn spec_hash(&self) -> String {
-        spec_hash_of_text(&to_ron(self))
-    }
 }
 
 /// The identity of the run a `config.ron` text describes: [`digest`] of the text without its
@@ -100,11 +95,6 @@ pub fn spec_hash_of_text(text: &str) -> String {
     digest(kept.as_bytes())
 }
 
-/// The run directory holding the file at `path`.
-pub fn run_dir_of(path: &Path) -> &Path {
-    path.parent().unwrap_or(Path::new("."))
-}
-
 /// [`spec_hash_of_text`] of the `config.ron` stored in `dir`.
 pub fn stored_spec_hash(dir: &Path) -> Result<String> {
     let path = dir.join(files::CONFIG);
@@ -120,7 +110,7 @@ pub fn stored_spec_hash(dir: &Path) -> Result<String> {
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Stamp {
-    /// [`DirSpec::spec_hash`] of the run.
+    /// [`RunDir::spec_hash`] of the run.
     pub spec_hash: String,
     /// Rows of `metrics.csv` the checkpoint covers (those up to its iteration or step).
     pub metrics_rows: usize,
@@ -548,6 +538,11 @@ mod tests {
         v
     }
 
+    /// The identity of a new run directory claimed for `spec`.
+    fn hash_of<T: DirSpec>(spec: &T) -> String {
+        spec_hash_of_text(&to_ron(spec))
+    }
+
     fn quick_run() -> crate::run::RunSpec {
         use crate::config::ConfigFile as _;
         crate::config::ModelAccuracyConfig::from_ron(
@@ -574,7 +569,7 @@ mod tests {
         // were stamped with it), not against this version's canonical text.
         assert_eq!(claimed.spec_hash(), spec_hash_of_text(&old));
         assert_eq!(stored_spec_hash(&dir).unwrap(), spec_hash_of_text(&old));
-        assert_ne!(claimed.spec_hash(), spec.spec_hash());
+        assert_ne!(claimed.spec_hash(), hash_of(&spec));
         drop(claimed);
         std::fs::remove_dir_all(&dir).unwrap();
     }
@@ -589,14 +584,10 @@ mod tests {
         claim_dir(&fig2, &dir).unwrap();
         let kept = std::fs::read_to_string(dir.join(files::CONFIG)).unwrap();
         assert_eq!(kept, to_ron(&table1), "the first experiment's label stays");
-        assert_eq!(
-            fig2.spec_hash(),
-            table1.spec_hash(),
-            "the label is not the run"
-        );
+        assert_eq!(hash_of(&fig2), hash_of(&table1), "the label is not the run");
         let mut other = fig2.clone();
         other.samples += 1;
-        assert_ne!(other.spec_hash(), table1.spec_hash());
+        assert_ne!(hash_of(&other), hash_of(&table1));
         let err = claim_dir(&other, &dir).unwrap_err().to_string();
         assert!(err.contains("holds a different run"), "{err}");
         std::fs::remove_dir_all(&dir).unwrap();
