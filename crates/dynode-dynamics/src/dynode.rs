@@ -6,33 +6,26 @@ use dynode_ode::solve_fixed;
 
 use crate::config::{ModelConfig, ModelKind, Solver};
 use crate::error::{DynamicsError, Result};
-use crate::model::{Core, Prepared, impl_dynamics_model, loss_between};
+use crate::model::{Dynamics, Model};
 use crate::normalize::Normalizer;
+use crate::shared::{Core, Prepared, loss_between};
 
 /// The DyNODE model. In normalised units the vector field is
 /// `ds̃/dt = shift + scale ⊙ f(s̃, ã)` with `shift = μ_Δ / (σ_s dt)` and
 /// `scale = σ_Δ / (σ_s dt)` from the training data (so `f` is of order one); with
 /// normalisation off it is exactly `ds/dt = f(s, a)`. One control step is `substeps` steps of
-/// the solver over `dt`.
-pub struct DyNode<T: Scalar = f32> {
-    pub(crate) core: Core<T>,
+/// the solver over `dt`. Built with a config of kind [`ModelKind::DyNode`].
+pub type DyNode<T = f32> = Model<NeuralOde, T>;
+
+/// DyNODE's kind of [`Model`]: the solver and the sub-steps that integrate the learned vector
+/// field over one control step, and the path loss.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct NeuralOde {
+    solver: Solver,
+    substeps: usize,
 }
 
 impl<T: Scalar> DyNode<T> {
-    /// A new, untrained model (config kind must be [`ModelKind::DyNode`]). `env_dt` is the
-    /// control timestep, used when the config does not set `dt`.
-    pub fn new(config: &ModelConfig, obs_dim: usize, act_dim: usize, env_dt: f64) -> Result<Self> {
-        if !matches!(config.kind, ModelKind::DyNode { .. }) {
-            return Err(DynamicsError::Config {
-                field: "kind".into(),
-                why: format!("DyNode needs kind DyNode, got {:?}", config.kind),
-            });
-        }
-        Ok(DyNode {
-            core: Core::new(config, obs_dim, act_dim, env_dt)?,
-        })
-    }
-
     /// The learned vector field `ds/dt` in observation units, at a batch of observations and
     /// actions (`[batch, obs_dim]`, `[batch, act_dim]`).
     pub fn vector_field(&self, obs: &[f64], actions: &[f64], batch: usize) -> Result<Vec<f64>> {
@@ -71,37 +64,53 @@ fn field<'t, T: Scalar>(core: &Core<T>, s: Var<'t, T>, a: Var<'t, T>) -> Var<'t,
     core.out_map(core.net_on(s, a))
 }
 
-/// One control step: `substeps` solver steps over `dt` with the action held constant.
-fn step<'t, T: Scalar>(core: &Core<T>, s: Var<'t, T>, a: Var<'t, T>) -> Result<Var<'t, T>> {
-    let ModelKind::DyNode {
-        solver, substeps, ..
-    } = core.config.kind
-    else {
-        unreachable!("DyNode is built with kind DyNode")
-    };
-    let f = |_t: f64, y: &Var<'t, T>, a: &Var<'t, T>| field(core, *y, *a);
-    let tableau = Solver::tableau(solver);
-    Ok(solve_fixed(&f, tableau, 0.0, core.dt, &s, &a, substeps)?.y1)
-}
-
-/// The path loss: open-loop rollout from the window's first state through its actions, mean
-/// error over all predicted states and dimensions (normalised units).
-fn loss<'t, T: Scalar>(core: &Core<T>, tape: &'t Tape<T>, p: &Prepared<T>) -> Result<Var<'t, T>> {
-    let (b, o, a) = (p.batch, core.obs_dim, core.act_dim);
-    let mut s = tape.constant(&p.start, b, o);
-    let mut total = None;
-    for k in 0..p.horizon {
-        let act = tape.constant(&p.actions[k * b * a..(k + 1) * b * a], b, a);
-        s = step(core, s, act)?;
-        let target = tape.constant(&p.targets[k * b * o..(k + 1) * b * o], b, o);
-        let l = loss_between(core.config.loss(), s, target);
-        total = Some(match total {
-            None => l,
-            Some(t) => t + l,
-        });
+impl Dynamics for NeuralOde {
+    fn from_config(config: &ModelConfig) -> Result<Self> {
+        match config.kind {
+            ModelKind::DyNode {
+                solver, substeps, ..
+            } => Ok(NeuralOde { solver, substeps }),
+            ModelKind::Nn => Err(DynamicsError::Config {
+                field: "kind".into(),
+                why: format!("DyNode needs kind DyNode, got {:?}", config.kind),
+            }),
+        }
     }
-    let total = total.expect("horizon >= 1, checked when preparing the batch");
-    Ok(total.scale(T::from_f64(1.0 / p.horizon as f64)))
-}
 
-impl_dynamics_model!(DyNode, step, loss);
+    /// One control step: `substeps` solver steps over `dt` with the action held constant.
+    fn step<'t, T: Scalar>(
+        &self,
+        core: &Core<T>,
+        s: Var<'t, T>,
+        a: Var<'t, T>,
+    ) -> Result<Var<'t, T>> {
+        let f = |_t: f64, y: &Var<'t, T>, a: &Var<'t, T>| field(core, *y, *a);
+        let tableau = Solver::tableau(self.solver);
+        Ok(solve_fixed(&f, tableau, 0.0, core.dt, &s, &a, self.substeps)?.y1)
+    }
+
+    /// The path loss: open-loop rollout from the window's first state through its actions,
+    /// mean error over all predicted states and dimensions (normalised units).
+    fn loss<'t, T: Scalar>(
+        &self,
+        core: &Core<T>,
+        tape: &'t Tape<T>,
+        p: &Prepared<T>,
+    ) -> Result<Var<'t, T>> {
+        let (b, o, a) = (p.batch, core.obs_dim, core.act_dim);
+        let mut s = tape.constant(&p.start, b, o);
+        let mut total = None;
+        for k in 0..p.horizon {
+            let act = tape.constant(&p.actions[k * b * a..(k + 1) * b * a], b, a);
+            s = self.step(core, s, act)?;
+            let target = tape.constant(&p.targets[k * b * o..(k + 1) * b * o], b, o);
+            let l = loss_between(core.config.loss(), s, target);
+            total = Some(match total {
+                None => l,
+                Some(t) => t + l,
+            });
+        }
+        let total = total.expect("horizon >= 1, checked when preparing the batch");
+        Ok(total.scale(T::from_f64(1.0 / p.horizon as f64)))
+    }
+}

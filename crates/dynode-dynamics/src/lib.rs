@@ -59,6 +59,7 @@
 //! assert!(report.mpe < 0.1, "MPE {}", report.mpe);
 //! ```
 
+mod checkpoint;
 mod config;
 mod dataset;
 mod dynode;
@@ -68,16 +69,18 @@ pub mod limits;
 mod model;
 mod normalize;
 mod one_step;
+mod shared;
 mod train;
 
+pub use checkpoint::{CHECKPOINT_VERSION, ModelCheckpoint};
 pub use config::{Loss, ModelConfig, ModelKind, RewardHeadConfig, Solver};
 pub use dataset::{Dataset, Rollout, Windows};
-pub use dynode::DyNode;
+pub use dynode::{DyNode, NeuralOde};
 pub use error::{DynamicsError, Result};
 pub use evaluate::{EvalReport, EvalSet, constant_prediction, evaluate, null_as_nan, score};
-pub use model::{CHECKPOINT_VERSION, DynamicsModel, ModelCheckpoint, TrainMetrics};
+pub use model::{DynamicsModel, Model, TrainMetrics};
 pub use normalize::Normalizer;
-pub use one_step::NnModel;
+pub use one_step::{NnModel, OneStep};
 pub use train::{TrainSummary, train};
 
 /// Builds the model a config describes: [`NnModel`] or [`DyNode`]. `env_dt` is the env's

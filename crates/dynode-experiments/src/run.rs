@@ -16,13 +16,14 @@
 //! restores the parameters, the optimiser, the model's RNG and the last loss; metrics.csv must
 //! hold exactly the rows the checkpoint covers (and may hold later ones, which are dropped).
 
+use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use dynode_dynamics::{
     DynamicsModel, EvalReport, ModelCheckpoint, ModelConfig, build_model, constant_prediction,
-    evaluate, load_model, null_as_nan, score,
+    evaluate, load_model, null_as_nan, score, train,
 };
 use serde::{Deserialize, Serialize};
 
@@ -344,9 +345,8 @@ fn execute_inner(spec: &RunSpec, dir: &Path, opts: &RunOptions) -> Result<RunOut
     let total = spec.model.iterations;
     let (log_every, ck_every) = (spec.output.log_every, spec.output.checkpoint_every);
     let mut session = Instant::now();
-    while model.iteration() < total {
-        let m = model.train_step(&dataset)?;
-        let it = model.iteration();
+    let trained = train(model.as_mut(), &dataset, total, |model, m| {
+        let it = m.iteration;
         last_loss = m.loss;
         if it % log_every == 0 || it == total {
             rows.push(MetricsRow {
@@ -359,11 +359,17 @@ fn execute_inner(spec: &RunSpec, dir: &Path, opts: &RunOptions) -> Result<RunOut
         if (ck_every > 0 && it % ck_every == 0 && it < total) || stop {
             train_seconds += session.elapsed().as_secs_f64();
             session = Instant::now();
-            save_checkpoint(&dir, &hash, model.as_ref(), &rows, last_loss, train_seconds)?;
+            if let Err(e) = save_checkpoint(&dir, &hash, model, &rows, last_loss, train_seconds) {
+                return ControlFlow::Break(Err(e));
+            }
         }
         if stop {
-            return Ok(RunOutcome::Stopped(it));
+            return ControlFlow::Break(Ok(it));
         }
+        ControlFlow::Continue(())
+    })?;
+    if let Some(stopped) = trained.stopped {
+        return Ok(RunOutcome::Stopped(stopped?));
     }
     train_seconds += session.elapsed().as_secs_f64();
     save_checkpoint(&dir, &hash, model.as_ref(), &rows, last_loss, train_seconds)?;

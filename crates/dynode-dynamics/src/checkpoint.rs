@@ -1,0 +1,99 @@
+//! A model's checkpoint: config, sizes, normalisation, parameters, optimiser and RNG state,
+//! enough to restore the model and resume its training bit for bit.
+
+use dynode_autodiff::{Adam, AdamState, ParamSnapshot, Scalar};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::config::ModelConfig;
+use crate::error::{DynamicsError, Result};
+use crate::normalize::Normalizer;
+use crate::shared::Core;
+
+const CHECKPOINT_FORMAT: &str = "dynode-model";
+/// Version of [`ModelCheckpoint`]'s format.
+pub const CHECKPOINT_VERSION: u32 = 1;
+
+/// A model's full state: config, sizes, normalisation, parameters, optimiser and RNG state.
+/// Serialisable with serde; restoring it resumes training bit for bit.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(bound = "T: Scalar")]
+pub struct ModelCheckpoint<T: Scalar = f32> {
+    /// Always `"dynode-model"`.
+    pub format: String,
+    /// [`CHECKPOINT_VERSION`] when written.
+    pub version: u32,
+    /// The model's config.
+    pub config: ModelConfig,
+    /// Observation width.
+    pub obs_dim: usize,
+    /// Action width.
+    pub act_dim: usize,
+    /// Control interval.
+    pub dt: f64,
+    /// Normalisation.
+    pub normalizer: Normalizer,
+    /// Network (and reward head) parameters.
+    pub params: ParamSnapshot<T>,
+    /// Adam's moments.
+    pub optimizer: AdamState<T>,
+    /// The batch-sampling RNG.
+    pub rng: ChaCha8Rng,
+    /// Training steps taken.
+    pub iteration: u64,
+}
+
+impl<T: Scalar> Core<T> {
+    pub fn checkpoint(&self) -> ModelCheckpoint<T> {
+        ModelCheckpoint {
+            format: CHECKPOINT_FORMAT.into(),
+            version: CHECKPOINT_VERSION,
+            config: self.config.clone(),
+            obs_dim: self.obs_dim,
+            act_dim: self.act_dim,
+            dt: self.dt,
+            normalizer: self.norm.clone(),
+            params: self.tape.snapshot(&self.params()),
+            optimizer: self.adam.state().clone(),
+            rng: self.rng.clone(),
+            iteration: self.iteration,
+        }
+    }
+
+    pub fn restore(&mut self, c: &ModelCheckpoint<T>) -> Result<()> {
+        if c.format != CHECKPOINT_FORMAT || c.version != CHECKPOINT_VERSION {
+            return Err(DynamicsError::Checkpoint(format!(
+                "format `{}` version {}, this build reads `{CHECKPOINT_FORMAT}` version \
+                 {CHECKPOINT_VERSION}",
+                c.format, c.version
+            )));
+        }
+        if c.config != self.config || c.obs_dim != self.obs_dim || c.act_dim != self.act_dim {
+            return Err(DynamicsError::Checkpoint(format!(
+                "checkpoint of a `{}` model with obs_dim {}, act_dim {} (and its config) does \
+                 not match this `{}` model with obs_dim {}, act_dim {}",
+                c.config.name(),
+                c.obs_dim,
+                c.act_dim,
+                self.config.name(),
+                self.obs_dim,
+                self.act_dim
+            )));
+        }
+        if c.normalizer.obs_dim() != self.obs_dim || c.normalizer.act_dim() != self.act_dim {
+            return Err(DynamicsError::Checkpoint("normalizer sizes differ".into()));
+        }
+        // Check everything before changing anything: parameters are validated by restore's
+        // own checks, the optimiser state by a trial load into a copy.
+        let params = self.params();
+        let mut adam = Adam::try_new(&self.tape, params.clone(), self.config.optimizer)?;
+        adam.load_state(c.optimizer.clone())?;
+        self.tape.restore(&params, &c.params)?;
+        self.adam = adam;
+        self.set_normalizer(c.normalizer.clone());
+        self.dt = c.dt;
+        self.rng = c.rng.clone();
+        self.iteration = c.iteration;
+        Ok(())
+    }
+}

@@ -1,0 +1,444 @@
+//! What both models are made of ([`Core`]): the network on its tape, normalisation and the
+//! step's output map, the optimiser, batch preparation, the reward head, input checks and the
+//! open-loop rollout. The two models differ only in their [`Dynamics`] (the control step and
+//! the training loss), which these methods are given.
+//!
+//! A model works in normalised coordinates. One control step maps a normalised state `s̃`
+//! and action `ã` to the next normalised state.
+
+use dynode_autodiff::{
+    Activation, Adam, Mlp, MlpConfig, Module, Param, Scalar, Tape, Var, clip_grad_norm,
+};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+
+use crate::config::{Loss, ModelConfig, ModelKind};
+use crate::dataset::{Dataset, Windows, check_finite};
+use crate::error::{DynamicsError, Result};
+use crate::model::{Dynamics, TrainMetrics};
+use crate::normalize::Normalizer;
+
+/// Inputs of one training step, normalised, as `f32`.
+pub struct Prepared<T> {
+    pub batch: usize,
+    pub horizon: usize,
+    /// `[batch, obs]`, with training noise.
+    pub start: Vec<T>,
+    /// `horizon x [batch, act]`.
+    pub actions: Vec<T>,
+    /// `horizon x [batch, obs]`.
+    pub targets: Vec<T>,
+    /// `horizon x [batch]`.
+    pub rewards: Vec<T>,
+}
+
+impl<T> Prepared<T> {
+    fn empty(batch: usize, horizon: usize) -> Self {
+        Prepared {
+            batch,
+            horizon,
+            start: Vec::new(),
+            actions: Vec::new(),
+            targets: Vec::new(),
+            rewards: Vec::new(),
+        }
+    }
+}
+
+/// What both models are made of.
+pub struct Core<T: Scalar> {
+    pub config: ModelConfig,
+    pub obs_dim: usize,
+    pub act_dim: usize,
+    pub dt: f64,
+    pub tape: Tape<T>,
+    pub net: Mlp,
+    pub reward: Option<Mlp>,
+    pub adam: Adam<T>,
+    pub norm: Normalizer,
+    /// The step's output map: `s̃' = s̃ + shift + scale ⊙ net` (NN) or
+    /// `ds̃/dt = shift + scale ⊙ f` (DyNODE); `None` when it is the identity.
+    pub out_affine: Option<OutMap<T>>,
+    pub rng: ChaCha8Rng,
+    pub iteration: u64,
+    pub(crate) prepared: Prepared<T>,
+}
+
+/// The step's output map `shift + scale ⊙ y`, with `1 / scale` for the NN's loss targets.
+pub struct OutMap<T> {
+    pub shift: Vec<T>,
+    pub scale: Vec<T>,
+    pub inv_scale: Vec<T>,
+}
+
+impl<T: Scalar> Core<T> {
+    /// Builds the network (`obs + act -> hidden -> obs`) and the optional reward head.
+    pub fn new(config: &ModelConfig, obs_dim: usize, act_dim: usize, env_dt: f64) -> Result<Self> {
+        config.validate()?;
+        if obs_dim == 0 || act_dim == 0 {
+            return Err(DynamicsError::Config {
+                field: "obs_dim/act_dim".into(),
+                why: format!("obs_dim {obs_dim}, act_dim {act_dim}: both must be >= 1"),
+            });
+        }
+        let dt = config.dt.unwrap_or(env_dt);
+        if !(dt.is_finite() && dt > 0.0) {
+            return Err(DynamicsError::Config {
+                field: "dt".into(),
+                why: format!("{dt}: the control interval must be finite and > 0"),
+            });
+        }
+        let mut init_rng = ChaCha8Rng::seed_from_u64(config.seed);
+        let tape = Tape::<T>::new();
+        let net_cfg = MlpConfig::new(
+            obs_dim + act_dim,
+            &config.hidden,
+            obs_dim,
+            config.activation(),
+            Activation::Identity,
+        )
+        .with_init(config.init);
+        let net = Mlp::try_new(&tape, "net", &net_cfg, &mut init_rng)?;
+        let reward = match &config.reward_head {
+            None => None,
+            Some(r) => {
+                let cfg = MlpConfig::new(
+                    obs_dim + act_dim,
+                    &r.hidden,
+                    1,
+                    r.activation,
+                    r.output_activation,
+                )
+                .with_init(config.init);
+                Some(Mlp::try_new(&tape, "reward", &cfg, &mut init_rng)?)
+            }
+        };
+        let mut params = net.params();
+        if let Some(r) = &reward {
+            params.extend(r.params());
+        }
+        let adam = Adam::try_new(&tape, params, config.optimizer)?;
+        let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
+        rng.set_stream(1);
+        let mut core = Core {
+            config: config.clone(),
+            obs_dim,
+            act_dim,
+            dt,
+            tape,
+            net,
+            reward,
+            adam,
+            norm: Normalizer::identity(obs_dim, act_dim),
+            out_affine: None,
+            rng,
+            iteration: 0,
+            prepared: Prepared::empty(0, 0),
+        };
+        core.set_normalizer(Normalizer::identity(obs_dim, act_dim));
+        Ok(core)
+    }
+
+    pub fn params(&self) -> Vec<Param> {
+        self.adam.params().to_vec()
+    }
+
+    /// Installs normalisation statistics and derives the step's output map from them.
+    pub fn set_normalizer(&mut self, norm: Normalizer) {
+        let identity = norm == Normalizer::identity(self.obs_dim, self.act_dim);
+        let per_time = match self.config.kind {
+            ModelKind::Nn => 1.0,
+            ModelKind::DyNode { .. } => 1.0 / self.dt,
+        };
+        self.out_affine = (!identity).then(|| {
+            let f = |j: usize, v: f64| T::from_f64(v / norm.obs_std[j] * per_time);
+            let shift = (0..self.obs_dim)
+                .map(|j| f(j, norm.delta_mean[j]))
+                .collect();
+            let scale: Vec<T> = (0..self.obs_dim).map(|j| f(j, norm.delta_std[j])).collect();
+            let inv_scale = scale.iter().map(|&s| T::ONE / s).collect();
+            OutMap {
+                shift,
+                scale,
+                inv_scale,
+            }
+        });
+        self.norm = norm;
+    }
+
+    pub fn fit_normalizer(&mut self, data: &Dataset) -> Result<()> {
+        self.check_dims(data.obs_dim(), data.act_dim())?;
+        if self.config.normalize {
+            self.set_normalizer(Normalizer::fit(data)?);
+        }
+        Ok(())
+    }
+
+    fn check_dims(&self, obs_dim: usize, act_dim: usize) -> Result<()> {
+        if obs_dim != self.obs_dim || act_dim != self.act_dim {
+            return Err(DynamicsError::Data(format!(
+                "data has obs_dim {obs_dim}, act_dim {act_dim}; the model was built for \
+                 obs_dim {}, act_dim {}",
+                self.obs_dim, self.act_dim
+            )));
+        }
+        Ok(())
+    }
+
+    /// `shift + scale ⊙ y` as recorded ops, or `y` for the identity map.
+    pub fn out_map<'t>(&self, y: Var<'t, T>) -> Var<'t, T> {
+        match &self.out_affine {
+            None => y,
+            Some(m) => {
+                let t = y.tape();
+                let n = self.obs_dim;
+                y * t.constant(&m.scale, 1, n) + t.constant(&m.shift, 1, n)
+            }
+        }
+    }
+
+    /// The network on `concat(s̃, ã)`.
+    pub fn net_on<'t>(&self, s: Var<'t, T>, a: Var<'t, T>) -> Var<'t, T> {
+        self.net.forward(s.tape().concat_cols(&[s, a]))
+    }
+
+    /// Normalised, noisy `f32` copies of a batch's arrays in the reusable buffers.
+    fn prepare(&mut self, w: &Windows) -> Result<()> {
+        w.validate()?;
+        self.check_dims(w.obs_dim, w.act_dim)?;
+        if w.batch == 0 || w.horizon == 0 {
+            return Err(DynamicsError::Data(format!(
+                "empty batch: {} windows of {} steps",
+                w.batch, w.horizon
+            )));
+        }
+        let n = &self.norm;
+        let p = &mut self.prepared;
+        p.batch = w.batch;
+        p.horizon = w.horizon;
+        Normalizer::normalize_into(&w.start, &n.obs_mean, &n.obs_std, &mut p.start);
+        if self.config.state_noise_std > 0.0 {
+            let noise = Normal::new(0.0, self.config.state_noise_std).expect("validated std");
+            for (i, x) in p.start.iter_mut().enumerate() {
+                let e: f64 = noise.sample(&mut self.rng);
+                *x += T::from_f64(e / n.obs_std[i % self.obs_dim]);
+            }
+        }
+        Normalizer::normalize_into(&w.actions, &n.act_mean, &n.act_std, &mut p.actions);
+        Normalizer::normalize_into(&w.targets, &n.obs_mean, &n.obs_std, &mut p.targets);
+        p.rewards.clear();
+        p.rewards.extend(w.rewards.iter().map(|&r| T::from_f64(r)));
+        Ok(())
+    }
+
+    /// The reward head's MSE on the first step of every window.
+    fn reward_loss<'t>(&self, tape: &'t Tape<T>, p: &Prepared<T>) -> Option<Var<'t, T>> {
+        let head = self.reward.as_ref()?;
+        let (b, o, a) = (p.batch, self.obs_dim, self.act_dim);
+        let s = tape.constant(&p.start, b, o);
+        let act = tape.constant(&p.actions[..b * a], b, a);
+        let r = tape.constant(&p.rewards[..b], b, 1);
+        Some(
+            (head.forward(tape.concat_cols(&[s, act])) - r)
+                .square()
+                .mean(),
+        )
+    }
+
+    /// One optimisation step: prepare, record the loss, backward, clip, Adam.
+    pub fn train_on_batch(
+        &mut self,
+        w: &Windows,
+        dynamics: &impl Dynamics,
+    ) -> Result<TrainMetrics> {
+        self.prepare(w)?;
+        self.tape.reset();
+        let tape = &self.tape;
+        let (loss_v, reward_v) = {
+            let loss = dynamics.loss(self, tape, &self.prepared)?;
+            let reward = self.reward_loss(tape, &self.prepared);
+            let total = match reward {
+                Some(r) => loss + r,
+                None => loss,
+            };
+            let values = (loss.item().to_f64(), reward.map(|r| r.item().to_f64()));
+            tape.backward(total)
+                .map_err(|source| DynamicsError::NonFiniteLoss {
+                    iteration: self.iteration,
+                    source,
+                })?;
+            values
+        };
+        let params = self.adam.params().to_vec();
+        // Without clipping the norm is still measured (an infinite bound scales nothing), so
+        // that training curves show gradient health in every run.
+        let grad_norm = clip_grad_norm(
+            &self.tape,
+            &params,
+            self.config.grad_clip.unwrap_or(f64::INFINITY),
+        );
+        self.adam
+            .step(&self.tape)
+            .map_err(|source| DynamicsError::NonFiniteLoss {
+                iteration: self.iteration,
+                source,
+            })?;
+        self.iteration += 1;
+        Ok(TrainMetrics {
+            iteration: self.iteration,
+            loss: loss_v,
+            reward_loss: reward_v,
+            grad_norm,
+        })
+    }
+
+    /// A batch normalised without noise, in a fresh buffer.
+    fn prepare_clean(&self, w: &Windows) -> Result<Prepared<T>> {
+        w.validate()?;
+        self.check_dims(w.obs_dim, w.act_dim)?;
+        let n = &self.norm;
+        let mut p = Prepared::empty(w.batch, w.horizon);
+        Normalizer::normalize_into(&w.start, &n.obs_mean, &n.obs_std, &mut p.start);
+        Normalizer::normalize_into(&w.actions, &n.act_mean, &n.act_std, &mut p.actions);
+        Normalizer::normalize_into(&w.targets, &n.obs_mean, &n.obs_std, &mut p.targets);
+        Ok(p)
+    }
+
+    /// The loss on a batch, recording nothing and changing nothing (no noise either).
+    pub fn loss_on_batch(&self, w: &Windows, dynamics: &impl Dynamics) -> Result<f64> {
+        let p = self.prepare_clean(w)?;
+        self.tape.no_grad(|| {
+            dynamics
+                .loss(self, &self.tape, &p)
+                .map(|l| l.item().to_f64())
+        })
+    }
+
+    /// The loss graph on a batch, recorded on the tape (no noise).
+    pub fn training_loss<'t>(
+        &'t self,
+        w: &Windows,
+        dynamics: &impl Dynamics,
+    ) -> Result<Var<'t, T>> {
+        let p = self.prepare_clean(w)?;
+        dynamics.loss(self, &self.tape, &p)
+    }
+
+    fn check_batch(&self, obs: &[f64], actions: &[f64], batch: usize) -> Result<usize> {
+        if batch == 0 || obs.len() != batch * self.obs_dim {
+            return Err(DynamicsError::Data(format!(
+                "observations: {} values for batch {batch} x obs_dim {}",
+                obs.len(),
+                self.obs_dim
+            )));
+        }
+        let per_step = batch * self.act_dim;
+        if actions.is_empty() || !actions.len().is_multiple_of(per_step) {
+            return Err(DynamicsError::Data(format!(
+                "actions: {} values is not a whole number of steps of batch {batch} x act_dim {}",
+                actions.len(),
+                self.act_dim
+            )));
+        }
+        check_finite("observations", obs)?;
+        check_finite("actions", actions)?;
+        Ok(actions.len() / per_step)
+    }
+
+    /// Open-loop rollout; each control step in its own `no_grad` scope, so nothing
+    /// accumulates on the tape however long the horizon.
+    pub fn rollout(
+        &self,
+        obs: &[f64],
+        actions: &[f64],
+        batch: usize,
+        dynamics: &impl Dynamics,
+    ) -> Result<Vec<f64>> {
+        let horizon = self.check_batch(obs, actions, batch)?;
+        let (o, a) = (self.obs_dim, self.act_dim);
+        let n = &self.norm;
+        let mut s = Vec::new();
+        Normalizer::normalize_into(obs, &n.obs_mean, &n.obs_std, &mut s);
+        let mut act = Vec::new();
+        Normalizer::normalize_into(actions, &n.act_mean, &n.act_std, &mut act);
+        let mut out = Vec::with_capacity(horizon * batch * o);
+        for k in 0..horizon {
+            let next = self
+                .tape
+                .no_grad(|| -> Result<Vec<T>> {
+                    let sv = self.tape.constant(&s, batch, o);
+                    let av = self
+                        .tape
+                        .constant(&act[k * batch * a..(k + 1) * batch * a], batch, a);
+                    Ok(dynamics.step(self, sv, av)?.to_vec())
+                })
+                .map_err(|e| match e {
+                    DynamicsError::Ode(source) => DynamicsError::RolloutFailed {
+                        iteration: self.iteration,
+                        step: k,
+                        source,
+                    },
+                    other => other,
+                })?;
+            if let Some(i) = next.iter().position(|v| !v.is_finite()) {
+                return Err(DynamicsError::Diverged {
+                    iteration: self.iteration,
+                    step: k,
+                    index: i,
+                });
+            }
+            out.extend(Normalizer::denormalize(&next, &n.obs_mean, &n.obs_std));
+            s = next;
+        }
+        Ok(out)
+    }
+
+    pub fn predict_reward(
+        &self,
+        obs: &[f64],
+        actions: &[f64],
+        batch: usize,
+    ) -> Result<Option<Vec<f64>>> {
+        let Some(head) = &self.reward else {
+            return Ok(None);
+        };
+        if self.check_batch(obs, actions, batch)? != 1 {
+            return Err(DynamicsError::Data(
+                "predict_reward takes one step of actions".into(),
+            ));
+        }
+        let n = &self.norm;
+        let (mut s, mut act) = (Vec::new(), Vec::new());
+        Normalizer::normalize_into(obs, &n.obs_mean, &n.obs_std, &mut s);
+        Normalizer::normalize_into(actions, &n.act_mean, &n.act_std, &mut act);
+        let r = self.tape.no_grad(|| {
+            let t = &self.tape;
+            let x = t.concat_cols(&[
+                t.constant(&s, batch, self.obs_dim),
+                t.constant(&act, batch, self.act_dim),
+            ]);
+            head.forward(x).to_vec()
+        });
+        Ok(Some(r.into_iter().map(T::to_f64).collect()))
+    }
+
+    pub fn num_parameters(&self) -> usize {
+        self.params()
+            .iter()
+            .map(|&p| {
+                let (r, c) = self.tape.param_shape(p);
+                r * c
+            })
+            .sum()
+    }
+}
+
+/// `mean |p - t|` or `mean (p - t)²`.
+pub fn loss_between<'t, T: Scalar>(kind: Loss, pred: Var<'t, T>, target: Var<'t, T>) -> Var<'t, T> {
+    let d = pred - target;
+    match kind {
+        Loss::L1 => d.abs().mean(),
+        Loss::Mse => d.square().mean(),
+    }
+}
