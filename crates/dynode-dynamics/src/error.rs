@@ -64,5 +64,56 @@ pub enum DynamicsError {
     Checkpoint(String),
 }
 
+impl DynamicsError {
+    /// This error with its config field placed under `parent`, for a caller that validates a
+    /// model inside a larger config: `kind.window` within `models[1]` is
+    /// `models[1].kind.window`. Other errors are returned unchanged.
+    pub fn within(self, parent: &str) -> Self {
+        match self {
+            DynamicsError::Config { field, why } => DynamicsError::Config {
+                field: field_path(parent, &field),
+                why,
+            },
+            other => other,
+        }
+    }
+}
+
+/// A field path below `parent`: `a` and `b.c` give `a.b.c`, `a` and `[2]` give `a[2]`, and an
+/// empty field gives `a` (the one joining rule of every config error's `within`).
+pub fn field_path(parent: &str, field: &str) -> String {
+    match (parent.is_empty(), field.is_empty() || field.starts_with('[')) {
+        (true, _) => field.to_string(),
+        (false, true) => format!("{parent}{field}"),
+        (false, false) => format!("{parent}.{field}"),
+    }
+}
+
 /// Shorthand for results of this crate.
 pub type Result<T, E = DynamicsError> = std::result::Result<T, E>;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn field_paths_compose() {
+        assert_eq!(field_path("models[1]", "kind.window"), "models[1].kind.window");
+        assert_eq!(field_path("hidden", "[2]"), "hidden[2]");
+        assert_eq!(field_path("model", ""), "model");
+        assert_eq!(field_path("", "batch_size"), "batch_size");
+        let e = DynamicsError::Config {
+            field: "hidden[0]".into(),
+            why: "0".into(),
+        };
+        let nested = e.within("model").within("agents[3]");
+        assert!(
+            nested
+                .to_string()
+                .contains("`agents[3].model.hidden[0]`: 0"),
+            "{nested}"
+        );
+        let data = DynamicsError::Data("x".into()).within("model");
+        assert_eq!(data.to_string(), "invalid data: x");
+    }
+}

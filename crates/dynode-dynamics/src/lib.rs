@@ -76,7 +76,7 @@ pub use checkpoint::{CHECKPOINT_VERSION, ModelCheckpoint};
 pub use config::{Loss, ModelConfig, ModelKind, RewardHeadConfig, Solver};
 pub use dataset::{Dataset, Rollout, Windows};
 pub use dynode::{DyNode, NeuralOde};
-pub use error::{DynamicsError, Result};
+pub use error::{DynamicsError, Result, field_path};
 pub use evaluate::{EvalReport, EvalSet, constant_prediction, evaluate, null_as_nan, score};
 pub use model::{DynamicsModel, Model, TrainMetrics};
 pub use normalize::Normalizer;

@@ -27,10 +27,10 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
-use dynode_rl::{Algorithm, EvalRecord, MetricsSink, RlConfig, RlError, Trainer};
+use dynode_rl::{Algorithm, EvalRecord, MetricsSink, RlConfig, Trainer};
 use serde::{Deserialize, Serialize};
 
-use crate::config::{ConfigError, ConfigFile};
+use crate::config::{ConfigError, ConfigFile, LibraryConfigError};
 use crate::run::RunOptions;
 use crate::rundir::{
     DirSpec, RunDir, SUMMARY_REMEDY, Stamp, check_summary, claim_dir, files, load_json, read_csv3,
@@ -140,14 +140,6 @@ impl AgentRunSpec {
     }
 }
 
-/// The field and reason of an RL config error, with `prefix` before the field.
-fn rl_field(e: RlError, prefix: &str) -> (String, String) {
-    match e {
-        RlError::Config { field, why } => (format!("{prefix}{field}"), why),
-        other => (prefix.trim_end_matches('.').to_string(), other.to_string()),
-    }
-}
-
 /// Checks the output settings; errors name `path` and the field.
 fn validate_output(o: &AgentOutputConfig, path: &Path) -> Result<(), ConfigError> {
     let bad = |field: &str, reason: String| ConfigError::Invalid {
@@ -212,7 +204,10 @@ impl ConfigFile for AgentConfig {
                     );
                 }
                 Ok(_) => {}
-                Err(e) => return bad(format!("algorithms[{i}]"), rl_field(e, "").1),
+                Err(e) => {
+                    let reason = LibraryConfigError::from(e).reason;
+                    return bad(format!("algorithms[{i}]"), reason);
+                }
             }
         }
         if self.seeds.is_empty() {
@@ -238,8 +233,9 @@ impl ConfigFile for AgentConfig {
         }
         for spec in self.runs() {
             if let Err(e) = spec.rl.validate() {
-                let (field, reason) = rl_field(e, "rl.");
-                return bad(field, format!("({}) {reason}", spec.rl.algorithm.name()));
+                let LibraryConfigError { field, reason } = e.into();
+                let reason = format!("({}) {reason}", spec.rl.algorithm.name());
+                return Err(ConfigError::invalid(path, field, reason).within("rl"));
             }
         }
         validate_output(&self.output, path)

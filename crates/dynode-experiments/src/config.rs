@@ -47,6 +47,82 @@ pub enum ConfigError {
     },
 }
 
+impl ConfigError {
+    /// An impossible value of `field` in the file at `path`.
+    pub fn invalid(path: &Path, field: impl Into<String>, reason: impl Into<String>) -> Self {
+        ConfigError::Invalid {
+            path: path.to_path_buf(),
+            field: field.into(),
+            reason: reason.into(),
+        }
+    }
+
+    /// A library's validation error (model or agent config) as an error of the file at
+    /// `path`, keeping its field path; place it in the file's structure with
+    /// [`ConfigError::within`].
+    pub fn from_library(path: &Path, e: impl Into<LibraryConfigError>) -> Self {
+        let LibraryConfigError { field, reason } = e.into();
+        ConfigError::invalid(path, field, reason)
+    }
+
+    /// This error with its field placed under `parent` (`kind.window` within `models[1]` is
+    /// `models[1].kind.window`); IO and parse errors are returned unchanged.
+    pub fn within(self, parent: &str) -> Self {
+        match self {
+            ConfigError::Invalid {
+                path,
+                field,
+                reason,
+            } => ConfigError::Invalid {
+                path,
+                field: dynode_dynamics::field_path(parent, &field),
+                reason,
+            },
+            other => other,
+        }
+    }
+}
+
+/// A validation error of a library's config: the field path (empty when the error is not
+/// about one field) and the reason.
+#[derive(Debug)]
+pub struct LibraryConfigError {
+    /// The field, relative to the library's config.
+    pub field: String,
+    /// Why it is invalid.
+    pub reason: String,
+}
+
+impl From<dynode_dynamics::DynamicsError> for LibraryConfigError {
+    fn from(e: dynode_dynamics::DynamicsError) -> Self {
+        match e {
+            dynode_dynamics::DynamicsError::Config { field, why } => LibraryConfigError {
+                field,
+                reason: why,
+            },
+            other => LibraryConfigError {
+                field: String::new(),
+                reason: other.to_string(),
+            },
+        }
+    }
+}
+
+impl From<dynode_rl::RlError> for LibraryConfigError {
+    fn from(e: dynode_rl::RlError) -> Self {
+        match e {
+            dynode_rl::RlError::Config { field, why } => LibraryConfigError {
+                field,
+                reason: why,
+            },
+            other => LibraryConfigError {
+                field: String::new(),
+                reason: other.to_string(),
+            },
+        }
+    }
+}
+
 /// How training data is collected: a uniform random policy from fresh resets.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -234,16 +310,8 @@ pub fn validate_models(
     }
     let mut names = BTreeSet::new();
     for (i, m) in models.iter().enumerate() {
-        if let Err(e) = m.validate() {
-            let (field, reason) = match e {
-                dynode_dynamics::DynamicsError::Config { field, why } if !field.is_empty() => {
-                    (format!("models[{i}].{field}"), why)
-                }
-                dynode_dynamics::DynamicsError::Config { why, .. } => (format!("models[{i}]"), why),
-                other => (format!("models[{i}]"), other.to_string()),
-            };
-            return bad(field, reason);
-        }
+        m.validate()
+            .map_err(|e| ConfigError::from_library(path, e).within(&format!("models[{i}]")))?;
         if m.iterations == 0 {
             return bad(
                 format!("models[{i}].iterations"),

@@ -85,13 +85,9 @@ impl ConfigFile for Fig3Config {
                 ),
             );
         }
-        if let Err(e) = self.agent.validate() {
-            let (field, reason) = match e {
-                dynode_rl::RlError::Config { field, why } => (format!("agent.{field}"), why),
-                other => ("agent".into(), other.to_string()),
-            };
-            return bad(field, reason);
-        }
+        self.agent
+            .validate()
+            .map_err(|e| ConfigError::from_library(path, e).within("agent"))?;
         // The agent-output rules are the agent config's.
         let probe = crate::agent::AgentConfig {
             name: self.name.clone(),

@@ -459,16 +459,7 @@ impl RlConfig {
                 }
                 _ => {}
             }
-            m.validate().map_err(|e| match e {
-                dynode_dynamics::DynamicsError::Config { field, why } => RlError::Config {
-                    field: format!("model.{field}"),
-                    why,
-                },
-                other => RlError::Config {
-                    field: "model".into(),
-                    why: other.to_string(),
-                },
-            })?;
+            m.validate().map_err(|e| RlError::from(e).within("model"))?;
             if self.model_training.every == 0 {
                 return bad("model_training.every", "must be at least 1".into());
             }

@@ -49,15 +49,40 @@ pub enum RlError {
     /// An environment error.
     #[error(transparent)]
     Env(#[from] dynode_envs::EnvError),
-    /// A dynamics-model error.
+    /// A dynamics-model error (its config errors become [`RlError::Config`]).
     #[error(transparent)]
-    Dynamics(#[from] dynode_dynamics::DynamicsError),
+    Dynamics(dynode_dynamics::DynamicsError),
     /// A tensor or optimiser error.
     #[error(transparent)]
     Autodiff(#[from] dynode_autodiff::AutodiffError),
     /// A checkpoint that does not fit this config or environment.
     #[error("checkpoint: {0}")]
     Checkpoint(String),
+}
+
+impl RlError {
+    /// This error with its config field placed under `parent` (`tau` within `sac` is
+    /// `sac.tau`); other errors are returned unchanged.
+    pub fn within(self, parent: &str) -> Self {
+        match self {
+            RlError::Config { field, why } => RlError::Config {
+                field: dynode_dynamics::field_path(parent, &field),
+                why,
+            },
+            other => other,
+        }
+    }
+}
+
+impl From<dynode_dynamics::DynamicsError> for RlError {
+    /// A model config error is a config error of the agent (place it with
+    /// [`RlError::within`]); any other error is kept as [`RlError::Dynamics`].
+    fn from(e: dynode_dynamics::DynamicsError) -> Self {
+        match e {
+            dynode_dynamics::DynamicsError::Config { field, why } => RlError::Config { field, why },
+            other => RlError::Dynamics(other),
+        }
+    }
 }
 
 /// Shorthand for results of this crate.
