@@ -82,7 +82,10 @@ impl DynamicsError {
 /// A field path below `parent`: `a` and `b.c` give `a.b.c`, `a` and `[2]` give `a[2]`, and an
 /// empty field gives `a` (the one joining rule of every config error's `within`).
 pub fn field_path(parent: &str, field: &str) -> String {
-    match (parent.is_empty(), field.is_empty() || field.starts_with('[')) {
+    match (
+        parent.is_empty(),
+        field.is_empty() || field.starts_with('['),
+    ) {
         (true, _) => field.to_string(),
         (false, true) => format!("{parent}{field}"),
         (false, false) => format!("{parent}.{field}"),
@@ -98,7 +101,10 @@ mod tests {
 
     #[test]
     fn field_paths_compose() {
-        assert_eq!(field_path("models[1]", "kind.window"), "models[1].kind.window");
+        assert_eq!(
+            field_path("models[1]", "kind.window"),
+            "models[1].kind.window"
+        );
         assert_eq!(field_path("hidden", "[2]"), "hidden[2]");
         assert_eq!(field_path("model", ""), "model");
         assert_eq!(field_path("", "batch_size"), "batch_size");

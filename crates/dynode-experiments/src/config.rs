@@ -96,10 +96,9 @@ pub struct LibraryConfigError {
 impl From<dynode_dynamics::DynamicsError> for LibraryConfigError {
     fn from(e: dynode_dynamics::DynamicsError) -> Self {
         match e {
-            dynode_dynamics::DynamicsError::Config { field, why } => LibraryConfigError {
-                field,
-                reason: why,
-            },
+            dynode_dynamics::DynamicsError::Config { field, why } => {
+                LibraryConfigError { field, reason: why }
+            }
             other => LibraryConfigError {
                 field: String::new(),
                 reason: other.to_string(),
@@ -111,10 +110,7 @@ impl From<dynode_dynamics::DynamicsError> for LibraryConfigError {
 impl From<dynode_rl::RlError> for LibraryConfigError {
     fn from(e: dynode_rl::RlError) -> Self {
         match e {
-            dynode_rl::RlError::Config { field, why } => LibraryConfigError {
-                field,
-                reason: why,
-            },
+            dynode_rl::RlError::Config { field, why } => LibraryConfigError { field, reason: why },
             other => LibraryConfigError {
                 field: String::new(),
                 reason: other.to_string(),

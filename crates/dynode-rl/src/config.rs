@@ -175,7 +175,7 @@ impl Default for ModelTrainingConfig {
 /// Evaluation episodes (deterministic policy `tanh(mean)`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
-pub struct EvalConfig {
+pub struct PolicyEvalConfig {
     /// Evaluate every this many environment steps (10,000; 0: never during training).
     pub every: u64,
     /// Episodes per evaluation (5).
@@ -184,9 +184,9 @@ pub struct EvalConfig {
     pub seed: u64,
 }
 
-impl Default for EvalConfig {
+impl Default for PolicyEvalConfig {
     fn default() -> Self {
-        EvalConfig {
+        PolicyEvalConfig {
             every: 10_000,
             episodes: 5,
             seed: 1_000_003,
@@ -228,7 +228,7 @@ pub struct RlConfig {
     /// The model's training schedule.
     pub model_training: ModelTrainingConfig,
     /// Evaluation.
-    pub eval: EvalConfig,
+    pub eval: PolicyEvalConfig,
     /// Threads for the large matrix products of the agent and the model
     /// ([`Tape::set_matmul_threads`](dynode_autodiff::Tape::set_matmul_threads)); results are
     /// bitwise the same for every value. 1 (the default) when runs share the cores (sweeps);
@@ -252,7 +252,7 @@ impl Default for RlConfig {
             mve: MveConfig::default(),
             model: None,
             model_training: ModelTrainingConfig::default(),
-            eval: EvalConfig::default(),
+            eval: PolicyEvalConfig::default(),
             matmul_threads: 1,
         }
     }

@@ -4,14 +4,14 @@
 //! result (Martinez Alvarez et al.): a DyNODE dynamics model used for model-based value
 //! expansion (MVE, Feinberg et al. 2018) makes SAC more sample efficient.
 //!
-//! - [`Algorithm::Sac`]: twin Q critics with Polyak-averaged targets ([`critic`]), a
+//! - [`Algorithm::Sac`]: twin Q critics with Polyak-averaged targets ([`Critic`]), a
 //!   tanh-squashed Gaussian actor with bounded log-std and a numerically stable
-//!   log-probability ([`actor`]), a learned temperature (`log α`, target entropy `-|A|`),
-//!   the update in [`sac`].
+//!   log-probability ([`Actor`]), a learned temperature (`log α`, target entropy `-|A|`),
+//!   the update in [`Sac`].
 //! - [`Algorithm::MveSac`] and [`Algorithm::DynodeSac`]: SAC whose critic trains with the
-//!   TD-k trick on `H`-step imagined targets ([`value_expansion`]) from a dynamics model
-//!   (`dynode-dynamics`: the NN baseline or DyNODE) trained online from the [`replay`]
-//!   buffer; imagined rewards from the env's reward function or a learned reward head.
+//!   TD-k trick on `H`-step imagined targets ([`expand`]) from a dynamics model
+//!   (`dynode-dynamics`: the NN baseline or DyNODE) trained online from the replay
+//!   buffer ([`ReplayBuffer`]); imagined rewards from the env's reward function or a learned reward head.
 //! - [`Trainer`]: the loop (random initial steps, update-to-data ratio, model schedule,
 //!   deterministic evaluation), generic over any [`dynode_envs::Env`]; metrics through a
 //!   [`MetricsSink`]; exact [`Checkpoint`]s (a resumed run equals an uninterrupted one bit
@@ -50,30 +50,35 @@
 //! assert_eq!(resumed.step_count(), 300);
 //! ```
 
-pub mod actor;
-pub mod checkpoint;
-pub mod config;
-pub mod critic;
+mod actor;
+mod checkpoint;
+mod config;
+mod critic;
 mod error;
-pub mod metrics;
-pub mod replay;
-pub mod sac;
-pub mod trainer;
-pub mod value_expansion;
+mod metrics;
+mod replay;
+mod sac;
+mod trainer;
+mod value_expansion;
 
-pub use checkpoint::{Checkpoint, EpisodeState, EvalRecord, RngStreams};
-pub use config::{
-    Algorithm, EvalConfig, ModelTrainingConfig, MveConfig, RewardSource, RlConfig, SacConfig,
+pub use actor::{Actor, squashed_gaussian_log_prob};
+pub use checkpoint::{
+    CHECKPOINT_FORMAT, CHECKPOINT_VERSION, Checkpoint, EpisodeState, EvalRecord, RngStreams,
 };
+pub use config::{
+    Algorithm, ModelTrainingConfig, MveConfig, PolicyEvalConfig, RewardSource, RlConfig, SacConfig,
+};
+pub use critic::Critic;
 pub use error::{Result, RlError};
 pub use metrics::{MetricsSink, NullSink, VecSink};
 pub use replay::{ActionScale, Batch, ReplayBuffer};
 pub use sac::{ActorStats, CriticTargets, Sac, SacState, UpdateStats};
-pub use trainer::{RunSummary, Trainer};
+pub use trainer::{AgentResult, Trainer};
+pub use value_expansion::{ExpansionBuffers, ImaginedWorld, TdKTerms, expand, td_k_targets};
 
 /// Runs `config` on the registered task `task` (see [`dynode_envs::TASKS`]) for
 /// `config.total_steps` steps and returns the evaluations.
-pub fn run_task(config: RlConfig, task: &str, sink: &mut dyn MetricsSink) -> Result<RunSummary> {
+pub fn run_task(config: RlConfig, task: &str, sink: &mut dyn MetricsSink) -> Result<AgentResult> {
     let env = dynode_envs::make(task)?;
     Trainer::new(config, env)?.train(sink)
 }

@@ -17,11 +17,11 @@ use crate::error::{Result, RlError};
 use crate::metrics::MetricsSink;
 use crate::replay::{ActionScale, Batch, ReplayBuffer};
 use crate::sac::{CriticTargets, Sac, UpdateStats};
-use crate::value_expansion::{ExpansionBuffers, expand};
+use crate::value_expansion::{ExpansionBuffers, ImaginedWorld, expand};
 
 /// What a finished [`Trainer::train`] returns.
 #[derive(Clone, Debug, PartialEq)]
-pub struct RunSummary {
+pub struct AgentResult {
     /// Environment steps done.
     pub steps: u64,
     /// Finished training episodes.
@@ -30,7 +30,7 @@ pub struct RunSummary {
     pub evals: Vec<EvalRecord>,
 }
 
-impl RunSummary {
+impl AgentResult {
     /// Mean return of the last evaluation.
     pub fn final_eval_return(&self) -> Option<f64> {
         self.evals.last().map(EvalRecord::mean)
@@ -169,13 +169,13 @@ impl Trainer {
 
     /// Runs `config.total_steps` environment steps (from wherever the run is), then evaluates
     /// once more unless an evaluation just ran (and `eval.episodes > 0`).
-    pub fn train(&mut self, sink: &mut dyn MetricsSink) -> Result<RunSummary> {
+    pub fn train(&mut self, sink: &mut dyn MetricsSink) -> Result<AgentResult> {
         self.run_until(self.config.total_steps, sink)?;
         let evaluated_now = self.evals.last().is_some_and(|e| e.step == self.step);
         if !evaluated_now && self.config.eval.episodes > 0 {
             self.evaluate_and_record(sink)?;
         }
-        Ok(RunSummary {
+        Ok(AgentResult {
             steps: self.step,
             episodes: self.episodes_done,
             evals: self.evals.clone(),
@@ -336,12 +336,15 @@ impl Trainer {
         let mve = self.model_ready && self.step >= self.config.mve.start_step;
         match self.model.as_deref() {
             Some(model) if mve => {
+                let world = ImaginedWorld {
+                    model,
+                    env: self.reward_env.as_ref(),
+                    scale: &self.scale,
+                };
                 expand(
                     &mut self.sac,
-                    model,
-                    self.reward_env.as_ref(),
+                    &world,
                     &self.config.mve,
-                    &self.scale,
                     &self.batch,
                     &mut self.expansion,
                     &mut self.targets,

@@ -21,27 +21,42 @@ use crate::error::{Result, RlError};
 use crate::replay::{ActionScale, Batch};
 use crate::sac::{CriticTargets, Sac};
 
-/// The TD-k targets and weights from the quantities of an expansion, for `b` samples and
-/// horizon `h`; all arrays step-major (`[step][sample]`):
-///
-/// - `rewards`: `(h + 1) x b`, `r_0` (real) .. `r_h` (imagined);
-/// - `log_probs`: `(h + 1) x b`, `log π(a_k|s_k)` for `k = 1..h+1`;
-/// - `alive`: `(h + 1) x b`, `c_k` for `k = 1..h+1` (1: not after a terminal state);
-/// - `bootstrap_q`: `b`, `min Q'(s_{h+1}, a_{h+1})`.
-///
-/// Writes `targets` (`(h + 1) x b`, `y_0..y_h`) and `weights` (`1` for `t = 0`, `c_t` after).
+/// The quantities of one expansion for `batch` samples and horizon `horizon`, all arrays
+/// step-major (`[step][sample]`):
+#[derive(Clone, Copy, Debug)]
+pub struct TdKTerms<'a> {
+    /// `H`, imagined steps.
+    pub horizon: usize,
+    /// Samples.
+    pub batch: usize,
+    /// `(H + 1) x batch`: `r_0` (real) .. `r_H` (imagined).
+    pub rewards: &'a [f32],
+    /// `(H + 1) x batch`: `log π(a_k|s_k)` for `k = 1..H+1`.
+    pub log_probs: &'a [f32],
+    /// `(H + 1) x batch`: `c_k` for `k = 1..H+1` (1: not after a terminal state).
+    pub alive: &'a [f32],
+    /// `batch`: `min Q'(s_{H+1}, a_{H+1})`.
+    pub bootstrap_q: &'a [f32],
+}
+
+/// The TD-k targets and weights of an expansion's `terms`, with temperature `alpha` and
+/// discount `gamma`: writes `targets` (`(H + 1) x batch`, `y_0..y_H`) and `weights` (`1` for
+/// `t = 0`, `c_t` after).
 pub fn td_k_targets(
-    h: usize,
-    b: usize,
-    rewards: &[f32],
-    log_probs: &[f32],
-    alive: &[f32],
-    bootstrap_q: &[f32],
+    terms: &TdKTerms,
     alpha: f32,
     gamma: f32,
     targets: &mut Vec<f32>,
     weights: &mut Vec<f32>,
 ) {
+    let TdKTerms {
+        horizon: h,
+        batch: b,
+        rewards,
+        log_probs,
+        alive,
+        bootstrap_q,
+    } = *terms;
     let n = (h + 1) * b;
     assert!(
         rewards.len() == n && log_probs.len() == n && alive.len() == n && bootstrap_q.len() == b,
@@ -79,21 +94,30 @@ pub struct ExpansionBuffers {
     bootstrap: Vec<f32>,
 }
 
-/// Imagines `cfg.horizon` steps from every transition of `batch` and writes the TD-k critic
-/// rows and targets into `out` (`(H + 1) x batch` rows, real first).
-///
-/// `env` provides the true reward function (when `cfg.reward` is [`RewardSource::Env`]) and
-/// the terminal-state test; `scale` maps policy actions to env actions for the model.
+/// What an expansion imagines in: the learned model, the env that provides the true reward
+/// function (when the config's reward is [`RewardSource::Env`]) and the terminal-state test,
+/// and the map from policy actions to env actions for the model.
+#[derive(Clone, Copy)]
+pub struct ImaginedWorld<'a> {
+    /// The learned dynamics.
+    pub model: &'a dyn DynamicsModel,
+    /// Reward function and terminal test.
+    pub env: &'a dyn Env,
+    /// Policy actions to env actions.
+    pub scale: &'a ActionScale,
+}
+
+/// Imagines `cfg.horizon` steps in `world` from every transition of `batch` and writes the
+/// TD-k critic rows and targets into `out` (`(H + 1) x batch` rows, real first).
 pub fn expand(
     sac: &mut Sac,
-    model: &dyn DynamicsModel,
-    env: &dyn Env,
+    world: &ImaginedWorld,
     cfg: &MveConfig,
-    scale: &ActionScale,
     batch: &Batch,
     buf: &mut ExpansionBuffers,
     out: &mut CriticTargets,
 ) -> Result<()> {
+    let ImaginedWorld { model, env, scale } = *world;
     let (h, b) = (cfg.horizon, batch.size);
     let (od, ad) = (sac.obs_dim(), sac.act_dim());
     if model.obs_dim() != od || model.act_dim() != ad {
@@ -166,13 +190,16 @@ pub fn expand(
         buf.state = next;
     }
     sac.target_q(&buf.state32, &buf.actions, b, &mut buf.bootstrap);
+    let terms = TdKTerms {
+        horizon: h,
+        batch: b,
+        rewards: &buf.rewards,
+        log_probs: &buf.log_probs,
+        alive: &buf.alive,
+        bootstrap_q: &buf.bootstrap,
+    };
     td_k_targets(
-        h,
-        b,
-        &buf.rewards,
-        &buf.log_probs,
-        &buf.alive,
-        &buf.bootstrap,
+        &terms,
         sac.alpha() as f32,
         sac.config().gamma as f32,
         &mut out.targets,

@@ -3,7 +3,7 @@
 //! numerical integral of the density (it integrates to one).
 
 use dynode_autodiff::{Module, Tape};
-use dynode_rl::actor::{Actor, squashed_gaussian_log_prob};
+use dynode_rl::{Actor, squashed_gaussian_log_prob};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 

@@ -6,8 +6,10 @@ use dynode_dynamics::{
     Dataset, DynamicsModel, ModelCheckpoint, ModelConfig, Normalizer, Result as DynResult,
     TrainMetrics, Windows,
 };
-use dynode_rl::value_expansion::{ExpansionBuffers, expand, td_k_targets};
-use dynode_rl::{ActionScale, Batch, CriticTargets, MveConfig, RewardSource, Sac, SacConfig};
+use dynode_rl::{
+    ActionScale, Batch, CriticTargets, ExpansionBuffers, ImaginedWorld, MveConfig, RewardSource,
+    Sac, SacConfig, TdKTerms, expand, td_k_targets,
+};
 
 #[test]
 fn td_k_targets_by_hand() {
@@ -16,12 +18,14 @@ fn td_k_targets_by_hand() {
     let rewards = [1.0, 2.0, 3.0];
     let log_probs = [0.5, -1.0, 2.0]; // states 1, 2, 3
     td_k_targets(
-        2,
-        1,
-        &rewards,
-        &log_probs,
-        &[1.0; 3],
-        &[10.0],
+        &TdKTerms {
+            horizon: 2,
+            batch: 1,
+            rewards: &rewards,
+            log_probs: &log_probs,
+            alive: &[1.0; 3],
+            bootstrap_q: &[10.0],
+        },
         0.1,
         0.5,
         &mut y,
@@ -37,12 +41,14 @@ fn td_k_targets_by_hand() {
 
     // A real terminal transition: no bootstrap anywhere, imagined rows weighted 0.
     td_k_targets(
-        2,
-        1,
-        &rewards,
-        &log_probs,
-        &[0.0; 3],
-        &[10.0],
+        &TdKTerms {
+            horizon: 2,
+            batch: 1,
+            rewards: &rewards,
+            log_probs: &log_probs,
+            alive: &[0.0; 3],
+            bootstrap_q: &[10.0],
+        },
         0.1,
         0.5,
         &mut y,
@@ -53,12 +59,14 @@ fn td_k_targets_by_hand() {
 
     // Imagined termination after step 1 (c_2 = 0): y1 = r1, y0 = r0 + γ (y1 - α lp1).
     td_k_targets(
-        2,
-        1,
-        &rewards,
-        &log_probs,
-        &[1.0, 0.0, 0.0],
-        &[10.0],
+        &TdKTerms {
+            horizon: 2,
+            batch: 1,
+            rewards: &rewards,
+            log_probs: &log_probs,
+            alive: &[1.0, 0.0, 0.0],
+            bootstrap_q: &[10.0],
+        },
         0.1,
         0.5,
         &mut y,
@@ -175,17 +183,12 @@ fn expansion_through_a_deterministic_model_by_hand() {
     let scale = ActionScale::new(&[-1.0], &[1.0]).unwrap();
     let mut out = CriticTargets::default();
     let mut buf = ExpansionBuffers::default();
-    expand(
-        &mut sac,
-        &model,
-        env.as_ref(),
-        &cfg,
-        &scale,
-        &batch,
-        &mut buf,
-        &mut out,
-    )
-    .unwrap();
+    let world = ImaginedWorld {
+        model: &model,
+        env: env.as_ref(),
+        scale: &scale,
+    };
+    expand(&mut sac, &world, &cfg, &batch, &mut buf, &mut out).unwrap();
     // States s1 = s2 = s3 = s4 = 2, rewards r1..r3 = 2, bootstrap 5, gamma 0.9:
     // y3 = 2 + 4.5 = 6.5; y2 = 2 + 0.9 * 6.5 = 7.85; y1 = 2 + 0.9 * 7.85 = 9.065;
     // y0 = 1 + 0.9 * 9.065 = 9.1585.
