@@ -124,6 +124,12 @@ pub struct ModelConfig {
     /// A learned reward head (for model-based RL without the true reward function).
     #[serde(default)]
     pub reward_head: Option<RewardHeadConfig>,
+    /// The model's name in run directories, reports and figures, in place of the kind's
+    /// (`nn`, `dynode-rk4`, ...): needed to tell apart two models of one kind in one
+    /// experiment, e.g. an ablation over the window or the sub-steps. Letters, digits, `-`,
+    /// `_` and `.` only (it is a directory name).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub label: Option<String>,
 }
 
 fn default_hidden() -> Vec<usize> {
@@ -160,6 +166,7 @@ impl ModelConfig {
             iterations: default_iterations(),
             seed: 0,
             reward_head: None,
+            label: None,
         }
     }
 
@@ -210,8 +217,14 @@ impl ModelConfig {
         }
     }
 
-    /// A short name: `nn`, `dynode-euler`, `dynode-rk4`, `dynode-midpoint`.
-    pub fn name(&self) -> &'static str {
+    /// The model's name: its [`label`](Self::label) if it has one, else its kind's
+    /// ([`kind_name`](Self::kind_name)).
+    pub fn name(&self) -> &str {
+        self.label.as_deref().unwrap_or(self.kind_name())
+    }
+
+    /// The kind's short name: `nn`, `dynode-euler`, `dynode-rk4`, `dynode-midpoint`.
+    pub fn kind_name(&self) -> &'static str {
         match self.kind {
             ModelKind::Nn => "nn",
             ModelKind::DyNode { solver, .. } => match solver {
@@ -330,6 +343,18 @@ impl ModelConfig {
         if let Err(e) = self.init.validate() {
             return bad("init", e.to_string());
         }
+        if let Some(label) = &self.label {
+            let ok = |c: char| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.');
+            if label.is_empty() || label.starts_with('.') || !label.chars().all(ok) {
+                return bad(
+                    "label",
+                    format!(
+                        "{label:?}: a label names the run directory: letters, digits, `-`, `_` \
+                         and `.` only, not starting with `.`"
+                    ),
+                );
+            }
+        }
         if let Some(r) = &self.reward_head
             && (r.hidden.is_empty() || r.hidden.contains(&0))
         {
@@ -355,6 +380,15 @@ mod tests {
         ] {
             c.validate().unwrap();
             assert_eq!(c.name(), name);
+        }
+        let mut c = ModelConfig::dynode_rk4();
+        c.label = Some("rk4-window-14".into());
+        c.validate().unwrap();
+        assert_eq!((c.name(), c.kind_name()), ("rk4-window-14", "dynode-rk4"));
+        for bad in ["", "..", "a/b", "x y"] {
+            c.label = Some(bad.into());
+            let e = c.validate().unwrap_err().to_string();
+            assert!(e.contains("`label`"), "{bad:?}: {e}");
         }
         assert_eq!(ModelConfig::dynode_euler().horizon(), 20);
         assert_eq!(ModelConfig::dynode_rk4().horizon(), 7);

@@ -34,8 +34,8 @@ pub struct TrainMetrics {
 pub trait DynamicsModel<T: Scalar = f32>: Send {
     /// The configuration it was built with.
     fn config(&self) -> &ModelConfig;
-    /// `nn`, `dynode-euler`, `dynode-rk4`, ...
-    fn name(&self) -> &'static str {
+    /// The config's [`name`](ModelConfig::name): its label, or `nn`, `dynode-euler`, ...
+    fn name(&self) -> &str {
         self.config().name()
     }
     /// Observation width.

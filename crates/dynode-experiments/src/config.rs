@@ -330,8 +330,11 @@ pub fn validate_models(
             return bad(
                 format!("models[{i}]"),
                 format!(
-                    "a second `{}` model: model names must be distinct",
-                    m.name()
+                    "a second `{}` model: model names must be distinct (they name the run \
+                     directories); give the models that differ a `label`, e.g. \
+                     `label: Some(\"{}-2\")`",
+                    m.name(),
+                    m.kind_name()
                 ),
             );
         }
@@ -534,6 +537,42 @@ mod tests {
         assert_eq!(c.runs().len(), 1);
         let again = ModelAccuracyConfig::from_ron(&to_ron(&c), Path::new("x.ron")).unwrap();
         assert_eq!(again, c);
+    }
+
+    /// An ablation over one kind's settings lives in one experiment once its models carry
+    /// labels; without them the second model is refused, naming the remedy.
+    #[test]
+    fn models_of_one_kind_need_labels() {
+        let two = |a: &str, b: &str| {
+            GOOD.replace(
+                "models: [(kind: Nn, iterations: 10)]",
+                &format!(
+                    "models: [(kind: DyNode(solver: Rk4, horizon: 7, substeps: 1){a}), \
+                     (kind: DyNode(solver: Rk4, horizon: 14, substeps: 1){b})]"
+                ),
+            )
+        };
+        let e = ModelAccuracyConfig::from_ron(&two("", ""), Path::new("a.ron"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("field `models[1]`") && e.contains("`label`"),
+            "{e}"
+        );
+        let c = ModelAccuracyConfig::from_ron(
+            &two("", r#", label: Some("dynode-rk4-h14")"#),
+            Path::new("b.ron"),
+        )
+        .unwrap();
+        let dirs: Vec<_> = c.runs().iter().map(|r| r.rel_dir()).collect();
+        assert_eq!(dirs.len(), 2);
+        assert!(dirs[0].ends_with("dynode-rk4/n200/seed0"), "{dirs:?}");
+        assert!(dirs[1].ends_with("dynode-rk4-h14/n200/seed0"), "{dirs:?}");
+        let bad = two("", r#", label: Some("../x")"#);
+        let e = ModelAccuracyConfig::from_ron(&bad, Path::new("c.ron"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("models[1].label"), "{e}");
     }
 
     #[test]
