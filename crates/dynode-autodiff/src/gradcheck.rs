@@ -2,7 +2,8 @@
 //! workspace is held to.
 
 use crate::error::{AutodiffError, Result};
-use crate::tape::{Param, Tape, Var};
+use crate::tape::{Param, Tape};
+use crate::var::Var;
 
 /// Step and tolerances of [`gradcheck`].
 #[derive(Clone, Copy, Debug, PartialEq)]

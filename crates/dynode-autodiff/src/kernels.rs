@@ -4,8 +4,8 @@
 //! them; broadcasting has fast paths for the shapes that matter (same shape, a `[1, c]` bias
 //! row, a `[1, 1]` scalar) and a general strided path.
 
+use crate::op::{Binary, Unary};
 use crate::scalar::Scalar;
-use crate::tape::{Binary, Unary};
 
 /// `dst[k] = f(k)` when `first` (the gradient's first contribution), else `dst[k] += f(k)`.
 #[inline(always)]

@@ -58,15 +58,21 @@
 //! assert_eq!(tape.len(), before);
 //! ```
 
+// Reading order of the core: `op` (what a node is), `tape` (recording nodes, parameters),
+// `var` (the tensor handle and the ops that record nodes), `backprop` (the backward pass),
+// `snapshot` (checkpoints); `kernels` holds the elementwise loops both passes share.
+mod backprop;
 mod error;
 mod gradcheck;
 mod init;
 mod kernels;
 mod nn;
-mod ops;
+mod op;
 mod optim;
 mod scalar;
+mod snapshot;
 mod tape;
+mod var;
 
 pub use error::{AutodiffError, Result};
 pub use gradcheck::{GradcheckConfig, GradcheckReport, gradcheck};
@@ -74,4 +80,6 @@ pub use init::Init;
 pub use nn::{Activation, Linear, Mlp, MlpConfig, Module};
 pub use optim::{Adam, AdamConfig, AdamState, Sgd, clip_grad_norm};
 pub use scalar::Scalar;
-pub use tape::{Param, ParamRecord, ParamSnapshot, SNAPSHOT_VERSION, Tape, TapeStats, Var};
+pub use snapshot::{ParamRecord, ParamSnapshot, SNAPSHOT_VERSION};
+pub use tape::{Param, Tape, TapeStats};
+pub use var::Var;

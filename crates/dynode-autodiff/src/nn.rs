@@ -10,7 +10,8 @@ use serde::{Deserialize, Serialize};
 use crate::error::{AutodiffError, Result};
 use crate::init::Init;
 use crate::scalar::Scalar;
-use crate::tape::{Param, Tape, Var};
+use crate::tape::{Param, Tape};
+use crate::var::Var;
 
 /// Something with parameters.
 pub trait Module {

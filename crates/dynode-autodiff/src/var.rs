@@ -1,14 +1,131 @@
-//! The ops on [`Var`]: each records one node and computes its value.
+//! [`Var`], a tensor on a tape: the handle, what it reads (shape, values, gradient), and the
+//! ops on it, each of which records one node (an [`Op`]) and computes its value.
 //!
 //! Ops that can fail on shapes come in pairs: `try_x` returns a `Result`, `x` panics with the
 //! same message (naming the op and both shapes) at the caller's location.
 
+use std::cell::Ref;
 use std::ops::{Add, Div, Mul, Neg, Sub};
 
 use crate::error::{AutodiffError, Result};
 use crate::kernels;
+use crate::op::{Binary, NodeId, Op, Over, Unary};
 use crate::scalar::Scalar;
-use crate::tape::{Binary, Op, Over, Unary, Var};
+use crate::tape::{Tape, Values};
+
+/// A tensor on a [`Tape`]: a cheap, copyable handle to a node holding a 2-D row-major matrix
+/// `[rows, cols]` (batch × features by convention).
+///
+/// Ops on `Var`s record new nodes: the std operators `+ - * /` (elementwise, broadcasting a
+/// `[1, c]` row, an `[r, 1]` column or a `[1, 1]` scalar), `-x`, scalar operands, and the
+/// methods in this type. A `Var` from before a [`Tape::reset`] or from inside a finished
+/// [`Tape::no_grad`] scope is stale: using it panics.
+#[derive(Clone, Copy)]
+pub struct Var<'t, T: Scalar = f32> {
+    pub(crate) tape: &'t Tape<T>,
+    pub(crate) id: NodeId,
+    pub(crate) stamp: u32,
+}
+
+impl<T: Scalar> std::fmt::Debug for Var<'_, T> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let inner = self.tape.inner.borrow();
+        match inner.stamps.get(self.id) {
+            Some(&g) if g == self.stamp => write!(
+                f,
+                "Var(node {}, {}, shape {:?})",
+                self.id,
+                inner.ops[self.id].name(),
+                inner.shapes[self.id]
+            ),
+            _ => write!(f, "Var(stale node {})", self.id),
+        }
+    }
+}
+
+// ----- Var basics ---------------------------------------------------------------------------
+
+impl<'t, T: Scalar> Var<'t, T> {
+    /// The tape this tensor lives on.
+    pub fn tape(&self) -> &'t Tape<T> {
+        self.tape
+    }
+
+    /// `(rows, cols)`.
+    #[track_caller]
+    pub fn shape(&self) -> (usize, usize) {
+        self.tape.check(self);
+        self.tape.shape_of(self.id)
+    }
+
+    /// Number of rows (the batch size, by convention).
+    #[track_caller]
+    pub fn rows(&self) -> usize {
+        self.shape().0
+    }
+
+    /// Number of columns (features).
+    #[track_caller]
+    pub fn cols(&self) -> usize {
+        self.shape().1
+    }
+
+    /// Whether backward will propagate through this tensor (it depends on a trainable
+    /// parameter and was not computed under `no_grad`).
+    #[track_caller]
+    pub fn requires_grad(&self) -> bool {
+        self.tape.check(self);
+        self.tape.requires_grad_of(self.id)
+    }
+
+    /// The values, row-major. Drop the returned borrow before recording more ops.
+    #[track_caller]
+    pub fn value(&self) -> Ref<'t, [T]> {
+        self.tape.check(self);
+        let id = self.id;
+        Ref::map(self.tape.inner.borrow(), move |inner| {
+            Values {
+                values: &inner.values,
+                ops: &inner.ops,
+                shapes: &inner.shapes,
+                params: &inner.params.values,
+            }
+            .get(id)
+        })
+    }
+
+    /// A copy of the values, row-major.
+    #[track_caller]
+    pub fn to_vec(&self) -> Vec<T> {
+        self.value().to_vec()
+    }
+
+    /// The single value of a `[1, 1]` tensor.
+    ///
+    /// # Panics
+    /// When the tensor is not `[1, 1]`.
+    #[track_caller]
+    pub fn item(&self) -> T {
+        let shape = self.shape();
+        assert!(
+            shape == (1, 1),
+            "item: tensor has shape {shape:?}, not [1, 1]"
+        );
+        self.value()[0]
+    }
+
+    /// The gradient of the last backward pass with respect to this tensor, if backward
+    /// reached it (useful for inspecting e.g. dQ/da). Parameters: use [`Tape::grad`].
+    #[track_caller]
+    pub fn grad(&self) -> Option<Vec<T>> {
+        self.tape.check(self);
+        let inner = self.tape.inner.borrow();
+        (inner.has_grad[self.id] && !matches!(inner.ops[self.id], Op::Param(_)))
+            .then(|| inner.grads[self.id].clone())
+    }
+}
+
+// ----- ops: each records one node ----------------------------------------------------------
 
 impl<'t, T: Scalar> Var<'t, T> {
     #[track_caller]
