@@ -109,101 +109,35 @@ fn backward_node<T: Scalar>(inner: &mut Inner<T>, i: NodeId, g: &[T]) {
         Op::MatMul { a, b, ta, tb } => {
             let (sa, sb) = (shapes[a], shapes[b]);
             if rg[a] {
-                let (dst, first) = sink.target(ops, shapes, a);
+                let dst = sink.target(ops, shapes, a);
                 if ta {
                     // A stored [k, m]: dA = op(B) g^T.
-                    T::gemm(
-                        dst,
-                        !first,
-                        val.get(b),
-                        sb,
-                        tb,
-                        g,
-                        out_shape,
-                        true,
-                        T::ONE,
-                        threads,
-                    );
+                    add_product(dst, (val.get(b), sb, tb), (g, out_shape, true), threads);
                 } else {
                     // dA = g op(B)^T.
-                    T::gemm(
-                        dst,
-                        !first,
-                        g,
-                        out_shape,
-                        false,
-                        val.get(b),
-                        sb,
-                        !tb,
-                        T::ONE,
-                        threads,
-                    );
+                    add_product(dst, (g, out_shape, false), (val.get(b), sb, !tb), threads);
                 }
             }
             if rg[b] {
-                let (dst, first) = sink.target(ops, shapes, b);
+                let dst = sink.target(ops, shapes, b);
                 if tb {
                     // B stored [n, k]: dB = g^T op(A).
-                    T::gemm(
-                        dst,
-                        !first,
-                        g,
-                        out_shape,
-                        true,
-                        val.get(a),
-                        sa,
-                        ta,
-                        T::ONE,
-                        threads,
-                    );
+                    add_product(dst, (g, out_shape, true), (val.get(a), sa, ta), threads);
                 } else {
                     // dB = op(A)^T g.
-                    T::gemm(
-                        dst,
-                        !first,
-                        val.get(a),
-                        sa,
-                        !ta,
-                        g,
-                        out_shape,
-                        false,
-                        T::ONE,
-                        threads,
-                    );
+                    add_product(dst, (val.get(a), sa, !ta), (g, out_shape, false), threads);
                 }
             }
         }
         Op::Linear { x, w, b } => {
             let (sx, sw) = (shapes[x], shapes[w]);
             if rg[x] {
-                let (dst, first) = sink.target(ops, shapes, x);
-                T::gemm(
-                    dst,
-                    !first,
-                    g,
-                    out_shape,
-                    false,
-                    val.get(w),
-                    sw,
-                    true,
-                    T::ONE,
-                    threads,
-                );
+                let dst = sink.target(ops, shapes, x);
+                add_product(dst, (g, out_shape, false), (val.get(w), sw, true), threads);
             }
             if rg[w] {
-                let (dst, first) = sink.target(ops, shapes, w);
-                T::gemm(
-                    dst,
-                    !first,
-                    val.get(x),
-                    sx,
-                    true,
-                    g,
-                    out_shape,
-                    false,
-                    T::ONE,
-                    threads,
-                );
+                let dst = sink.target(ops, shapes, w);
+                add_product(dst, (val.get(x), sx, true), (g, out_shape, false), threads);
             }
             if rg[b] {
                 let (dst, first) = sink.target(ops, shapes, b);
@@ -354,6 +288,21 @@ fn backward_node<T: Scalar>(inner: &mut Inner<T>, i: NodeId, g: &[T]) {
             }
         }
     }
+}
+
+/// An operand of a product: its values, its shape as stored, and whether it is transposed.
+type Operand<'a, T> = (&'a [T], (usize, usize), bool);
+
+/// `dst = op(a) op(b)` on the first contribution to `dst` (`first`, from [`Sink::target`]),
+/// `dst += op(a) op(b)` after: the product behind every matmul and linear gradient.
+#[inline]
+fn add_product<T: Scalar>(
+    (dst, first): (&mut [T], bool),
+    a: Operand<'_, T>,
+    b: Operand<'_, T>,
+    threads: usize,
+) {
+    T::gemm(dst, !first, a.0, a.1, a.2, b.0, b.1, b.2, T::ONE, threads);
 }
 
 /// Where a node's incoming gradient goes: its own buffer (written on first contribution,
