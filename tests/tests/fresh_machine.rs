@@ -54,7 +54,7 @@ fn build(target: &Path, venv: &Path) -> String {
 /// only the MuJoCo library and headers are looked for.
 fn replay(target: &Path, venv: &Path, suite: &Path) -> Output {
     let exe = target.join("debug/examples/mujoco_replay");
-    let fixture = workspace().join("tests/fixtures/dmc_cheetah_run.json");
+    let fixture = workspace().join("crates/dynode-mujoco/tests/fixtures/dmc_cheetah_run.json");
     let mut cmd = Command::new(exe);
     cmd.arg(fixture);
     clean_env(&mut cmd, venv)

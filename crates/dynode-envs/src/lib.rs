@@ -3,8 +3,8 @@
 //!
 //! The dynamics, observations, rewards and initial-state distributions follow the peers exactly
 //! (MuJoCo's RK4 / semi-implicit Euler with its soft joint limits, gymnasium's float32 state); the
-//! integration test `tests/tests/envs_reference.rs` replays trajectories recorded from the real
-//! environments and checks every step (see `docs/envs.md` and `docs/results.md`).
+//! crate's integration test `tests/reference.rs` replays trajectories recorded from the real
+//! environments (`tests/fixtures/`) and checks every step (see `docs/envs.md`, `docs/results.md`).
 //!
 //! - [`Env`]: gymnasium / dm_env-style trait: `reset(seed)`, `step(action)`, specs, physics state
 //!   get/set, the reward as a pure function of observations, and a [`Drawing`] of the state.

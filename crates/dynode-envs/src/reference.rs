@@ -1,12 +1,12 @@
 //! Replaying reference trajectories recorded from the peers (dm_control, gymnasium) and
 //! measuring how far an [`Env`] deviates from them.
 //!
-//! The file format (the one of `tests/fixtures/*.json`, written by
-//! `tests/fixtures/record_reference.py`): a JSON object with `source` (e.g.
-//! `"dm_control suite cartpole-swingup"`) and `trajectories`, each with `seed`, the initial
-//! state (`qpos0`, `qvel0` for dm_control, plus per-task constants such as the reacher `target`),
-//! `obs0`, the `actions` applied and after every step `obs`, `reward` and, when recorded, `qpos`,
-//! `qvel`, `terminated`.
+//! The file format (the one of `tests/fixtures/*.json` in this crate, see [`fixtures_dir`], and in
+//! dynode-mujoco, written by this crate's `tests/fixtures/record_reference.py`): a JSON object
+//! with `source` (e.g. `"dm_control suite cartpole-swingup"`) and `trajectories`, each with
+//! `seed`, the initial state (`qpos0`, `qvel0` for dm_control, plus per-task constants such as
+//! the reacher `target`), `obs0`, the `actions` applied and after every step `obs`, `reward` and,
+//! when recorded, `qpos`, `qvel`, `terminated`.
 //!
 //! The logic is generic over `&mut dyn Env` and a [`StateLayout`] that says how the env's physics
 //! state is assembled from a record, so any crate implementing [`Env`] (e.g. a MuJoCo one) can
@@ -447,6 +447,15 @@ pub fn replay_json(json: &str) -> Result<FileReport, ReferenceError> {
     let mut env = crate::make(task)?;
     let layout = layout_for(task).expect("every task has a layout");
     replay_file(env.as_mut(), &layout, &file, Tolerance::for_task(task))
+}
+
+/// This crate's reference recordings: the folder `tests/fixtures/` of its source (part of the
+/// published package), with dm_control's cartpole and reacher and gymnasium's mountain car files
+/// that its acceptance tests (`tests/reference.rs`) replay, and `record_reference.py`, which
+/// regenerates them. For other crates' tests too (dynode-mujoco checks that its replay rejects
+/// them); the path is the one this crate was built from.
+pub fn fixtures_dir() -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures")
 }
 
 /// The command-line driver shared by the `replay` examples (this crate's and dynode-mujoco's):

@@ -1,6 +1,6 @@
 //! Acceptance test of issue 8: every trajectory of dm_control's cheetah-run and walker-walk
-//! recordings (tests/fixtures, copied from shared/reference) replays on the real engine to 1e-9
-//! in state, observation and reward.
+//! recordings (this crate's tests/fixtures, copied from shared/reference) replays on the real
+//! engine to 1e-9 in state, observation and reward.
 
 mod common;
 
@@ -29,7 +29,9 @@ fn walker_walk_matches_dm_control() {
 
 #[test]
 fn replay_rejects_other_tasks() {
-    let json = std::fs::read_to_string(common::fixtures().join("dmc_reacher_easy.json")).unwrap();
+    // A dynode-envs task's recording, from that crate's fixtures.
+    let reacher = dynode_envs::reference::fixtures_dir().join("dmc_reacher_easy.json");
+    let json = std::fs::read_to_string(reacher).unwrap();
     assert!(matches!(
         dynode_mujoco::reference::replay_json(&json),
         Err(dynode_mujoco::reference::ReplayError::UnknownSource(_))
