@@ -9,10 +9,13 @@ use std::process::Command;
 use anyhow::{Context, Result, bail};
 use serde_json::Value;
 
-/// Workspace crates each crate may depend on (any dependency kind), and external crates it must not.
+/// Workspace crates each crate may depend on (any dependency kind), those of them it may depend on
+/// only optionally (as a normal or build dependency: optional and not enabled by the `default`
+/// feature; dev-dependencies are free), and external crates it must not depend on.
 struct Rule {
     krate: &'static str,
     allowed_workspace: &'static [&'static str],
+    optional_only: &'static [&'static str],
     forbidden_external: &'static [&'static str],
 }
 
@@ -23,31 +26,38 @@ const RULES: &[Rule] = &[
     Rule {
         krate: "dynode-autodiff",
         allowed_workspace: &[],
+        optional_only: &[],
         forbidden_external: APP_ONLY,
     },
     Rule {
         krate: "dynode-ode",
+        // Feature `autodiff` (off by default): ODE states on autodiff tensors.
         allowed_workspace: &["dynode-autodiff"],
+        optional_only: &["dynode-autodiff"],
         forbidden_external: APP_ONLY,
     },
     Rule {
         krate: "dynode-envs",
         allowed_workspace: &[],
+        optional_only: &[],
         forbidden_external: APP_ONLY,
     },
     Rule {
         krate: "dynode-mujoco",
         allowed_workspace: &["dynode-envs"],
+        optional_only: &[],
         forbidden_external: APP_ONLY,
     },
     Rule {
         krate: "dynode-dynamics",
         allowed_workspace: &["dynode-autodiff", "dynode-ode"],
+        optional_only: &[],
         forbidden_external: APP_ONLY,
     },
     Rule {
         krate: "dynode-rl",
         allowed_workspace: &["dynode-autodiff", "dynode-dynamics", "dynode-envs"],
+        optional_only: &[],
         forbidden_external: APP_ONLY,
     },
     Rule {
@@ -60,16 +70,19 @@ const RULES: &[Rule] = &[
             "dynode-dynamics",
             "dynode-rl",
         ],
+        optional_only: &["dynode-mujoco"],
         forbidden_external: &[],
     },
     Rule {
         krate: "dynode-tests",
         allowed_workspace: &["*"],
+        optional_only: &[],
         forbidden_external: &[],
     },
     Rule {
         krate: "xtask",
         allowed_workspace: &["*"],
+        optional_only: &[],
         forbidden_external: &[],
     },
 ];
@@ -132,6 +145,16 @@ fn violations(metadata: &Value) -> Result<Vec<String>> {
                         "`{name}` must not depend on `{dep_name}` ({kind} dependency); allowed: {:?}",
                         rule.allowed_workspace
                     ));
+                } else if rule.optional_only.contains(&dep_name) && kind != "dev" {
+                    if dep["optional"].as_bool() != Some(true) {
+                        out.push(format!(
+                            "`{name}` may depend on `{dep_name}` only optionally, behind a feature ({kind} dependency)"
+                        ));
+                    } else if enabled_by_default(package, dep_name) {
+                        out.push(format!(
+                            "`{name}`'s default features enable its optional `{dep_name}`: keep it off by default"
+                        ));
+                    }
                 }
             } else if rule.forbidden_external.contains(&dep_name) {
                 out.push(format!(
@@ -143,17 +166,45 @@ fn violations(metadata: &Value) -> Result<Vec<String>> {
     Ok(out)
 }
 
+/// Whether `package`'s `default` feature enables its optional dependency `dep`, directly or
+/// through other features (`dep:x`, `x/feature`, or the implicit feature `x`).
+fn enabled_by_default(package: &Value, dep: &str) -> bool {
+    let features = &package["features"];
+    let mut todo = vec!["default".to_string()];
+    let mut seen = Vec::new();
+    while let Some(feature) = todo.pop() {
+        if seen.contains(&feature) {
+            continue;
+        }
+        for item in features[feature.as_str()].as_array().into_iter().flatten() {
+            let item = item.as_str().unwrap_or_default();
+            let target = item.strip_prefix("dep:").unwrap_or(item);
+            if target == dep || item.strip_prefix(dep).is_some_and(|r| r.starts_with('/')) {
+                return true;
+            }
+            todo.push(item.to_string());
+        }
+        seen.push(feature);
+    }
+    false
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
+    /// Metadata of packages and their dependencies (normal ones; optional when the name ends in
+    /// `?`).
     fn metadata(pkgs: &[(&str, &[&str])]) -> Value {
         let packages: Vec<Value> = pkgs
             .iter()
             .map(|(name, deps)| {
                 let deps: Vec<Value> = deps
                     .iter()
-                    .map(|d| serde_json::json!({"name": d, "kind": null}))
+                    .map(|d| {
+                        let (d, optional) = d.strip_suffix('?').map_or((*d, false), |d| (d, true));
+                        serde_json::json!({"name": d, "kind": null, "optional": optional})
+                    })
                     .collect();
                 serde_json::json!({"name": name, "dependencies": deps})
             })
@@ -165,9 +216,44 @@ mod tests {
     fn allowed_graph_passes() {
         let m = metadata(&[
             ("dynode-autodiff", &["faer"]),
-            ("dynode-ode", &["dynode-autodiff"]),
+            ("dynode-ode", &["dynode-autodiff?"]),
             ("dynode-envs", &["rand"]),
         ]);
+        assert!(violations(&m).unwrap().is_empty());
+    }
+
+    #[test]
+    fn a_required_optional_only_dependency_is_reported() {
+        let m = metadata(&[
+            ("dynode-ode", &["dynode-autodiff"]),
+            ("dynode-autodiff", &[]),
+        ]);
+        let v = violations(&m).unwrap();
+        assert_eq!(v.len(), 1, "{v:?}");
+        assert!(v[0].contains("only optionally"), "{v:?}");
+    }
+
+    #[test]
+    fn an_optional_only_dependency_on_by_default_is_reported() {
+        for default in [
+            serde_json::json!({"default": ["autodiff"], "autodiff": ["dep:dynode-autodiff"]}),
+            serde_json::json!({"default": ["dynode-autodiff/std"]}),
+        ] {
+            let mut m = metadata(&[
+                ("dynode-ode", &["dynode-autodiff?"]),
+                ("dynode-autodiff", &[]),
+            ]);
+            m["packages"][0]["features"] = default;
+            let v = violations(&m).unwrap();
+            assert_eq!(v.len(), 1, "{v:?}");
+            assert!(v[0].contains("off by default"), "{v:?}");
+        }
+        let mut m = metadata(&[
+            ("dynode-ode", &["dynode-autodiff?"]),
+            ("dynode-autodiff", &[]),
+        ]);
+        m["packages"][0]["features"] =
+            serde_json::json!({"default": [], "autodiff": ["dep:dynode-autodiff"]});
         assert!(violations(&m).unwrap().is_empty());
     }
 
@@ -175,7 +261,7 @@ mod tests {
     fn upward_dependency_is_reported() {
         let m = metadata(&[
             ("dynode-autodiff", &["dynode-ode"]),
-            ("dynode-ode", &["dynode-autodiff"]),
+            ("dynode-ode", &["dynode-autodiff?"]),
         ]);
         let v = violations(&m).unwrap();
         assert_eq!(v.len(), 1, "{v:?}");

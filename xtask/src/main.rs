@@ -7,7 +7,10 @@
 //! - `test [ARGS...]`: the README's test command: installs what the MuJoCo tests need
 //!   (`crates/dynode-mujoco/install-mujoco.sh`, idempotent), then
 //!   `cargo test --workspace --features dynode-experiments/mujoco --no-fail-fast ARGS` (the
-//!   experiments' MuJoCo tasks are tested too; one failing test binary does not hide the others).
+//!   experiments' MuJoCo tasks are tested too; one failing test binary does not hide the others),
+//!   then `cargo test -p dynode-ode --no-fail-fast ARGS`: dynode-ode without its `autodiff`
+//!   feature, which the workspace run always enables (feature unification: dynode-dynamics
+//!   needs it).
 //! - `check-rerun PATH...`: a released Rerun viewer (rerun-sdk from PyPI, in its own venv)
 //!   verifies and reads every `.rrd` under PATH.
 //! - `faults [--kills N] [--seed S]`: the fault-injection test of run directories
@@ -48,7 +51,8 @@ enum Command {
     /// Run benchmark workloads (all, or those named) in release mode.
     Bench(bench::BenchArgs),
     /// Install the MuJoCo wheels the tests need (idempotent), then `cargo test --workspace
-    /// --features dynode-experiments/mujoco --no-fail-fast`.
+    /// --features dynode-experiments/mujoco --no-fail-fast`, then dynode-ode's tests without
+    /// features.
     Test {
         /// Extra arguments for `cargo test` (e.g. `--locked`, or `-- --nocapture`).
         #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
@@ -111,7 +115,9 @@ fn faults(kills: usize, seed: u64) -> Result<()> {
 }
 
 /// Installs MuJoCo for dynode-mujoco's tests, then runs every test of the workspace, with the
-/// experiments' `mujoco` feature.
+/// experiments' `mujoco` feature, then dynode-ode's tests without its default-off `autodiff`
+/// feature (in the workspace run dynode-dynamics turns it on). Both runs happen; either failing
+/// fails the command.
 fn test(args: &[String]) -> Result<()> {
     let root = workspace_root();
     let status = std::process::Command::new("bash")
@@ -123,7 +129,7 @@ fn test(args: &[String]) -> Result<()> {
         "installing MuJoCo failed ({status}); see crates/dynode-mujoco/install-mujoco.sh"
     );
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-    let status = std::process::Command::new(cargo)
+    let workspace = std::process::Command::new(&cargo)
         .current_dir(&root)
         .args([
             "test",
@@ -134,7 +140,16 @@ fn test(args: &[String]) -> Result<()> {
         ])
         .args(args)
         .status()?;
-    anyhow::ensure!(status.success(), "cargo test failed ({status})");
+    let ode_alone = std::process::Command::new(&cargo)
+        .current_dir(&root)
+        .args(["test", "-p", "dynode-ode", "--no-fail-fast"])
+        .args(args)
+        .status()?;
+    anyhow::ensure!(workspace.success(), "cargo test failed ({workspace})");
+    anyhow::ensure!(
+        ode_alone.success(),
+        "cargo test -p dynode-ode (no features) failed ({ode_alone})"
+    );
     Ok(())
 }
 

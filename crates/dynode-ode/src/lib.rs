@@ -7,7 +7,8 @@
 //!   [`InPlace`] wraps allocation-free fields on `Vec<f64>`.
 //! - **state** [`OdeState`]: `y + Σ cᵢ kᵢ` as one fused operation, an error norm from values, a
 //!   finiteness check. Implemented for `f64`, `Vec<f64>`, `[f64; N]`, and (feature `autodiff`,
-//!   on by default) for `dynode_autodiff::Var` tensors: see the `tensor` module.
+//!   off by default; it brings in dynode-autodiff and faer) for `dynode_autodiff::Var` tensors:
+//!   see the `tensor` module.
 //! - **solver** [`ButcherTableau`]: methods as data ([`EULER`], [`MIDPOINT`], [`RK4`],
 //!   [`DOPRI5`], or your own), all run by one stepper, [`ExplicitRk`].
 //! - **step-size controller** [`PidController`] in [`AdaptiveOptions`] (rtol, atol, dt0,

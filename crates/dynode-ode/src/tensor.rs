@@ -1,5 +1,5 @@
-//! [`OdeState`] for autodiff tensors ([`dynode_autodiff::Var`]), behind the default-on
-//! `autodiff` feature: solve on a tape and backpropagate through every stage.
+//! [`OdeState`] for autodiff tensors ([`dynode_autodiff::Var`]), behind the `autodiff`
+//! feature (off by default): solve on a tape and backpropagate through every stage.
 //!
 //! A state is a `[rows, cols]` tensor, typically a batch of states `[batch, state_dim]`. Every
 //! linear combination of a stage, a step or a dense output is **one** `lin_comb` node; step

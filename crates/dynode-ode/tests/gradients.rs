@@ -1,6 +1,6 @@
 //! Gradients of a loss through RK4, Euler and Dopri5 solves on autodiff tensors agree with
-//! central finite differences (the autodiff crate's `gradcheck`, in f64).
-#![cfg(feature = "autodiff")]
+//! central finite differences (the autodiff crate's `gradcheck`, in f64). Needs the `autodiff`
+//! feature (`required-features` in Cargo.toml).
 
 use dynode_autodiff::{GradcheckConfig, Param, Tape, Var, gradcheck};
 use dynode_ode::{
