@@ -262,19 +262,11 @@ pub(crate) fn newton_2dof(
         done = flg_gradient && (0.5 * scale * dot2(&grad, &mgrad)).max(0.0) < tol;
     }
     let mut search = [-mgrad[0], -mgrad[1]];
+    let system = LimitedSystem { m, qfrc, j: &j, dd };
     let mut iter = 0;
     while !done && iter < SOLVER_ITERATIONS {
-        let (alpha, ls_improvement, mv, jv) = line_search(
-            m,
-            qfrc,
-            &ma,
-            jaref,
-            &j,
-            dd,
-            &search,
-            scale,
-            tol * LS_TOLERANCE,
-        );
+        let (alpha, ls_improvement, mv, jv) =
+            line_search(&system, &ma, jaref, &search, scale, tol * LS_TOLERANCE);
         if alpha == 0.0 {
             break;
         }
@@ -348,20 +340,27 @@ impl LsCost {
     }
 }
 
-/// MuJoCo's `PrimalSearch` (Newton line search on the piecewise-quadratic cost along
-/// `search`) for one inequality row; returns `(alpha, improvement, M search, J search)`.
-#[allow(clippy::too_many_arguments)]
+/// What [`newton_2dof`] minimises over, fixed during the solve: the 2-dof system (mass matrix
+/// `m`, smooth force `qfrc`) and its one limit row (Jacobian `j`, `dd` the row's `D = 1 / R`).
+struct LimitedSystem<'a> {
+    m: &'a [[f64; 2]; 2],
+    qfrc: &'a [f64; 2],
+    j: &'a [f64; 2],
+    dd: f64,
+}
+
+/// MuJoCo's `PrimalSearch` (Newton line search on the piecewise-quadratic cost along `v`) for
+/// the one inequality row of `system`, from the point with `M qacc = ma` and `J qacc - aref =
+/// jaref`; returns `(alpha, improvement, M v, J v)`.
 fn line_search(
-    m: &[[f64; 2]; 2],
-    qfrc: &[f64; 2],
+    system: &LimitedSystem<'_>,
     ma: &[f64; 2],
     jaref: f64,
-    j: &[f64; 2],
-    dd: f64,
     v: &[f64; 2],
     scale: f64,
     tolerance: f64,
 ) -> (f64, f64, [f64; 2], f64) {
+    let LimitedSystem { m, qfrc, j, dd } = *system;
     let mv = mul2(m, v);
     let jv = dot2(j, v);
     let snorm = dot2(v, v).sqrt();

@@ -52,54 +52,62 @@ fn prepared<'a, S: Clone>(bufs: &'a mut Option<Buffers<S>>, s: usize, y: &S) -> 
     })
 }
 
-/// Evaluates the field into `out`, counting the evaluation and checking the shape.
-fn eval_checked<S: OdeState, A: ?Sized, F: VectorField<S, A> + ?Sized>(
-    field: &F,
-    t: f64,
-    y: &S,
-    args: &A,
-    out: &mut S,
-    stats: &mut Stats,
-) -> Result<(), OdeError> {
-    field.eval_into(t, y, args, out);
-    stats.function_evaluations += 1;
-    let (expected, got) = (y.shape(), out.shape());
-    if expected != got {
-        return Err(OdeError::ShapeMismatch { t, expected, got });
-    }
-    Ok(())
+/// A vector field with the arguments it is held at over a solve (in DyNODE, the action).
+struct BoundField<'a, F: ?Sized, A: ?Sized> {
+    field: &'a F,
+    args: &'a A,
 }
 
-/// Stages `from..n` of a step of size `h` from `(t, y)`; stage 0 is evaluated when `from == 0`.
-#[allow(clippy::too_many_arguments)]
+impl<F: ?Sized, A: ?Sized> BoundField<'_, F, A> {
+    /// Evaluates the field at `(t, y)` into `out`, counting the evaluation and checking the
+    /// shape.
+    fn eval<S: OdeState>(
+        &self,
+        t: f64,
+        y: &S,
+        out: &mut S,
+        stats: &mut Stats,
+    ) -> Result<(), OdeError>
+    where
+        F: VectorField<S, A>,
+    {
+        self.field.eval_into(t, y, self.args, out);
+        stats.function_evaluations += 1;
+        let (expected, got) = (y.shape(), out.shape());
+        if expected != got {
+            return Err(OdeError::ShapeMismatch { t, expected, got });
+        }
+        Ok(())
+    }
+}
+
+/// What `stages` computes: stages `from..to` of a step of size `h` from `(t, y)`.
+struct StageSpan<'a, S> {
+    t: f64,
+    y: &'a S,
+    h: f64,
+    from: usize,
+    to: usize,
+}
+
+/// The stages of `span`; stage 0 is evaluated when `span.from == 0`.
 fn stages<S: OdeState, A: ?Sized, F: VectorField<S, A> + ?Sized>(
     tab: &ButcherTableau,
     bufs: &mut Buffers<S>,
     coef: &mut Vec<f64>,
-    field: &F,
-    t: f64,
-    y: &S,
-    h: f64,
-    args: &A,
-    from: usize,
-    n: usize,
+    field: &BoundField<'_, F, A>,
+    span: StageSpan<'_, S>,
     stats: &mut Stats,
 ) -> Result<(), OdeError> {
+    let StageSpan { t, y, h, from, to } = span;
     if from == 0 {
-        eval_checked(field, t, y, args, &mut bufs.k[0], stats)?;
+        field.eval(t, y, &mut bufs.k[0], stats)?;
     }
-    for i in from.max(1)..n {
+    for i in from.max(1)..to {
         coef.clear();
         coef.extend(tab.a_row(i).iter().map(|a| a * h));
         y.lin_comb_into(coef, &bufs.k[..i], &mut bufs.stage);
-        eval_checked(
-            field,
-            t + tab.c()[i] * h,
-            &bufs.stage,
-            args,
-            &mut bufs.k[i],
-            stats,
-        )?;
+        field.eval(t + tab.c()[i] * h, &bufs.stage, &mut bufs.k[i], stats)?;
     }
     Ok(())
 }
@@ -182,7 +190,8 @@ impl<S: OdeState> ExplicitRk<S> {
         if !y.is_finite() {
             return Err(OdeError::NonFiniteState { t: t0, stats });
         }
-        self.fixed_loop(field, t0, t1, n_steps, y, args, &mut stats)?;
+        let field = BoundField { field, args };
+        self.fixed_loop(&field, t0, t1, n_steps, y, &mut stats)?;
         Ok(stats)
     }
 
@@ -210,11 +219,12 @@ impl<S: OdeState> ExplicitRk<S> {
         if !y.is_finite() {
             return Err(OdeError::NonFiniteState { t: t0, stats });
         }
+        let field = BoundField { field, args };
         let mut ys = Vec::with_capacity(save_at.len());
         let mut t = t0;
         for &ts in save_at.iter().chain(std::iter::once(&t1)) {
             if ts > t {
-                self.fixed_loop(field, t, ts, steps_per_interval, y, args, &mut stats)?;
+                self.fixed_loop(&field, t, ts, steps_per_interval, y, &mut stats)?;
                 t = ts;
             }
             if ys.len() < save_at.len() {
@@ -224,15 +234,13 @@ impl<S: OdeState> ExplicitRk<S> {
         Ok((ys, stats))
     }
 
-    #[allow(clippy::too_many_arguments)]
     fn fixed_loop<A: ?Sized, F: VectorField<S, A> + ?Sized>(
         &mut self,
-        field: &F,
+        field: &BoundField<'_, F, A>,
         t0: f64,
         t1: f64,
         n_steps: usize,
         y: &mut S,
-        args: &A,
         stats: &mut Stats,
     ) -> Result<(), OdeError> {
         if t1 == t0 {
@@ -244,7 +252,14 @@ impl<S: OdeState> ExplicitRk<S> {
         let bufs = prepared(&mut self.bufs, tab.stages(), y);
         for i in 0..n_steps {
             let t = t0 + i as f64 * h;
-            stages(tab, bufs, coef, field, t, y, h, args, 0, n, stats)?;
+            let span = StageSpan {
+                t,
+                y,
+                h,
+                from: 0,
+                to: n,
+            };
+            stages(tab, bufs, coef, field, span, stats)?;
             coef.clear();
             coef.extend(tab.b()[..n].iter().map(|b| b * h));
             y.lin_comb_into(coef, &bufs.k[..n], &mut bufs.new);
@@ -315,12 +330,13 @@ impl<S: OdeState> ExplicitRk<S> {
 
         let (tab, coef) = (&self.tableau, &mut self.coef);
         let bufs = prepared(&mut self.bufs, tab.stages(), y);
+        let field = BoundField { field, args };
 
-        eval_checked(field, t0, y, args, &mut bufs.k[0], &mut stats)?;
+        field.eval(t0, y, &mut bufs.k[0], &mut stats)?;
         let mut k0_valid = true;
         let mut h = match opts.dt0 {
             Some(h) => h,
-            None => initial_step(tab, bufs, field, t0, y, args, opts, &mut stats)?,
+            None => initial_step(tab, bufs, &field, t0, y, opts, &mut stats)?,
         };
         h = h.min(opts.dt_max).min(t1 - t0);
         let mut pid = PidState::new();
@@ -345,10 +361,14 @@ impl<S: OdeState> ExplicitRk<S> {
             } else {
                 (h, false)
             };
-            let from = if k0_valid { 1 } else { 0 };
-            stages(
-                tab, bufs, coef, field, t, y, h_try, args, from, s, &mut stats,
-            )?;
+            let span = StageSpan {
+                t,
+                y,
+                h: h_try,
+                from: if k0_valid { 1 } else { 0 },
+                to: s,
+            };
+            stages(tab, bufs, coef, &field, span, &mut stats)?;
             k0_valid = true;
             if fsal {
                 // The last stage's input is exactly y + h Σ bᵢ kᵢ.
@@ -418,14 +438,12 @@ impl<S: OdeState> ExplicitRk<S> {
 /// Hairer's starting step (`hinit`, *Solving ODEs I*, II.4): from the norms of `y0`, `f(t0, y0)`
 /// (already in `k[0]`) and a finite-difference estimate of the second derivative (one more
 /// evaluation, into `k[1]`). Values only.
-#[allow(clippy::too_many_arguments)]
 fn initial_step<S: OdeState, A: ?Sized, F: VectorField<S, A> + ?Sized>(
     tab: &ButcherTableau,
     bufs: &mut Buffers<S>,
-    field: &F,
+    field: &BoundField<'_, F, A>,
     t0: f64,
     y0: &S,
-    args: &A,
     opts: &AdaptiveOptions,
     stats: &mut Stats,
 ) -> Result<f64, OdeError> {
@@ -442,7 +460,7 @@ fn initial_step<S: OdeState, A: ?Sized, F: VectorField<S, A> + ?Sized>(
         return Ok(h0);
     }
     y0.lin_comb_into(&[h0], &bufs.k[..1], &mut bufs.stage);
-    eval_checked(field, t0 + h0, &bufs.stage, args, &mut bufs.k[1], stats)?;
+    field.eval(t0 + h0, &bufs.stage, &mut bufs.k[1], stats)?;
     let d2 = y0.error_norm(
         &bufs.stage,
         &[-1.0 / h0, 1.0 / h0],
