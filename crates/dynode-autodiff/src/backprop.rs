@@ -8,7 +8,7 @@
 use crate::error::{AutodiffError, Result};
 use crate::kernels;
 use crate::op::{NodeId, Op, Over};
-use crate::scalar::Scalar;
+use crate::scalar::{Operand, Scalar};
 use crate::tape::{Inner, Param, Tape, Values};
 use crate::var::Var;
 
@@ -156,11 +156,25 @@ fn backward_node<T: Scalar>(inner: &mut Inner<T>, i: NodeId, g: &[T]) {
             let (sa, sb) = (shapes[a], shapes[b]);
             if rg[a] {
                 let (dst, first) = sink.target(ops, shapes, a);
-                kernels::binary_grad_lhs(kind, dst, first, sa, g, out_shape, va, sa, vb, sb);
+                kernels::binary_grad_lhs(
+                    kind,
+                    (dst, first),
+                    sa,
+                    (g, out_shape),
+                    (va, sa),
+                    (vb, sb),
+                );
             }
             if rg[b] {
                 let (dst, first) = sink.target(ops, shapes, b);
-                kernels::binary_grad_rhs(kind, dst, first, sb, g, out_shape, va, sa, vb, sb);
+                kernels::binary_grad_rhs(
+                    kind,
+                    (dst, first),
+                    sb,
+                    (g, out_shape),
+                    (va, sa),
+                    (vb, sb),
+                );
             }
         }
         Op::Unary { kind, x } => {
@@ -290,9 +304,6 @@ fn backward_node<T: Scalar>(inner: &mut Inner<T>, i: NodeId, g: &[T]) {
     }
 }
 
-/// An operand of a product: its values, its shape as stored, and whether it is transposed.
-type Operand<'a, T> = (&'a [T], (usize, usize), bool);
-
 /// `dst = op(a) op(b)` on the first contribution to `dst` (`first`, from [`Sink::target`]),
 /// `dst += op(a) op(b)` after: the product behind every matmul and linear gradient.
 #[inline]
@@ -302,7 +313,7 @@ fn add_product<T: Scalar>(
     b: Operand<'_, T>,
     threads: usize,
 ) {
-    T::gemm(dst, !first, a.0, a.1, a.2, b.0, b.1, b.2, T::ONE, threads);
+    T::gemm(dst, !first, a, b, T::ONE, threads);
 }
 
 /// Where a node's incoming gradient goes: its own buffer (written on first contribution,

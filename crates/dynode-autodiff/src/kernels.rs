@@ -143,18 +143,17 @@ fn reduce_into<T: Scalar>(
     }
 }
 
+/// Values with their shape (row-major).
+pub(crate) type Shaped<'a, T> = (&'a [T], (usize, usize));
+
 /// Gradient of a binary op with respect to its left operand, added into `dst` (shape `sd`).
 pub(crate) fn binary_grad_lhs<T: Scalar>(
     kind: Binary,
-    dst: &mut [T],
-    first: bool,
+    (dst, first): (&mut [T], bool),
     sd: (usize, usize),
-    g: &[T],
-    so: (usize, usize),
-    a: &[T],
-    sa: (usize, usize),
-    b: &[T],
-    sb: (usize, usize),
+    (g, so): Shaped<'_, T>,
+    (a, sa): Shaped<'_, T>,
+    (b, sb): Shaped<'_, T>,
 ) {
     let same = sa == so && sb == so;
     match kind {
@@ -183,15 +182,11 @@ pub(crate) fn binary_grad_lhs<T: Scalar>(
 /// Ties of min/max send the gradient to the left operand only.
 pub(crate) fn binary_grad_rhs<T: Scalar>(
     kind: Binary,
-    dst: &mut [T],
-    first: bool,
+    (dst, first): (&mut [T], bool),
     sd: (usize, usize),
-    g: &[T],
-    so: (usize, usize),
-    a: &[T],
-    sa: (usize, usize),
-    b: &[T],
-    sb: (usize, usize),
+    (g, so): Shaped<'_, T>,
+    (a, sa): Shaped<'_, T>,
+    (b, sb): Shaped<'_, T>,
 ) {
     let same = sa == so && sb == so;
     match kind {

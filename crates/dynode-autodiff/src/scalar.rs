@@ -70,23 +70,24 @@ pub trait Scalar:
     /// The smaller of two values.
     fn min(self, other: Self) -> Self;
 
-    /// `dst = alpha op(a) op(b)` (or `dst += ...` when `accumulate`), all row-major; `op(x)` is
-    /// `x` or its transpose. `a` is `[a_rows, a_cols]` as stored. Shapes are checked by the caller.
-    /// Products of at least [`PARALLEL_MIN_MACS`] multiply-adds run on `threads` threads.
+    /// `dst = alpha op(a) op(b)` (or `dst += ...` when `accumulate`), all row-major; each
+    /// [`Operand`] is the values, the shape as stored and whether `op` transposes it. Shapes
+    /// are checked by the caller. Products of at least [`PARALLEL_MIN_MACS`] multiply-adds run
+    /// on `threads` threads.
     #[doc(hidden)]
     fn gemm(
         dst: &mut [Self],
         accumulate: bool,
-        a: &[Self],
-        a_shape: (usize, usize),
-        transpose_a: bool,
-        b: &[Self],
-        b_shape: (usize, usize),
-        transpose_b: bool,
+        a: Operand<'_, Self>,
+        b: Operand<'_, Self>,
         alpha: Self,
         threads: usize,
     );
 }
+
+/// An operand of a product: its values (row-major), its shape as stored, and whether the
+/// product uses its transpose.
+pub(crate) type Operand<'a, T> = (&'a [T], (usize, usize), bool);
 
 /// Multiply-adds from which a product is split over threads (see `Tape::set_matmul_threads`):
 /// 64 x 200 x 200 (2.6M) gains ~1.6x on 2 cores, 128 x 6 x 200 (0.15M) would lose.
@@ -98,12 +99,8 @@ macro_rules! impl_gemm {
         fn gemm(
             dst: &mut [Self],
             accumulate: bool,
-            a: &[Self],
-            a_shape: (usize, usize),
-            transpose_a: bool,
-            b: &[Self],
-            b_shape: (usize, usize),
-            transpose_b: bool,
+            (a, a_shape, transpose_a): Operand<'_, Self>,
+            (b, b_shape, transpose_b): Operand<'_, Self>,
             alpha: Self,
             threads: usize,
         ) {

@@ -162,12 +162,8 @@ impl<'t, T: Scalar> Var<'t, T> {
                 T::gemm(
                     out,
                     false,
-                    v.get(a),
-                    sa,
-                    ta,
-                    v.get(b),
-                    sb,
-                    tb,
+                    (v.get(a), sa, ta),
+                    (v.get(b), sb, tb),
                     T::ONE,
                     threads,
                 )
@@ -261,12 +257,8 @@ impl<'t, T: Scalar> Var<'t, T> {
                 T::gemm(
                     out,
                     false,
-                    v.get(x),
-                    sx,
-                    false,
-                    v.get(wi),
-                    sw,
-                    false,
+                    (v.get(x), sx, false),
+                    (v.get(wi), sw, false),
                     T::ONE,
                     threads,
                 );

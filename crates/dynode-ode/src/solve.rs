@@ -53,6 +53,9 @@ where
 
 /// Fixed steps between consecutive breakpoints `t0, save_at…, t1`, `steps_per_interval` in each;
 /// the solution holds the states at `save_at` (sorted, inside `[t0, t1]`).
+// diffrax's driver signature: field, solver, interval, initial state, args, save times and
+// step control are independent pieces a caller always names; a bundle would only rename them.
+#[allow(clippy::too_many_arguments)]
 pub fn solve_fixed_saveat<S, A, F>(
     field: &F,
     tableau: &ButcherTableau,
@@ -99,6 +102,9 @@ where
 /// assert!((sol.y1[0] - 10.0f64.cos()).abs() < 1e-6);
 /// # Ok::<(), dynode_ode::OdeError>(())
 /// ```
+// diffrax's driver signature: field, solver, interval, initial state, args, save times and
+// step control are independent pieces a caller always names; a bundle would only rename them.
+#[allow(clippy::too_many_arguments)]
 pub fn solve_adaptive<S, A, F>(
     field: &F,
     tableau: &ButcherTableau,

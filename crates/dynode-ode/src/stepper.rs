@@ -198,6 +198,9 @@ impl<S: OdeState> ExplicitRk<S> {
     /// [`integrate_fixed`](Self::integrate_fixed) between consecutive breakpoints
     /// `t0, save_at…, t1` with `steps_per_interval` steps in each non-empty interval; returns
     /// the states at `save_at` (sorted, inside `[t0, t1]`) and leaves the state at `t1` in `y`.
+    // diffrax's driver signature: field, solver, interval, initial state, args, save times and
+    // step control are independent pieces a caller always names; a bundle would only rename them.
+    #[allow(clippy::too_many_arguments)]
     pub fn integrate_fixed_saveat<A: ?Sized, F: VectorField<S, A> + ?Sized>(
         &mut self,
         field: &F,
@@ -286,6 +289,9 @@ impl<S: OdeState> ExplicitRk<S> {
     /// A trial state that is not finite is rejected and the step shrunk by
     /// `controller.factor_min`; if that drives the step below `dt_min` the solve fails with
     /// [`OdeError::NonFiniteState`] at the time of that trial state.
+    // diffrax's driver signature: field, solver, interval, initial state, args, save times and
+    // step control are independent pieces a caller always names; a bundle would only rename them.
+    #[allow(clippy::too_many_arguments)]
     pub fn solve_adaptive<A: ?Sized, F: VectorField<S, A> + ?Sized>(
         &mut self,
         field: &F,

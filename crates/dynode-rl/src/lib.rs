@@ -71,7 +71,7 @@ pub use config::{
 pub use critic::Critic;
 pub use error::{Result, RlError};
 pub use metrics::{MetricsSink, NullSink, VecSink};
-pub use replay::{ActionScale, Batch, ReplayBuffer};
+pub use replay::{ActionScale, Batch, ReplayBuffer, Transition};
 pub use sac::{ActorStats, CriticTargets, Sac, SacState, UpdateStats};
 pub use trainer::{AgentResult, Trainer};
 pub use value_expansion::{ExpansionBuffers, ImaginedWorld, TdKTerms, expand, td_k_targets};

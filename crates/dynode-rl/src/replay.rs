@@ -83,6 +83,27 @@ pub struct Batch {
     pub terminated: Vec<bool>,
 }
 
+/// One environment step as the replay buffer stores it.
+#[derive(Clone, Copy, Debug)]
+pub struct Transition<'a> {
+    /// The observation the action was taken in.
+    pub obs: &'a [f64],
+    /// The env action.
+    pub action: &'a [f64],
+    /// The reward received.
+    pub reward: f64,
+    /// The observation after the step.
+    pub next_obs: &'a [f64],
+    /// The episode ended in a terminal state (no bootstrap).
+    pub terminated: bool,
+    /// The episode was cut by its time limit (bootstrap).
+    pub truncated: bool,
+    /// The episode's id.
+    pub episode: u64,
+    /// The step's index in its episode, from 0.
+    pub step: u64,
+}
+
 /// A ring buffer of transitions. Serialisable (checkpoints).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ReplayBuffer {
@@ -147,19 +168,18 @@ impl ReplayBuffer {
         self.act_dim
     }
 
-    /// Stores a transition of episode `episode` (its `step`-th, from 0). Sizes and
-    /// finiteness are checked first.
-    pub fn push(
-        &mut self,
-        obs: &[f64],
-        action: &[f64],
-        reward: f64,
-        next_obs: &[f64],
-        terminated: bool,
-        truncated: bool,
-        episode: u64,
-        step: u64,
-    ) -> Result<()> {
+    /// Stores a transition. Sizes and finiteness are checked first.
+    pub fn push(&mut self, t: &Transition) -> Result<()> {
+        let Transition {
+            obs,
+            action,
+            reward,
+            next_obs,
+            terminated,
+            truncated,
+            episode,
+            step,
+        } = *t;
         if obs.len() != self.obs_dim || next_obs.len() != self.obs_dim {
             return Err(RlError::Input(format!(
                 "replay: observations of {} and {} values, obs_dim is {}",
@@ -365,16 +385,16 @@ mod tests {
         let mut x = 0.0;
         for (e, &len) in episodes.iter().enumerate() {
             for t in 0..len {
-                rb.push(
-                    &[x],
-                    &[0.5],
-                    x,
-                    &[x + 1.0],
-                    false,
-                    t + 1 == len,
-                    e as u64,
-                    t as u64,
-                )
+                rb.push(&Transition {
+                    obs: &[x],
+                    action: &[0.5],
+                    reward: x,
+                    next_obs: &[x + 1.0],
+                    terminated: false,
+                    truncated: t + 1 == len,
+                    episode: e as u64,
+                    step: t as u64,
+                })
                 .unwrap();
                 x += 1.0;
             }

@@ -15,7 +15,7 @@ use crate::checkpoint::{
 use crate::config::RlConfig;
 use crate::error::{Result, RlError};
 use crate::metrics::MetricsSink;
-use crate::replay::{ActionScale, Batch, ReplayBuffer};
+use crate::replay::{ActionScale, Batch, ReplayBuffer, Transition};
 use crate::sac::{CriticTargets, Sac, UpdateStats};
 use crate::value_expansion::{ExpansionBuffers, ImaginedWorld, expand};
 
@@ -240,16 +240,16 @@ impl Trainer {
         ep.steps += 1;
         // The time limit is counted here too, so a restored episode ends where it would have.
         let truncated = env_truncated || ep.steps >= max_steps;
-        self.replay.push(
-            &ep.obs,
-            &self.policy_action,
+        self.replay.push(&Transition {
+            obs: &ep.obs,
+            action: &self.policy_action,
             reward,
-            next,
+            next_obs: next,
             terminated,
             truncated,
-            ep.id,
-            ep.steps - 1,
-        )?;
+            episode: ep.id,
+            step: ep.steps - 1,
+        })?;
         ep.obs.clear();
         ep.obs.extend_from_slice(next);
         ep.ret += reward;

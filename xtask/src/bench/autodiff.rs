@@ -84,7 +84,7 @@ pub fn time_gemms(gemms: &[Gemm], secs: f64) -> (f64, f64) {
         for (g, (a, b, c)) in gemms.iter().zip(bufs.iter_mut()) {
             let sa = if g.ta { (g.k, g.m) } else { (g.m, g.k) };
             let sb = if g.tb { (g.n, g.k) } else { (g.k, g.n) };
-            f32::gemm(c, false, a, sa, g.ta, b, sb, g.tb, 1.0, super::threads());
+            f32::gemm(c, false, (a, sa, g.ta), (b, sb, g.tb), 1.0, super::threads());
         }
         std::hint::black_box(&bufs);
     });
