@@ -34,12 +34,14 @@ pub enum ModelKind {
     /// single transitions.
     Nn,
     /// DyNODE: an MLP vector field `ds/dt = f(s, a)`, integrated over each control step with
-    /// the action held constant, trained with the path loss over `horizon` steps.
+    /// the action held constant, trained with the path loss over windows of `window` steps.
     DyNode {
         /// The solver.
         solver: Solver,
-        /// `H`: actions per training window (paper: 20 for Euler, 7 for RK4).
-        horizon: usize,
+        /// `H`: actions per training window (paper: 20 for Euler, 7 for RK4). Configs of
+        /// earlier versions call it `window`.
+        #[serde(alias = "window")]
+        window: usize,
         /// `m`: solver steps per control step.
         substeps: usize,
     },
@@ -179,7 +181,7 @@ impl ModelConfig {
     pub fn dynode_euler() -> Self {
         Self::new(ModelKind::DyNode {
             solver: Solver::Euler,
-            horizon: 20,
+            window: 20,
             substeps: 1,
         })
     }
@@ -188,7 +190,7 @@ impl ModelConfig {
     pub fn dynode_rk4() -> Self {
         Self::new(ModelKind::DyNode {
             solver: Solver::Rk4,
-            horizon: 7,
+            window: 7,
             substeps: 1,
         })
     }
@@ -210,10 +212,10 @@ impl ModelConfig {
     }
 
     /// Training window length: `H` for DyNODE, 1 for the NN.
-    pub fn horizon(&self) -> usize {
+    pub fn window(&self) -> usize {
         match self.kind {
             ModelKind::Nn => 1,
-            ModelKind::DyNode { horizon, .. } => horizon,
+            ModelKind::DyNode { window, .. } => window,
         }
     }
 
@@ -241,10 +243,10 @@ impl ModelConfig {
             ModelKind::Nn => 1,
             ModelKind::DyNode {
                 solver,
-                horizon,
+                window,
                 substeps,
             } => crate::limits::product(&[
-                horizon as u128,
+                window as u128,
                 substeps as u128,
                 solver.tableau().stages() as u128,
             ]),
@@ -270,10 +272,10 @@ impl ModelConfig {
         // Name the factor that is out of proportion.
         let field = match self.kind {
             ModelKind::DyNode {
-                horizon, substeps, ..
-            } if horizon.max(substeps) > self.batch_size => {
-                if horizon >= substeps {
-                    "kind.horizon"
+                window, substeps, ..
+            } if window.max(substeps) > self.batch_size => {
+                if window >= substeps {
+                    "kind.window"
                 } else {
                     "kind.substeps"
                 }
@@ -299,11 +301,11 @@ impl ModelConfig {
             })
         };
         if let ModelKind::DyNode {
-            horizon, substeps, ..
+            window, substeps, ..
         } = self.kind
         {
-            if horizon == 0 {
-                return bad("kind.horizon", "must be at least 1".into());
+            if window == 0 {
+                return bad("kind.window", "must be at least 1".into());
             }
             if substeps == 0 {
                 return bad("kind.substeps", "must be at least 1".into());
@@ -390,8 +392,8 @@ mod tests {
             let e = c.validate().unwrap_err().to_string();
             assert!(e.contains("`label`"), "{bad:?}: {e}");
         }
-        assert_eq!(ModelConfig::dynode_euler().horizon(), 20);
-        assert_eq!(ModelConfig::dynode_rk4().horizon(), 7);
+        assert_eq!(ModelConfig::dynode_euler().window(), 20);
+        assert_eq!(ModelConfig::dynode_rk4().window(), 7);
         assert_eq!(ModelConfig::nn().loss(), Loss::Mse);
         assert_eq!(ModelConfig::dynode_rk4().activation(), Activation::Elu);
     }
@@ -401,14 +403,14 @@ mod tests {
         let mut c = ModelConfig::dynode_euler();
         c.kind = ModelKind::DyNode {
             solver: Solver::Euler,
-            horizon: 0,
+            window: 0,
             substeps: 1,
         };
         assert!(
             c.validate()
                 .unwrap_err()
                 .to_string()
-                .contains("kind.horizon")
+                .contains("kind.window")
         );
         let mut c = ModelConfig::nn();
         c.state_noise_std = -0.1;
@@ -442,10 +444,10 @@ mod tests {
         let mut c = ModelConfig::dynode_euler();
         c.kind = ModelKind::DyNode {
             solver: Solver::Rk4,
-            horizon: 10_000_000,
+            window: 10_000_000,
             substeps: 1,
         };
-        assert_eq!(field(&c).0, "kind.horizon");
+        assert_eq!(field(&c).0, "kind.window");
         let mut c = ModelConfig::nn();
         c.reward_head = Some(RewardHeadConfig {
             hidden: vec![1 << 20; 2],

@@ -39,40 +39,40 @@ pub struct Dataset {
     rollouts: Vec<Rollout>,
 }
 
-/// A batch of `batch` windows of `horizon` steps, step-major:
+/// A batch of `batch` windows of `steps` steps, step-major:
 /// `actions[k]` is `[batch, act_dim]` for step `k`, `targets[k]` the observations after it.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Windows {
     /// Windows in the batch.
     pub batch: usize,
     /// Steps per window.
-    pub horizon: usize,
+    pub steps: usize,
     /// Observation width.
     pub obs_dim: usize,
     /// Action width.
     pub act_dim: usize,
     /// `[batch, obs_dim]`: the first observation of each window.
     pub start: Vec<f64>,
-    /// `horizon x [batch, act_dim]`, flat.
+    /// `steps x [batch, act_dim]`, flat.
     pub actions: Vec<f64>,
-    /// `horizon x [batch, obs_dim]`, flat: the observations after each action.
+    /// `steps x [batch, obs_dim]`, flat: the observations after each action.
     pub targets: Vec<f64>,
-    /// `horizon x [batch]`, flat.
+    /// `steps x [batch]`, flat.
     pub rewards: Vec<f64>,
 }
 
 impl Windows {
-    /// A batch of `batch` windows of `horizon` steps with every value 0, to fill in.
-    pub fn zeros(batch: usize, horizon: usize, obs_dim: usize, act_dim: usize) -> Self {
+    /// A batch of `batch` windows of `steps` steps with every value 0, to fill in.
+    pub fn zeros(batch: usize, steps: usize, obs_dim: usize, act_dim: usize) -> Self {
         Windows {
             batch,
-            horizon,
+            steps,
             obs_dim,
             act_dim,
             start: vec![0.0; batch * obs_dim],
-            actions: vec![0.0; horizon * batch * act_dim],
-            targets: vec![0.0; horizon * batch * obs_dim],
-            rewards: vec![0.0; horizon * batch],
+            actions: vec![0.0; steps * batch * act_dim],
+            targets: vec![0.0; steps * batch * obs_dim],
+            rewards: vec![0.0; steps * batch],
         }
     }
 
@@ -90,7 +90,7 @@ impl Windows {
 
     /// Checks sizes and finiteness (for batches built by hand).
     pub fn validate(&self) -> Result<()> {
-        let (b, h, o, a) = (self.batch, self.horizon, self.obs_dim, self.act_dim);
+        let (b, h, o, a) = (self.batch, self.steps, self.obs_dim, self.act_dim);
         let sizes = [
             ("start", self.start.len(), b * o),
             ("actions", self.actions.len(), h * b * a),
@@ -100,7 +100,7 @@ impl Windows {
         for (name, got, want) in sizes {
             if got != want {
                 return Err(DynamicsError::Data(format!(
-                    "windows `{name}` has {got} values, batch {b} x horizon {h} needs {want}"
+                    "windows `{name}` has {got} values, batch {b} x steps {h} needs {want}"
                 )));
             }
         }
@@ -191,36 +191,36 @@ impl Dataset {
         out
     }
 
-    /// Number of windows of `horizon` steps that fit inside rollouts.
-    pub fn window_count(&self, horizon: usize) -> usize {
+    /// Number of windows of `steps` steps that fit inside rollouts.
+    pub fn window_count(&self, steps: usize) -> usize {
         self.rollouts
             .iter()
-            .map(|r| (r.len() + 1).saturating_sub(horizon))
+            .map(|r| (r.len() + 1).saturating_sub(steps))
             .sum()
     }
 
-    /// `batch` windows of `horizon` steps, uniform over all windows inside rollouts.
+    /// `batch` windows of `steps` steps, uniform over all windows inside rollouts.
     pub fn sample_windows(
         &self,
         batch: usize,
-        horizon: usize,
+        steps: usize,
         rng: &mut impl Rng,
     ) -> Result<Windows> {
-        let total = self.window_count(horizon);
-        if horizon == 0 || total == 0 {
+        let total = self.window_count(steps);
+        if steps == 0 || total == 0 {
             return Err(DynamicsError::Dataset(format!(
-                "no window of {horizon} steps fits: the longest of {} rollouts has {} transitions",
+                "no window of {steps} steps fits: the longest of {} rollouts has {} transitions",
                 self.rollouts.len(),
                 self.rollouts.iter().map(Rollout::len).max().unwrap_or(0)
             )));
         }
         let (o, a) = (self.obs_dim, self.act_dim);
-        let mut w = Windows::zeros(batch, horizon, o, a);
+        let mut w = Windows::zeros(batch, steps, o, a);
         for b in 0..batch {
-            let (r, t) = self.window_at(rng.random_range(0..total), horizon);
+            let (r, t) = self.window_at(rng.random_range(0..total), steps);
             let ro = &self.rollouts[r];
             w.start[b * o..(b + 1) * o].copy_from_slice(&ro.observations[t * o..(t + 1) * o]);
-            for k in 0..horizon {
+            for k in 0..steps {
                 let src_a = &ro.actions[(t + k) * a..(t + k + 1) * a];
                 w.actions[(k * batch + b) * a..(k * batch + b + 1) * a].copy_from_slice(src_a);
                 let src_s = &ro.observations[(t + k + 1) * o..(t + k + 2) * o];
@@ -231,10 +231,10 @@ impl Dataset {
         Ok(w)
     }
 
-    /// The `index`-th window of `horizon` steps: (rollout, start step).
-    fn window_at(&self, mut index: usize, horizon: usize) -> (usize, usize) {
+    /// The `index`-th window of `steps` steps: (rollout, start step).
+    fn window_at(&self, mut index: usize, steps: usize) -> (usize, usize) {
         for (r, ro) in self.rollouts.iter().enumerate() {
-            let n = (ro.len() + 1).saturating_sub(horizon);
+            let n = (ro.len() + 1).saturating_sub(steps);
             if index < n {
                 return (r, index);
             }

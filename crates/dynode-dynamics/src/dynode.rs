@@ -100,7 +100,7 @@ impl Dynamics for NeuralOde {
         let (b, o, a) = (p.batch, core.obs_dim, core.act_dim);
         let mut s = tape.constant(&p.start, b, o);
         let mut total = None;
-        for k in 0..p.horizon {
+        for k in 0..p.steps {
             let act = tape.constant(&p.actions[k * b * a..(k + 1) * b * a], b, a);
             s = self.step(core, s, act)?;
             let target = tape.constant(&p.targets[k * b * o..(k + 1) * b * o], b, o);
@@ -110,7 +110,7 @@ impl Dynamics for NeuralOde {
                 Some(t) => t + l,
             });
         }
-        let total = total.expect("horizon >= 1, checked when preparing the batch");
-        Ok(total.scale(T::from_f64(1.0 / p.horizon as f64)))
+        let total = total.expect("steps >= 1, checked when preparing the batch");
+        Ok(total.scale(T::from_f64(1.0 / p.steps as f64)))
     }
 }

@@ -8,7 +8,7 @@ pub enum DynamicsError {
     /// A config value is impossible; names the field.
     #[error("invalid model config: `{field}`: {why}")]
     Config {
-        /// The field, e.g. `kind.horizon` or `hidden[1]`.
+        /// The field, e.g. `kind.window` or `hidden[1]`.
         field: String,
         /// Why it is invalid.
         why: String,
@@ -16,7 +16,7 @@ pub enum DynamicsError {
     /// Data of the wrong size or with non-finite values.
     #[error("invalid data: {0}")]
     Data(String),
-    /// The dataset cannot provide what was asked (e.g. no rollout as long as the horizon).
+    /// The dataset cannot provide what was asked (e.g. no rollout as long as the training window).
     #[error("dataset: {0}")]
     Dataset(String),
     /// The training loss became NaN or infinite.

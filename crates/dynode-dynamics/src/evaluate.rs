@@ -16,55 +16,55 @@ pub struct EvalSet {
     /// Action width.
     pub act_dim: usize,
     /// Steps per sequence.
-    pub horizon: usize,
+    pub steps: usize,
     /// Number of sequences.
     pub sequences: usize,
     /// `[sequences, obs_dim]`: the true first observation of each sequence.
     pub start: Vec<f64>,
-    /// `horizon x [sequences, act_dim]`.
+    /// `steps x [sequences, act_dim]`.
     pub actions: Vec<f64>,
-    /// `horizon x [sequences, obs_dim]`: the true observations after each action.
+    /// `steps x [sequences, obs_dim]`: the true observations after each action.
     pub observations: Vec<f64>,
 }
 
 impl EvalSet {
-    /// The first `horizon` steps of each rollout (each must have at least that many).
+    /// The first `steps` steps of each rollout (each must have at least that many).
     pub fn from_rollouts(
         rollouts: &[Rollout],
         obs_dim: usize,
         act_dim: usize,
-        horizon: usize,
+        steps: usize,
     ) -> Result<Self> {
         let n = rollouts.len();
-        if n == 0 || horizon == 0 {
+        if n == 0 || steps == 0 {
             return Err(DynamicsError::Data(format!(
                 "an evaluation set needs at least one sequence and one step ({n} rollouts, \
-                 horizon {horizon})"
+                 steps {steps})"
             )));
         }
         let mut set = EvalSet {
             obs_dim,
             act_dim,
-            horizon,
+            steps,
             sequences: n,
             start: vec![0.0; n * obs_dim],
-            actions: vec![0.0; horizon * n * act_dim],
-            observations: vec![0.0; horizon * n * obs_dim],
+            actions: vec![0.0; steps * n * act_dim],
+            observations: vec![0.0; steps * n * obs_dim],
         };
         for (i, r) in rollouts.iter().enumerate() {
-            if r.len() < horizon
+            if r.len() < steps
                 || r.observations.len() != (r.len() + 1) * obs_dim
                 || r.actions.len() != r.len() * act_dim
             {
                 return Err(DynamicsError::Data(format!(
-                    "evaluation rollout {i} has {} transitions (need {horizon}) or the wrong \
+                    "evaluation rollout {i} has {} transitions (need {steps}) or the wrong \
                      widths",
                     r.len()
                 )));
             }
             let (o, a) = (obs_dim, act_dim);
             set.start[i * o..(i + 1) * o].copy_from_slice(&r.observations[..o]);
-            for k in 0..horizon {
+            for k in 0..steps {
                 set.actions[(k * n + i) * a..(k * n + i + 1) * a]
                     .copy_from_slice(&r.actions[k * a..(k + 1) * a]);
                 set.observations[(k * n + i) * o..(k * n + i + 1) * o]
@@ -88,10 +88,10 @@ pub struct EvalReport {
     /// The same with each dimension's error divided by that dimension's std over the set.
     #[serde(deserialize_with = "null_as_nan::f64")]
     pub normalized_mpe: f64,
-    /// Mean error at each step `1..=horizon` (over dimensions and sequences).
+    /// Mean error at each step `1..=steps` (over dimensions and sequences).
     #[serde(deserialize_with = "null_as_nan::vec")]
     pub per_step: Vec<f64>,
-    /// MPE of the first `h` steps, for `h = 1..=horizon` (error vs horizon length).
+    /// MPE of the first `h` steps, for `h = 1..=steps` (error vs prediction length).
     #[serde(deserialize_with = "null_as_nan::vec")]
     pub mpe_up_to: Vec<f64>,
     /// Mean error per observation dimension.
@@ -135,9 +135,9 @@ pub fn evaluate(model: &dyn DynamicsModel, set: &EvalSet) -> Result<EvalReport> 
     Ok(score(set, &pred))
 }
 
-/// Scores predictions `horizon x [sequences, obs_dim]` against the set.
+/// Scores predictions `steps x [sequences, obs_dim]` against the set.
 pub fn score(set: &EvalSet, pred: &[f64]) -> EvalReport {
-    let (h, n, o) = (set.horizon, set.sequences, set.obs_dim);
+    let (h, n, o) = (set.steps, set.sequences, set.obs_dim);
     let mut per_step = vec![0.0; h];
     let mut per_dim = vec![0.0; o];
     let mut per_sequence = vec![0.0; n];
@@ -187,7 +187,7 @@ pub fn score(set: &EvalSet, pred: &[f64]) -> EvalReport {
 /// The "no change" baseline: predicts that every observation stays at the first one.
 pub fn constant_prediction(set: &EvalSet) -> Vec<f64> {
     let mut out = Vec::with_capacity(set.observations.len());
-    for _ in 0..set.horizon {
+    for _ in 0..set.steps {
         out.extend_from_slice(&set.start);
     }
     out

@@ -29,7 +29,7 @@ pub struct TrainMetrics {
 /// A learned model of `s_{t+1} = F(s_t, a_t)` over one control step.
 ///
 /// Observations and actions are flat row-major `f64` batches: `obs` is `[batch, obs_dim]`,
-/// `actions` `[batch, act_dim]`, or step-major `horizon x [batch, act_dim]` for rollouts.
+/// `actions` `[batch, act_dim]`, or step-major `steps x [batch, act_dim]` for rollouts.
 /// Prediction records nothing on the model's tape.
 pub trait DynamicsModel<T: Scalar = f32>: Send {
     /// The configuration it was built with.
@@ -51,14 +51,14 @@ pub trait DynamicsModel<T: Scalar = f32>: Send {
     fn fit_normalizer(&mut self, data: &Dataset) -> Result<()>;
     /// One optimisation step on a batch sampled from `data` with the model's own seeded RNG.
     fn train_step(&mut self, data: &Dataset) -> Result<TrainMetrics>;
-    /// One optimisation step on a given batch (any horizon >= 1).
+    /// One optimisation step on a given batch (windows of any length >= 1).
     fn train_on_batch(&mut self, batch: &Windows) -> Result<TrainMetrics>;
     /// The loss on a batch without training (validation).
     fn loss_on_batch(&self, batch: &Windows) -> Result<f64>;
     /// Next observations `[batch, obs_dim]`.
     fn predict(&self, obs: &[f64], actions: &[f64], batch: usize) -> Result<Vec<f64>>;
-    /// Open-loop prediction from `obs` through `actions` (`horizon x [batch, act_dim]`):
-    /// `horizon x [batch, obs_dim]`, the observation after each action.
+    /// Open-loop prediction from `obs` through `actions` (`steps x [batch, act_dim]`):
+    /// `steps x [batch, obs_dim]`, the observation after each action.
     fn rollout(&self, obs: &[f64], actions: &[f64], batch: usize) -> Result<Vec<f64>>;
     /// The learned reward of `(obs, action)`, `[batch]`, if the model has a reward head.
     fn predict_reward(
@@ -170,7 +170,7 @@ impl<D: Dynamics, T: Scalar> DynamicsModel<T> for Model<D, T> {
         self.core.fit_normalizer(data)
     }
     fn train_step(&mut self, data: &Dataset) -> Result<TrainMetrics> {
-        let h = self.core.config.horizon();
+        let h = self.core.config.window();
         let b = self.core.config.batch_size;
         let w = data.sample_windows(b, h, &mut self.core.rng)?;
         self.core.train_on_batch(&w, &self.dynamics)

@@ -49,7 +49,7 @@ impl Dynamics for OneStep {
         let (b, o, a) = (p.batch, core.obs_dim, core.act_dim);
         let mut total = None;
         let mut x = tape.constant(&p.start, b, o);
-        for k in 0..p.horizon {
+        for k in 0..p.steps {
             let act = tape.constant(&p.actions[k * b * a..(k + 1) * b * a], b, a);
             let next = tape.constant(&p.targets[k * b * o..(k + 1) * b * o], b, o);
             let pred = core.net_on(x, act);
@@ -67,7 +67,7 @@ impl Dynamics for OneStep {
             });
             x = next;
         }
-        let total = total.expect("horizon >= 1, checked when preparing the batch");
-        Ok(total.scale(T::from_f64(1.0 / p.horizon as f64)))
+        let total = total.expect("steps >= 1, checked when preparing the batch");
+        Ok(total.scale(T::from_f64(1.0 / p.steps as f64)))
     }
 }

@@ -22,22 +22,22 @@ use crate::normalize::Normalizer;
 /// Inputs of one training step, normalised, as `f32`.
 pub struct Prepared<T> {
     pub batch: usize,
-    pub horizon: usize,
+    pub steps: usize,
     /// `[batch, obs]`, with training noise.
     pub start: Vec<T>,
-    /// `horizon x [batch, act]`.
+    /// `steps x [batch, act]`.
     pub actions: Vec<T>,
-    /// `horizon x [batch, obs]`.
+    /// `steps x [batch, obs]`.
     pub targets: Vec<T>,
-    /// `horizon x [batch]`.
+    /// `steps x [batch]`.
     pub rewards: Vec<T>,
 }
 
 impl<T> Prepared<T> {
-    fn empty(batch: usize, horizon: usize) -> Self {
+    fn empty(batch: usize, steps: usize) -> Self {
         Prepared {
             batch,
-            horizon,
+            steps,
             start: Vec::new(),
             actions: Vec::new(),
             targets: Vec::new(),
@@ -207,16 +207,16 @@ impl<T: Scalar> Core<T> {
     fn prepare(&mut self, w: &Windows) -> Result<()> {
         w.validate()?;
         self.check_dims(w.obs_dim, w.act_dim)?;
-        if w.batch == 0 || w.horizon == 0 {
+        if w.batch == 0 || w.steps == 0 {
             return Err(DynamicsError::Data(format!(
                 "empty batch: {} windows of {} steps",
-                w.batch, w.horizon
+                w.batch, w.steps
             )));
         }
         let n = &self.norm;
         let p = &mut self.prepared;
         p.batch = w.batch;
-        p.horizon = w.horizon;
+        p.steps = w.steps;
         Normalizer::normalize_into(&w.start, &n.obs_mean, &n.obs_std, &mut p.start);
         if self.config.state_noise_std > 0.0 {
             let noise = Normal::new(0.0, self.config.state_noise_std).expect("validated std");
@@ -298,7 +298,7 @@ impl<T: Scalar> Core<T> {
         w.validate()?;
         self.check_dims(w.obs_dim, w.act_dim)?;
         let n = &self.norm;
-        let mut p = Prepared::empty(w.batch, w.horizon);
+        let mut p = Prepared::empty(w.batch, w.steps);
         Normalizer::normalize_into(&w.start, &n.obs_mean, &n.obs_std, &mut p.start);
         Normalizer::normalize_into(&w.actions, &n.act_mean, &n.act_std, &mut p.actions);
         Normalizer::normalize_into(&w.targets, &n.obs_mean, &n.obs_std, &mut p.targets);
@@ -347,7 +347,7 @@ impl<T: Scalar> Core<T> {
     }
 
     /// Open-loop rollout; each control step in its own `no_grad` scope, so nothing
-    /// accumulates on the tape however long the horizon.
+    /// accumulates on the tape however many steps it runs.
     pub fn rollout(
         &self,
         obs: &[f64],
@@ -355,15 +355,15 @@ impl<T: Scalar> Core<T> {
         batch: usize,
         dynamics: &impl Dynamics,
     ) -> Result<Vec<f64>> {
-        let horizon = self.check_batch(obs, actions, batch)?;
+        let steps = self.check_batch(obs, actions, batch)?;
         let (o, a) = (self.obs_dim, self.act_dim);
         let n = &self.norm;
         let mut s = Vec::new();
         Normalizer::normalize_into(obs, &n.obs_mean, &n.obs_std, &mut s);
         let mut act = Vec::new();
         Normalizer::normalize_into(actions, &n.act_mean, &n.act_std, &mut act);
-        let mut out = Vec::with_capacity(horizon * batch * o);
-        for k in 0..horizon {
+        let mut out = Vec::with_capacity(steps * batch * o);
+        for k in 0..steps {
             let next = self
                 .tape
                 .no_grad(|| -> Result<Vec<T>> {

@@ -58,7 +58,7 @@ fn dynode_euler_h1_is_a_residual_one_step_model() {
     let dt = 0.05;
     let mut euler = ModelConfig::new(ModelKind::DyNode {
         solver: Solver::Euler,
-        horizon: 1,
+        window: 1,
         substeps: 1,
     });
     euler.hidden = vec![16, 16];
@@ -97,7 +97,7 @@ fn path_loss_gradients_pass_gradcheck() {
     ] {
         let mut cfg = ModelConfig::new(ModelKind::DyNode {
             solver,
-            horizon: 4,
+            window: 4,
             substeps: 2,
         });
         cfg.hidden = vec![6, 6];
@@ -132,7 +132,7 @@ fn dynode_learns_a_linear_vector_field_within_one_percent() {
         solver: Solver::Rk4,
         // A short path loss: longer windows weight compounding errors and, at this budget,
         // leave the field less exact (measured: H = 1: 0.47%, 2: 0.61%, 3: 0.76%, 5: 1.04%).
-        horizon: 2,
+        window: 2,
         substeps: 1,
     };
     cfg.hidden = vec![64, 64];
@@ -189,7 +189,7 @@ fn checkpoints_round_trip_and_resume_bit_for_bit() {
         ModelKind::Nn,
         ModelKind::DyNode {
             solver: Solver::Rk4,
-            horizon: 3,
+            window: 3,
             substeps: 1,
         },
     ] {
@@ -246,7 +246,7 @@ fn same_seed_same_model_bitwise() {
         let mut m = dynode_dynamics::build_model(
             &small_config(ModelKind::DyNode {
                 solver: Solver::Euler,
-                horizon: 4,
+                window: 4,
                 substeps: 2,
             }),
             2,
@@ -283,7 +283,7 @@ fn bad_input_is_an_error_not_a_panic() {
     assert!(m.fit_normalizer(&wrong).is_err());
     let w = Windows {
         batch: 1,
-        horizon: 1,
+        steps: 1,
         obs_dim: 2,
         act_dim: 1,
         start: vec![0.0; 2],
@@ -302,7 +302,7 @@ fn exploding_training_is_reported_with_the_iteration() {
     let data = linear_dataset(3, 20, 0.05, 5);
     let mut cfg = small_config(ModelKind::DyNode {
         solver: Solver::Euler,
-        horizon: 5,
+        window: 5,
         substeps: 1,
     });
     cfg.optimizer.lr = 1e6; // diverges within a few steps
@@ -324,7 +324,7 @@ fn a_diverging_rollout_names_the_iteration_and_step() {
     let data = linear_dataset(3, 20, 0.05, 5);
     let dynode = ModelKind::DyNode {
         solver: Solver::Euler,
-        horizon: 3,
+        window: 3,
         substeps: 1,
     };
     for kind in [ModelKind::Nn, dynode] {
