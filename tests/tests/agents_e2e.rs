@@ -6,8 +6,8 @@
 
 use std::path::Path;
 
-use dynode_experiments::agent::{AgentSummary, read_agent_metrics, read_agent_summary};
 use dynode_experiments::record::read_scalars;
+use dynode_experiments::results::{AgentSummary, read_agent_metrics, read_agent_summary};
 use dynode_tests::{dynode, s, tmp};
 
 /// A tiny agent config: SAC and DyNODE-SAC (value expansion from step 300) on MountainCar,

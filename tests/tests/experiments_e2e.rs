@@ -9,7 +9,7 @@
 use std::path::{Path, PathBuf};
 
 use dynode_experiments::record::read_scalars;
-use dynode_experiments::run::{RunSummary, read_metrics, read_summary};
+use dynode_experiments::results::{RunSummary, read_metrics, read_summary};
 use dynode_tests::{dynode, dynode_stdout, s, tmp};
 
 /// A profile even smaller than `configs/quick/table1.ron`, to keep the test fast: two tasks,

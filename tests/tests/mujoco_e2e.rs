@@ -4,7 +4,7 @@
 //! does) and fails with the reason when it is missing, unless `DYNODE_SKIP_MUJOCO=1` asks to skip;
 //! a build without the feature skips with a note (it cannot run them at all).
 
-use dynode_experiments::run::read_summary;
+use dynode_experiments::results::read_summary;
 use dynode_experiments::tasks;
 use dynode_tests::{dynode, s, tmp};
 

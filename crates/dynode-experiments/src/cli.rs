@@ -1,6 +1,8 @@
-//! The `dynode` command-line interface (clap). [`main_with_args`] runs it in-process (the
-//! binary and the end-to-end tests both call it); [`main_with_output`] sends its lines to any
-//! writer.
+//! The `dynode` command-line interface (clap): parses the arguments, turns flags into specs
+//! and settings, and dispatches to the modules that do the work ([`crate::run`],
+//! [`crate::sweep`], [`crate::report`], [`crate::reproduce`], ...). [`main_with_args`] runs it
+//! in-process (the binary and the end-to-end tests both call it); [`main_with_output`] sends
+//! its lines to any writer.
 //!
 //! Every line goes through [`Output`]: a closed stdout (`dynode tasks | head -1`) silences the
 //! rest and is not an error, another write error is reported once the command has written its
@@ -14,19 +16,19 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, Parser, Subcommand, ValueEnum};
-use dynode_dynamics::{ModelConfig, evaluate, load_model};
+use dynode_dynamics::{ModelConfig, evaluate};
 
-use crate::agent::AgentConfig;
+use crate::config::agent::AgentConfig;
 use crate::config::{
-    ConfigError, ConfigFile, DataConfig, EvalConfig, ModelAccuracyConfig, OutputConfig, parse_ron,
-    to_ron,
+    ConfigError, ConfigFile, DataConfig, EvalConfig, ModelAccuracyConfig, OutputConfig, RunSpec,
+    parse_ron,
 };
-use crate::fig3::Fig3Config;
 use crate::outln;
-use crate::output::{Output, note};
-use crate::run::{self, RunOptions, RunOutcome, RunSpec};
-use crate::rundir::{files, lock_dir, write_atomic};
-use crate::sweep::SlurmCommand;
+use crate::output::Output;
+use crate::reproduce::{Settings, Target};
+use crate::run::{self, RunOptions, RunOutcome};
+use crate::rundir::{read_spec, write_atomic};
+use crate::sweep::{Selection, SlurmCommand};
 use crate::{data, report, sweep};
 
 #[derive(Parser, Debug)]
@@ -208,34 +210,6 @@ struct ReportArgs {
     fig4_samples: usize,
 }
 
-/// What `reproduce` can reproduce.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum Target {
-    /// Table 1: MPE of the NN baseline, DyNODE-Euler and DyNODE-RK4 at 200, 500 and 3000
-    /// samples on the paper's tasks (configs/table1.ron).
-    Table1,
-    /// Figure 2: MPE vs training samples.
-    Fig2,
-    /// Figure 3: MountainCar phase space of a SAC policy's data, true and reconstructed.
-    Fig3,
-    /// Figure 4: prediction error vs horizon, 1000 samples.
-    Fig4,
-    /// Figure 8: SAC vs MVE-SAC vs DyNODE-SAC learning curves.
-    Fig8,
-}
-
-impl Target {
-    fn name(self) -> &'static str {
-        match self {
-            Target::Table1 => "table1",
-            Target::Fig2 => "fig2",
-            Target::Fig3 => "fig3",
-            Target::Fig4 => "fig4",
-            Target::Fig8 => "fig8",
-        }
-    }
-}
-
 #[derive(Args, Debug)]
 struct ReproduceArgs {
     /// Which table or figure.
@@ -258,49 +232,16 @@ struct ReproduceArgs {
     quiet: bool,
 }
 
-/// The shipped config of a target: (its path for messages, its text), embedded at build time.
-pub fn shipped_config(target: Target, quick: bool) -> (&'static str, &'static str) {
-    match (target, quick) {
-        (Target::Table1, false) => (
-            "configs/table1.ron",
-            include_str!("../../../configs/table1.ron"),
-        ),
-        (Target::Table1, true) => (
-            "configs/quick/table1.ron",
-            include_str!("../../../configs/quick/table1.ron"),
-        ),
-        (Target::Fig2, false) => (
-            "configs/fig2.ron",
-            include_str!("../../../configs/fig2.ron"),
-        ),
-        (Target::Fig2, true) => (
-            "configs/quick/fig2.ron",
-            include_str!("../../../configs/quick/fig2.ron"),
-        ),
-        (Target::Fig4, false) => (
-            "configs/fig4.ron",
-            include_str!("../../../configs/fig4.ron"),
-        ),
-        (Target::Fig4, true) => (
-            "configs/quick/fig4.ron",
-            include_str!("../../../configs/quick/fig4.ron"),
-        ),
-        (Target::Fig3, false) => (
-            "configs/fig3.ron",
-            include_str!("../../../configs/fig3.ron"),
-        ),
-        (Target::Fig3, true) => (
-            "configs/quick/fig3.ron",
-            include_str!("../../../configs/quick/fig3.ron"),
-        ),
-        (Target::Fig8, false) => (
-            "configs/fig8.ron",
-            include_str!("../../../configs/fig8.ron"),
-        ),
-        (Target::Fig8, true) => (
-            "configs/quick/fig8.ron",
-            include_str!("../../../configs/quick/fig8.ron"),
-        ),
+impl From<ReproduceArgs> for Settings {
+    fn from(a: ReproduceArgs) -> Settings {
+        Settings {
+            target: a.target,
+            quick: a.quick,
+            out: a.out,
+            jobs: a.jobs,
+            config: a.config,
+            quiet: a.quiet,
+        }
     }
 }
 
@@ -352,7 +293,7 @@ where
         Command::TrainAgent(a) => train_agent(a, out),
         Command::Sweep(a) => sweep_cmd(a, out),
         Command::Report(a) => report_cmd(a, out),
-        Command::Reproduce(a) => reproduce(a, out).map(|_| ()),
+        Command::Reproduce(a) => crate::reproduce::reproduce(&a.into(), out),
         Command::Tasks => {
             for name in crate::tasks::all() {
                 match crate::tasks::task_info(name) {
@@ -413,8 +354,8 @@ fn train_model(a: TrainModelArgs, out: &mut Output) -> Result<()> {
         let text =
             std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
         let spec: RunSpec = parse_ron(&text, path)?;
-        // Validate through the experiment-config rules (names the file and field).
-        experiment_of(&spec).validate(path)?;
+        // The experiment-config rules (the error names the file and field).
+        spec.validate(path)?;
         spec
     } else {
         let mut model = match &a.model_config {
@@ -436,19 +377,19 @@ fn train_model(a: TrainModelArgs, out: &mut Output) -> Result<()> {
             model.hidden = h;
         }
         model.seed = a.seed;
-        let exp = ModelAccuracyConfig {
-            name: "train-model".into(),
-            tasks: vec![a.task.clone()],
-            models: vec![model],
-            samples: vec![a.samples],
-            seeds: vec![a.seed],
+        let spec = RunSpec {
+            experiment: "train-model".into(),
+            task: crate::tasks::canonical(&a.task).map_or_else(|_| a.task.clone(), str::to_string),
+            model,
+            samples: a.samples,
+            seed: a.seed,
             data: DataConfig::default(),
             eval: EvalConfig::default(),
             output: OutputConfig::default(),
         };
-        exp.validate(Path::new("<command line>"))
+        spec.validate(Path::new("<command line>"))
             .map_err(|e| flag_error(e, &a))?;
-        exp.runs().remove(0)
+        spec
     };
     let t = Instant::now();
     let opts = RunOptions {
@@ -518,22 +459,8 @@ fn flag_error(e: ConfigError, a: &TrainModelArgs) -> anyhow::Error {
     anyhow::anyhow!("{flag}: {reason}")
 }
 
-/// A one-run experiment config equivalent to `spec` (for validation).
-fn experiment_of(spec: &RunSpec) -> ModelAccuracyConfig {
-    ModelAccuracyConfig {
-        name: spec.experiment.clone(),
-        tasks: vec![spec.task.clone()],
-        models: vec![spec.model.clone()],
-        samples: vec![spec.samples],
-        seeds: vec![spec.seed],
-        data: spec.data.clone(),
-        eval: spec.eval.clone(),
-        output: spec.output.clone(),
-    }
-}
-
 fn evaluate_cmd(a: EvaluateArgs, out: &mut Output) -> Result<()> {
-    let spec = run::read_spec(&a.run)?;
+    let spec: RunSpec = read_spec(&a.run)?;
     let mut eval = spec.eval.clone();
     if let Some(s) = a.sequences {
         eval.sequences = s;
@@ -559,14 +486,7 @@ fn evaluate_cmd(a: EvaluateArgs, out: &mut Output) -> Result<()> {
         };
         anyhow::anyhow!("--{field} {v}: {why}")
     })?;
-    let ck_path = a.run.join(files::CHECKPOINT);
-    let ck = run::load_checkpoint(&ck_path, "")?;
-    let task = crate::tasks::task_info(&spec.task)?;
-    let (od, ad) = (task.observation_spec.dim(), task.action_spec.dim());
-    let hash = crate::rundir::stored_spec_hash(&a.run)?;
-    run::check_checkpoint(&spec, &hash, &ck, &ck_path, od, ad)?;
-    let model = load_model(&ck.model)
-        .with_context(|| format!("restoring checkpoint {}", ck_path.display()))?;
+    let model = run::load_model_of(&a.run, &spec)?;
     let mut env = crate::tasks::make(&spec.task)?;
     let trajs = data::eval_trajectories(
         env.as_mut(),
@@ -576,6 +496,7 @@ fn evaluate_cmd(a: EvaluateArgs, out: &mut Output) -> Result<()> {
         eval.seed,
     )?;
     let set = data::eval_set(&trajs, eval.horizon)?;
+    let ck_path = a.run.join(crate::rundir::files::CHECKPOINT);
     let rep = evaluate(model.as_ref(), &set)
         .with_context(|| format!("evaluating {}", ck_path.display()))?;
     outln!(
@@ -594,92 +515,37 @@ fn evaluate_cmd(a: EvaluateArgs, out: &mut Output) -> Result<()> {
     Ok(())
 }
 
-fn load_experiment(path: &Path) -> Result<ModelAccuracyConfig> {
-    Ok(ModelAccuracyConfig::load(path)?)
-}
-
 fn sweep_cmd(a: SweepArgs, out: &mut Output) -> Result<()> {
-    let config = load_experiment(&a.config)?;
-    let slurm = (SlurmCommand::Sweep, a.slurm.as_deref(), a.index);
-    let Some(specs) = slurm_or_select(slurm, &config.name, &a.config, &a.out, config.runs(), out)?
-    else {
+    let config = ModelAccuracyConfig::load(&a.config)?;
+    let selection = Selection {
+        command: SlurmCommand::Sweep,
+        slurm: a.slurm.as_deref(),
+        index: a.index,
+    };
+    let Some(specs) = selection.select(&config.name, &a.config, &a.out, config.runs(), out)? else {
         return Ok(());
     };
     let whole = a.index.is_none();
-    run_locally(&specs, &a.out, whole, a.jobs, a.stop_after, a.quiet)
-}
-
-/// Runs `specs` under `out` on the local worker pool (`jobs`, default one per core) and fails
-/// if any run failed, after every run has had its turn. With `whole` (every run of the config,
-/// not one `--index`), `out` is locked for the command: another such command on it is refused.
-/// `--index` tasks of a Slurm array share `out` and lock only their run's directory.
-fn run_locally<J: sweep::Job>(
-    specs: &[J],
-    out: &Path,
-    whole: bool,
-    jobs: Option<usize>,
-    stop_after: Option<u64>,
-    quiet: bool,
-) -> Result<()> {
-    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-    let _lock = whole.then(|| lock_dir(out)).transpose()?;
-    let opts = RunOptions { stop_after };
-    let jobs = jobs.unwrap_or_else(sweep::default_jobs);
-    finish_sweep(&sweep::run_sweep(specs, out, jobs, &opts, !quiet))
-}
-
-/// `--slurm FILE`: writes the job-array script and returns `None`; `--index I`: only run `I`.
-fn slurm_or_select<J>(
-    (command, slurm, index): (SlurmCommand, Option<&Path>, Option<usize>),
-    name: &str,
-    config: &Path,
-    out: &Path,
-    mut specs: Vec<J>,
-    stdout: &mut Output,
-) -> Result<Option<Vec<J>>> {
-    if let Some(file) = slurm {
-        let exe = std::env::current_exe().unwrap_or_else(|_| PathBuf::from("dynode"));
-        let script = sweep::slurm_script(command, name, config, out, specs.len(), &exe)?;
-        // Slurm opens the log files before the script runs: their directory must exist.
-        let logs = out.join("slurm");
-        std::fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;
-        write_atomic(file, script.as_bytes())?;
-        outln!(
-            stdout,
-            "wrote {} ({} array tasks); submit with `sbatch {}`",
-            file.display(),
-            specs.len(),
-            file.display()
-        );
-        return Ok(None);
-    }
-    if let Some(i) = index {
-        if i >= specs.len() {
-            bail!(
-                "--index {i}: the config has {} runs (0..{})",
-                specs.len(),
-                specs.len()
-            );
-        }
-        specs = vec![specs.swap_remove(i)];
-    }
-    Ok(Some(specs))
+    sweep::run_locally(&specs, &a.out, whole, a.jobs, a.stop_after, a.quiet)
 }
 
 fn train_agent(a: TrainAgentArgs, out: &mut Output) -> Result<()> {
     let config = AgentConfig::load(&a.config)?;
     // The name rules of every experiment config (agent configs too).
     crate::config::validate_name(&config.name, &a.config)?;
-    let slurm = (SlurmCommand::TrainAgent, a.slurm.as_deref(), a.index);
-    let Some(specs) = slurm_or_select(slurm, &config.name, &a.config, &a.out, config.runs(), out)?
-    else {
+    let selection = Selection {
+        command: SlurmCommand::TrainAgent,
+        slurm: a.slurm.as_deref(),
+        index: a.index,
+    };
+    let Some(specs) = selection.select(&config.name, &a.config, &a.out, config.runs(), out)? else {
         return Ok(());
     };
     for t in &config.tasks {
         crate::tasks::check_available(t)?;
     }
     let whole = a.index.is_none();
-    run_locally(&specs, &a.out, whole, a.jobs, a.stop_after, a.quiet)?;
+    sweep::run_locally(&specs, &a.out, whole, a.jobs, a.stop_after, a.quiet)?;
     if !a.quiet {
         outln!(
             out,
@@ -693,272 +559,8 @@ fn train_agent(a: TrainAgentArgs, out: &mut Output) -> Result<()> {
     Ok(())
 }
 
-/// Fails if any run failed, printing each error once: a single failure is the command's error;
-/// several are listed on stderr, then counted. (The live progress line only says which run
-/// failed.)
-fn finish_sweep<J: sweep::Job>(results: &[sweep::SweepResult<J>]) -> Result<()> {
-    let errors: Vec<&anyhow::Error> = results
-        .iter()
-        .filter_map(|r| r.outcome.as_ref().err())
-        .collect();
-    match errors.as_slice() {
-        [] => Ok(()),
-        [only] => bail!(
-            "1 of {} runs failed (the others are kept): {only:#}",
-            results.len()
-        ),
-        many => {
-            for e in many {
-                note(format_args!("error: {e:#}"));
-            }
-            bail!(
-                "{} of {} runs failed (each shown above); the others are kept",
-                many.len(),
-                results.len()
-            )
-        }
-    }
-}
-
 fn report_cmd(a: ReportArgs, out: &mut Output) -> Result<()> {
-    let c = report::collect(&a.runs)?;
-    let files = report::write_report(&c, &a.out, a.fig4_samples)?;
-    print_report(&files, out);
+    let c = crate::results::collect(&a.runs)?;
+    report::write_report(&c, &a.out, a.fig4_samples)?.print(out);
     Ok(())
-}
-
-fn print_report(f: &report::ReportFiles, out: &mut Output) {
-    for p in report_files(f) {
-        let note = if f.replaced.contains(&p) {
-            " (replaced an earlier, different one)"
-        } else {
-            ""
-        };
-        outln!(out, "wrote:  {}{note}", p.display());
-    }
-    for p in &f.removed {
-        outln!(
-            out,
-            "removed: {} (stale: from an earlier report, not produced now)",
-            p.display()
-        );
-    }
-}
-
-/// Writes a reproduction's `config.ron` under `out`, saying when it replaces a different one
-/// (an earlier reproduction with another config in the same directory).
-fn write_reproduction_config(out: &Path, text: &str) -> Result<()> {
-    let path = out.join("config.ron");
-    if std::fs::read_to_string(&path).is_ok_and(|old| old != text) {
-        note(format_args!(
-            "note: replacing {} (an earlier reproduction's config; its runs stay under runs/ \
-             and are not part of this report)",
-            path.display()
-        ));
-    }
-    write_atomic(&path, text.as_bytes())
-}
-
-/// What `reproduce` produced.
-#[derive(Debug)]
-pub struct Reproduction {
-    /// The files written at the top of the output directory (tables, CSVs, plots, recordings).
-    pub files: Vec<PathBuf>,
-    /// Tasks left out because they cannot run here, with the reason.
-    pub unavailable: Unavailable,
-    /// Wall-clock seconds of the whole command.
-    pub seconds: f64,
-}
-
-/// The config text of a reproduction: `--config FILE` or the shipped one, with a label for
-/// messages.
-fn reproduction_config(a: &ReproduceArgs) -> Result<(String, String)> {
-    Ok(match &a.config {
-        Some(p) => (
-            p.display().to_string(),
-            std::fs::read_to_string(p).map_err(|source| crate::config::ConfigError::Io {
-                path: p.clone(),
-                source,
-            })?,
-        ),
-        None => {
-            let (path, text) = shipped_config(a.target, a.quick);
-            (format!("{path} (built into this binary)"), text.to_string())
-        }
-    })
-}
-
-/// Splits `tasks` into those that can run here and those that cannot (with the reason);
-/// any other error (an unknown name) is returned.
-/// Tasks that cannot run here, with the reason.
-pub type Unavailable = Vec<(String, String)>;
-
-fn available_tasks(tasks: &[String]) -> Result<(Vec<String>, Unavailable)> {
-    let (mut ok, mut missing) = (Vec::new(), Vec::new());
-    for t in tasks {
-        match crate::tasks::check_available(t) {
-            Ok(()) => ok.push(crate::tasks::canonical(t)?.to_string()),
-            Err(e) if e.is_unavailable() => {
-                missing.push((crate::tasks::canonical(t)?.to_string(), e.to_string()))
-            }
-            Err(e) => return Err(e.into()),
-        }
-    }
-    Ok((ok, missing))
-}
-
-fn reproduce(a: ReproduceArgs, out: &mut Output) -> Result<Reproduction> {
-    let t = Instant::now();
-    let (label, text) = reproduction_config(&a)?;
-    let path = PathBuf::from(&label);
-    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
-    let _lock = lock_dir(&a.out)?;
-    let jobs = a.jobs.unwrap_or_else(sweep::default_jobs);
-    let quick = if a.quick { " (quick)" } else { "" };
-    let (files, unavailable, runs) = match a.target {
-        Target::Table1 | Target::Fig2 | Target::Fig4 => {
-            let config = ModelAccuracyConfig::from_ron(&text, &path)?;
-            write_reproduction_config(&a.out, &to_ron(&config))?;
-            let (ok, missing) = available_tasks(&config.tasks)?;
-            let specs: Vec<RunSpec> = config
-                .runs()
-                .into_iter()
-                .filter(|s| ok.contains(&s.task))
-                .collect();
-            let layout = "<task>/<model>/n<samples>/seed<seed>";
-            sweep_reproduction(&a, quick, &label, jobs, specs, missing, layout, out)?
-        }
-        Target::Fig8 => {
-            let config = AgentConfig::from_ron(&text, &path)?;
-            crate::config::validate_name(&config.name, &path)?;
-            write_reproduction_config(&a.out, &to_ron(&config))?;
-            let (ok, missing) = available_tasks(&config.tasks)?;
-            let specs: Vec<_> = config
-                .runs()
-                .into_iter()
-                .filter(|s| ok.contains(&s.task))
-                .collect();
-            let layout = "<task>/<algorithm>/seed<seed>";
-            sweep_reproduction(&a, quick, &label, jobs, specs, missing, layout, out)?
-        }
-        Target::Fig3 => {
-            let config = Fig3Config::from_ron(&text, &path)?;
-            write_reproduction_config(&a.out, &to_ron(&config))?;
-            announce(&a, quick, 1, &label, &[]);
-            let f = crate::fig3::reproduce(&config, &a.out, !a.quiet)?;
-            for p in [&f.table, &f.summary, &f.plot, &f.recording] {
-                outln!(out, "wrote:  {}", p.display());
-            }
-            (vec![f.table, f.summary, f.plot, f.recording], Vec::new(), 1)
-        }
-    };
-    let seconds = t.elapsed().as_secs_f64();
-    let timing = format!(
-        "reproduce {}{}: {} runs in {:.1} s with {} jobs\n",
-        a.target.name(),
-        if a.quick { " --quick" } else { "" },
-        runs,
-        seconds,
-        jobs
-    );
-    write_atomic(&a.out.join("timing.txt"), timing.as_bytes())?;
-    out.write(format_args!("{timing}"));
-    Ok(Reproduction {
-        files,
-        unavailable,
-        seconds,
-    })
-}
-
-/// Runs a sweep reproduction's specs (tasks not available here already left out, listed in
-/// the report), then reports on everything under `out/runs`; `layout` names the recordings'
-/// paths in the message.
-#[allow(clippy::too_many_arguments)]
-fn sweep_reproduction<J: sweep::Job>(
-    a: &ReproduceArgs,
-    quick: &str,
-    label: &str,
-    jobs: usize,
-    specs: Vec<J>,
-    missing: Unavailable,
-    layout: &str,
-    out: &mut Output,
-) -> Result<(Vec<PathBuf>, Unavailable, usize)> {
-    announce(a, quick, specs.len(), label, &missing);
-    let results = sweep::run_sweep(&specs, &a.out, jobs, &RunOptions::default(), !a.quiet);
-    let sweep_result = finish_sweep(&results);
-    // Only this config's runs: `runs/` may hold an earlier config's runs with another protocol.
-    let dirs: Vec<PathBuf> = specs
-        .iter()
-        .map(|s| a.out.join(s.rel_dir()))
-        .filter(|d| d.exists())
-        .collect();
-    let mut c = report::collect(&dirs)?;
-    c.unavailable = missing.iter().cloned().collect();
-    let rep = report::write_report(&c, &a.out, 1000)?;
-    sweep_result?;
-    print_report(&rep, out);
-    outln!(
-        out,
-        "recordings: {}/runs/{layout}/recording.rrd (open with `rerun FILE`)",
-        a.out.display()
-    );
-    Ok((report_files(&rep), missing, specs.len()))
-}
-
-fn report_files(r: &report::ReportFiles) -> Vec<PathBuf> {
-    [&r.table, &r.csv, &r.agent_table, &r.agent_csv]
-        .into_iter()
-        .flatten()
-        .chain(&r.plots)
-        .cloned()
-        .collect()
-}
-
-fn announce(
-    a: &ReproduceArgs,
-    quick: &str,
-    runs: usize,
-    label: &str,
-    missing: &[(String, String)],
-) {
-    note(format_args!(
-        "reproduce {}{quick}: {runs} runs from {label} -> {}",
-        a.target.name(),
-        a.out.display()
-    ));
-    for (t, why) in missing {
-        note(format_args!("note: {t} left out (shown as n/a): {why}"));
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn shipped_configs_parse_and_validate() {
-        for quick in [false, true] {
-            for t in [
-                Target::Table1,
-                Target::Fig2,
-                Target::Fig3,
-                Target::Fig4,
-                Target::Fig8,
-            ] {
-                let (path, text) = shipped_config(t, quick);
-                let p = Path::new(path);
-                match t {
-                    Target::Fig3 => Fig3Config::from_ron(text, p).map(|_| ()),
-                    Target::Fig8 => AgentConfig::from_ron(text, p).map(|_| ()),
-                    _ => ModelAccuracyConfig::from_ron(text, p).map(|_| ()),
-                }
-                .unwrap_or_else(|e| panic!("{path}: {e}"));
-                // Quick profiles stay on pure-Rust tasks (the README's main job needs no MuJoCo).
-                if quick {
-                    assert!(!text.contains("cheetah-run") && !text.contains("walker-walk"));
-                }
-            }
-        }
-    }
 }

@@ -3,7 +3,11 @@
 //! name the field and the reason).
 //!
 //! A [`ModelAccuracyConfig`] describes the model-accuracy experiments of the paper (Table 1,
-//! Figures 2 and 4): every combination of task x model x sample size x seed is one run.
+//! Figures 2 and 4): every combination of task x model x sample size x seed is one run, a
+//! [`RunSpec`] (a model run's `config.ron`). Agent configs and their run specs are in
+//! [`agent`]; Figure 3's config is [`crate::fig3::Fig3Config`].
+
+pub mod agent;
 
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
@@ -153,7 +157,12 @@ impl Default for EvalConfig {
     }
 }
 
-/// What each run writes besides its metrics and summary.
+/// What each model run writes besides its metrics and summary.
+///
+/// Not the same type as the agent runs' [`agent::AgentOutputConfig`], though the fields have the
+/// same names: here they count training iterations (a metrics row every `log_every`), there env
+/// steps (`train/*` losses averaged over windows of `log_every`, checkpoints on window
+/// boundaries), and the defaults differ accordingly (500 and 10 here, 5000 and 100 there).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct OutputConfig {
@@ -417,7 +426,7 @@ impl ConfigFile for ModelAccuracyConfig {
 
 impl ModelAccuracyConfig {
     /// Every run of the experiment, in a fixed order (task, samples, model, seed).
-    pub fn runs(&self) -> Vec<crate::run::RunSpec> {
+    pub fn runs(&self) -> Vec<RunSpec> {
         let mut out = Vec::new();
         for task in &self.tasks {
             let task = crate::tasks::canonical(task)
@@ -428,7 +437,7 @@ impl ModelAccuracyConfig {
                     for &seed in &self.seeds {
                         let mut model = model.clone();
                         model.seed = seed;
-                        out.push(crate::run::RunSpec {
+                        out.push(RunSpec {
                             experiment: self.name.clone(),
                             task: task.clone(),
                             model,
@@ -443,6 +452,68 @@ impl ModelAccuracyConfig {
             }
         }
         out
+    }
+}
+
+/// Everything that determines a model run's results (a run directory's `config.ron`): one run
+/// of a [`ModelAccuracyConfig`] ([`ModelAccuracyConfig::runs`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunSpec {
+    /// The experiment it belongs to.
+    pub experiment: String,
+    /// Canonical task name.
+    pub task: String,
+    /// The model (its `seed` is the run's seed).
+    pub model: ModelConfig,
+    /// Training transitions.
+    pub samples: usize,
+    /// Training seed (data collection and model).
+    pub seed: u64,
+    /// Data collection.
+    pub data: DataConfig,
+    /// Evaluation protocol.
+    pub eval: EvalConfig,
+    /// Checkpoints, metrics, recording.
+    pub output: OutputConfig,
+}
+
+impl RunSpec {
+    /// The run's directory relative to a sweep's output: `runs/<task>/<model>/n<samples>/seed<seed>`.
+    pub fn rel_dir(&self) -> PathBuf {
+        PathBuf::from("runs")
+            .join(&self.task)
+            .join(self.model.name())
+            .join(format!("n{}", self.samples))
+            .join(format!("seed{}", self.seed))
+    }
+
+    /// A one-line label for logs.
+    pub fn label(&self) -> String {
+        format!(
+            "{} {} n={} seed={}",
+            self.task,
+            self.model.name(),
+            self.samples,
+            self.seed
+        )
+    }
+
+    /// Checks the spec by the rules of the experiment configs: a spec is valid when the
+    /// one-run experiment it is the run of is. Errors name `path` and that experiment's field
+    /// (`tasks[0]`, `models[0].iterations`, `samples[0]`, `eval.seed`, ...).
+    pub fn validate(&self, path: &Path) -> Result<(), ConfigError> {
+        ModelAccuracyConfig {
+            name: self.experiment.clone(),
+            tasks: vec![self.task.clone()],
+            models: vec![self.model.clone()],
+            samples: vec![self.samples],
+            seeds: vec![self.seed],
+            data: self.data.clone(),
+            eval: self.eval.clone(),
+            output: self.output.clone(),
+        }
+        .validate(path)
     }
 }
 

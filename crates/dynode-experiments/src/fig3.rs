@@ -18,7 +18,8 @@ use rand::{RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::agent::{AgentOutcome, AgentOutputConfig, AgentRunSpec};
+use crate::agent::AgentOutcome;
+use crate::config::agent::{AgentOutputConfig, AgentRunSpec, validate_output};
 use crate::config::{ConfigError, ConfigFile};
 use crate::run::RunOptions;
 use crate::rundir::write_atomic;
@@ -93,18 +94,9 @@ impl ConfigFile for Fig3Config {
             return bad(field, reason);
         }
         // The agent-output rules are the agent config's.
-        let probe = crate::agent::AgentConfig {
-            name: self.name.clone(),
-            tasks: vec![TASK.into()],
-            algorithms: vec!["sac".into()],
-            seeds: vec![0],
-            rl: RlConfig {
-                seed: 0,
-                ..self.agent.clone()
-            },
-            output: self.agent_output.clone(),
-        };
-        if let Err(ConfigError::Invalid { field, reason, .. }) = probe.validate(path) {
+        if let Err(ConfigError::Invalid { field, reason, .. }) =
+            validate_output(&self.agent_output, path)
+        {
             return bad(format!("agent_{field}"), reason);
         }
         for (name, d) in [("data", &self.data), ("eval", &self.eval)] {

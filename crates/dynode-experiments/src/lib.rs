@@ -23,25 +23,32 @@
 //!   and `reproduce` reports their rows as not available.
 //!
 //! ## Runs
-//! Each run (model: [`run`]; agent: [`agent`]) writes its own directory: `config.ron` (the config actually used),
-//! `metrics.csv`, `checkpoint.json` (atomic, periodic), `recording.rrd` (Rerun) and
-//! `summary.json`. Re-running a finished run skips it; an interrupted run resumes from its
-//! checkpoint bit for bit. One process at a time owns a run directory (a lock); files of
-//! another run, or truncated ones, are refused, never mixed in ([`rundir`],
-//! docs/reliability.md).
+//! Each run (model: [`run`]; agent: [`agent`]) writes its own directory: `config.ron` (the
+//! config actually used), `metrics.csv`, `checkpoint.json` (atomic, periodic), `recording.rrd`
+//! (Rerun) and `summary.json` (with its `"kind"`, `model` or `agent`). Re-running a finished
+//! run skips it; an interrupted run resumes from its checkpoint bit for bit. One process at a
+//! time owns a run directory (a lock); files of another run, or truncated ones, are refused,
+//! never mixed in ([`rundir`], docs/reliability.md).
 //!
 //! ## Modules
-//! - [`config`]: RON experiment configs, strict parsing and validation.
-//! - [`data`]: training and held-out data with seeds derived from (task, seed);
-//!   [`data::to_rollout`] converts env trajectories for the dynamics crate.
-//! - [`tasks`]: the one task registry (pure-Rust and MuJoCo tasks).
-//! - [`run`]: one model run; [`agent`]: one agent run and agent configs; [`rundir`]: the run
-//!   directory both write (lock, atomic files, cross-checks); [`sweep`]: many runs of either
-//!   kind, in parallel or as a Slurm script.
+//! From the bottom up:
+//! - [`tasks`]: the one task registry (pure-Rust and MuJoCo tasks); [`data`]: training and
+//!   held-out data with seeds derived from (task, seed); [`output`]: the CLI's stdout (a closed
+//!   pipe is not an error).
+//! - [`config`]: RON experiment configs, strict parsing and validation, and the model run's
+//!   spec ([`config::RunSpec`]); [`config::agent`]: agent configs and the agent run's spec.
+//! - [`rundir`]: the run directory of either kind: claiming, file names, the lock, atomic
+//!   writes, JSON/CSV load and save with the "corrupt" messages, checkpoint stamps.
+//! - [`results`]: what runs produce, with an explicit kind: summaries, metrics rows, and the
+//!   [`results::Collection`] of finished runs read from directories.
+//! - [`run`]: the model-run loop; [`agent`]: the agent-run loop (each readable top to bottom);
+//!   [`record`]: their Rerun recordings (one recording helper for every writer).
+//! - [`sweep`]: many runs of either kind, on a worker pool or as a Slurm script.
+//! - [`stats`]: mean, std, standard error; [`paper`]: the paper's Table 1 values;
+//!   [`plot`]: PNG figures; [`report`]: tables and CSVs (and the figures, through [`plot`]).
 //! - [`fig3`]: the MountainCar phase-space figure (SAC policy data, NN vs DyNODE).
-//! - [`report`]: aggregation, Table 1; [`plot`]: PNG figures; [`record`]: Rerun recordings.
-//! - [`cli`]: the command-line interface; [`output`]: its stdout (a closed pipe is not an
-//!   error).
+//! - [`reproduce`]: `dynode reproduce` (a shipped config's runs, then its report).
+//! - [`cli`]: the command-line interface: parses arguments and dispatches.
 
 pub mod agent;
 pub mod cli;
@@ -49,10 +56,14 @@ pub mod config;
 pub mod data;
 pub mod fig3;
 pub mod output;
+pub mod paper;
 pub mod plot;
 pub mod record;
 pub mod report;
+pub mod reproduce;
+pub mod results;
 pub mod run;
 pub mod rundir;
+pub mod stats;
 pub mod sweep;
 pub mod tasks;

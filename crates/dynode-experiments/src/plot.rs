@@ -8,7 +8,8 @@ use anyhow::{Result, anyhow};
 use plotters::prelude::*;
 use plotters::style::FontStyle;
 
-use crate::report::{Collection, mean_std, standard_error};
+use crate::results::Collection;
+use crate::stats::{mean_std, standard_error};
 
 static FONT: &[u8] = include_bytes!("../assets/DejaVuSansMono.ttf");
 

@@ -16,6 +16,9 @@
 //! `eval/return`, `train/critic_loss`, `model/loss`, ...) as scalars on the `step` timeline
 //! (env steps), and `config`. Figure 3's recording (`fig3.rrd`, [`crate::fig3`]) holds the
 //! phase space: `phase_space/training`, `phase_space/true`, `phase_space/<model>`.
+//!
+//! Every writer goes through [`write_recording`] (application id `dynode`, a file sink on a
+//! temporary file renamed over `path` once flushed) and names its timelines from [`timelines`].
 
 use std::path::Path;
 
@@ -24,8 +27,62 @@ use dynode_dynamics::EvalSet;
 use dynode_envs::{Drawing, Shape, Trajectory};
 use rerun::{Color, LineStrips2D, Points2D, RecordingStream, Scalars, TextDocument};
 
-use crate::config::to_ron;
-use crate::run::{MetricsRow, RunSpec, RunSummary};
+use crate::config::agent::AgentRunSpec;
+use crate::config::{RunSpec, to_ron};
+use crate::results::{AgentMetric, MetricsRow, RunSummary};
+
+/// The timelines of the recordings.
+pub mod timelines {
+    /// Training iterations (model runs) or env steps (agent runs).
+    pub const STEP: &str = "step";
+    /// Open-loop horizon of the MPE curves (1-based).
+    pub const HORIZON: &str = "horizon";
+    /// Step of the held-out sequences (0: their start).
+    pub const EVAL_STEP: &str = "eval_step";
+}
+
+/// The entity holding a run's config (a text document).
+pub const CONFIG_ENTITY: &str = "config";
+
+/// The Rerun application id of every recording.
+const APPLICATION_ID: &str = "dynode";
+
+/// Writes the recording `recording_id` to `path`, atomically: a file sink on a temporary file
+/// beside it, filled by `log`, flushed, then renamed over `path`. Errors name the file.
+pub fn write_recording(
+    path: &Path,
+    recording_id: String,
+    log: impl FnOnce(&RecordingStream) -> Result<()>,
+) -> Result<()> {
+    let tmp = path.with_extension("rrd.tmp");
+    let rec = rerun::RecordingStreamBuilder::new(APPLICATION_ID)
+        .recording_id(recording_id)
+        .save(&tmp)
+        .with_context(|| format!("creating Rerun recording {}", tmp.display()))?;
+    log(&rec).with_context(|| format!("logging to {}", tmp.display()))?;
+    rec.flush_blocking()
+        .with_context(|| format!("flushing {}", tmp.display()))?;
+    drop(rec);
+    std::fs::rename(&tmp, path)
+        .with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))
+}
+
+/// Logs a run's spec as the static text document [`CONFIG_ENTITY`] (its `config.ron` text).
+fn log_config(rec: &RecordingStream, spec: &impl serde::Serialize) -> Result<()> {
+    rec.log_static(CONFIG_ENTITY, &TextDocument::new(to_ron(spec)))?;
+    Ok(())
+}
+
+/// Logs the training data of a phase-space view as the static points `phase_space/training`.
+fn log_phase_training(rec: &RecordingStream, pts: Vec<[f32; 2]>) -> Result<()> {
+    rec.log_static(
+        "phase_space/training",
+        &Points2D::new(pts)
+            .with_radii([0.004])
+            .with_colors([Color::from_unmultiplied_rgba(120, 120, 120, 90)]),
+    )?;
+    Ok(())
+}
 
 /// Velocity is scaled by this in the MountainCar phase-space view, so both axes are visible.
 pub const PHASE_VELOCITY_SCALE: f64 = 10.0;
@@ -129,24 +186,16 @@ pub fn write_run_recording(
     pred: &[f64],
     train: &[Trajectory],
 ) -> Result<()> {
-    let tmp = path.with_extension("rrd.tmp");
-    let rec = rerun::RecordingStreamBuilder::new("dynode")
-        .recording_id(format!(
-            "{}-{}-n{}-seed{}",
-            spec.task,
-            spec.model.name(),
-            spec.samples,
-            spec.seed
-        ))
-        .save(&tmp)
-        .with_context(|| format!("creating Rerun recording {}", tmp.display()))?;
-    log_run(&rec, spec, metrics, summary, set, pred, train)
-        .with_context(|| format!("logging to {}", tmp.display()))?;
-    rec.flush_blocking()
-        .with_context(|| format!("flushing {}", tmp.display()))?;
-    drop(rec);
-    std::fs::rename(&tmp, path)
-        .with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))
+    let id = format!(
+        "{}-{}-n{}-seed{}",
+        spec.task,
+        spec.model.name(),
+        spec.samples,
+        spec.seed
+    );
+    write_recording(path, id, |rec| {
+        log_run(rec, spec, metrics, summary, set, pred, train)
+    })
 }
 
 fn log_run(
@@ -158,9 +207,9 @@ fn log_run(
     pred: &[f64],
     train: &[Trajectory],
 ) -> Result<()> {
-    rec.log_static("config", &TextDocument::new(to_ron(spec)))?;
+    log_config(rec, spec)?;
     for r in metrics {
-        rec.set_time_sequence("step", r.iteration as i64);
+        rec.set_time_sequence(timelines::STEP, r.iteration as i64);
         rec.log("train/loss", &Scalars::single(r.loss))?;
         rec.log("train/grad_norm", &Scalars::single(r.grad_norm))?;
     }
@@ -172,7 +221,7 @@ fn log_run(
         .zip(&summary.eval.per_step)
         .enumerate()
     {
-        rec.set_time_sequence("horizon", (h + 1) as i64);
+        rec.set_time_sequence(timelines::HORIZON, (h + 1) as i64);
         rec.log("eval/mpe_up_to", &Scalars::single(*cum))?;
         rec.log("eval/error_per_step", &Scalars::single(*per))?;
     }
@@ -182,7 +231,7 @@ fn log_run(
     let dim_name = |d: usize| names.get(d).cloned().unwrap_or_else(|| format!("dim{d}"));
     for i in 0..set.sequences {
         for k in 0..=set.horizon {
-            rec.set_time_sequence("eval_step", k as i64);
+            rec.set_time_sequence(timelines::EVAL_STEP, k as i64);
             let (t, p): (&[f64], &[f64]) = if k == 0 {
                 let s = &set.start[i * set.obs_dim..(i + 1) * set.obs_dim];
                 (s, s)
@@ -202,7 +251,7 @@ fn log_run(
     // Drawings of the real and imagined sequence 0.
     let env = crate::tasks::make(&spec.task)?;
     for k in 0..=set.horizon {
-        rec.set_time_sequence("eval_step", k as i64);
+        rec.set_time_sequence(timelines::EVAL_STEP, k as i64);
         let (t, p): (&[f64], &[f64]) = if k == 0 {
             (&set.start[..set.obs_dim], &set.start[..set.obs_dim])
         } else {
@@ -224,12 +273,7 @@ fn log_run(
             .iter()
             .flat_map(|t| t.observations.chunks(t.obs_dim).map(scale))
             .collect();
-        rec.log_static(
-            "phase_space/training",
-            &Points2D::new(pts)
-                .with_radii([0.004])
-                .with_colors([Color::from_unmultiplied_rgba(120, 120, 120, 90)]),
-        )?;
+        log_phase_training(rec, pts)?;
         let seq = |flat: &[f64]| -> Vec<[f32; 2]> {
             std::iter::once(scale(&set.start[..set.obs_dim]))
                 .chain((0..set.horizon).map(|k| scale(obs_at(flat, set, k, 0))))
@@ -252,33 +296,23 @@ fn log_run(
 /// `episode/return`, `train/critic_loss`, ...) on the `step` timeline (env steps).
 pub fn write_agent_recording(
     path: &Path,
-    spec: &crate::agent::AgentRunSpec,
-    metrics: &[crate::agent::AgentMetric],
+    spec: &AgentRunSpec,
+    metrics: &[AgentMetric],
 ) -> Result<()> {
-    let tmp = path.with_extension("rrd.tmp");
-    let rec = rerun::RecordingStreamBuilder::new("dynode")
-        .recording_id(format!(
-            "{}-{}-seed{}",
-            spec.task,
-            spec.rl.algorithm.name(),
-            spec.rl.seed
-        ))
-        .save(&tmp)
-        .with_context(|| format!("creating Rerun recording {}", tmp.display()))?;
-    let log = || -> Result<()> {
-        rec.log_static("config", &TextDocument::new(to_ron(spec)))?;
+    let id = format!(
+        "{}-{}-seed{}",
+        spec.task,
+        spec.rl.algorithm.name(),
+        spec.rl.seed
+    );
+    write_recording(path, id, |rec| {
+        log_config(rec, spec)?;
         for m in metrics {
-            rec.set_time_sequence("step", m.step as i64);
+            rec.set_time_sequence(timelines::STEP, m.step as i64);
             rec.log(m.name.as_str(), &Scalars::single(m.value))?;
         }
         Ok(())
-    };
-    log().with_context(|| format!("logging to {}", tmp.display()))?;
-    rec.flush_blocking()
-        .with_context(|| format!("flushing {}", tmp.display()))?;
-    drop(rec);
-    std::fs::rename(&tmp, path)
-        .with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))
+    })
 }
 
 /// Writes Figure 3's phase-space recording to `path` (atomically): `phase_space/training`
@@ -289,11 +323,6 @@ pub fn write_phase_space_recording(
     training: &[(f64, f64)],
     lines: &[(String, Vec<(f64, f64)>)],
 ) -> Result<()> {
-    let tmp = path.with_extension("rrd.tmp");
-    let rec = rerun::RecordingStreamBuilder::new("dynode")
-        .recording_id("fig3")
-        .save(&tmp)
-        .with_context(|| format!("creating Rerun recording {}", tmp.display()))?;
     let scale = |&(x, v): &(f64, f64)| [x as f32, (v * PHASE_VELOCITY_SCALE) as f32];
     let palette = [
         Color::from_rgb(30, 30, 30),
@@ -302,13 +331,8 @@ pub fn write_phase_space_recording(
         Color::from_rgb(44, 160, 44),
         Color::from_rgb(148, 103, 189),
     ];
-    let log = || -> Result<()> {
-        rec.log_static(
-            "phase_space/training",
-            &Points2D::new(training.iter().map(scale).collect::<Vec<_>>())
-                .with_radii([0.004])
-                .with_colors([Color::from_unmultiplied_rgba(120, 120, 120, 90)]),
-        )?;
+    write_recording(path, "fig3".to_string(), |rec| {
+        log_phase_training(rec, training.iter().map(scale).collect())?;
         for (k, (name, pts)) in lines.iter().enumerate() {
             rec.log_static(
                 format!("phase_space/{name}"),
@@ -317,13 +341,7 @@ pub fn write_phase_space_recording(
             )?;
         }
         Ok(())
-    };
-    log().with_context(|| format!("logging to {}", tmp.display()))?;
-    rec.flush_blocking()
-        .with_context(|| format!("flushing {}", tmp.display()))?;
-    drop(rec);
-    std::fs::rename(&tmp, path)
-        .with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))
+    })
 }
 
 /// Decodes the scalars of a recording: for each entity path with [`Scalars`], its

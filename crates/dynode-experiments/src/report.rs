@@ -1,6 +1,7 @@
-//! Reports: aggregate any set of run directories (mean +- std over seeds) into Table 1
-//! (markdown, next to the paper's values), a CSV of every run, and the Figure 2 / Figure 4
-//! plots.
+//! Reports: a [`Collection`] of finished runs ([`crate::results::collect`]) aggregated (mean ±
+//! std over seeds, [`crate::stats`]) into, for model runs, Table 1 (markdown, next to the
+//! paper's values, [`crate::paper`]), a CSV of every run and the Figure 2 / Figure 4 plots; for
+//! agent runs, a table and CSV of evaluation returns and Figure 8 ([`crate::plot`] draws them).
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -8,303 +9,15 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 
-use crate::agent::AgentSummary;
-use crate::run::RunSummary;
-use crate::rundir::{SUMMARY_REMEDY, files, read_spec, stored_spec_hash, write_atomic};
-
-/// The paper's Table 1 rows: (samples, paper task label, our task name (`None`: a task we do not
-/// have), [NN, DyNODE-Euler, DyNODE-RK4] as (mean, std)).
-pub type PaperRow = (usize, &'static str, Option<&'static str>, [(f64, f64); 3]);
-
-/// The paper's Table 1 (mean +- std over 5 seeds), from `shared/docs/method.md`.
-pub const PAPER_TABLE1: &[PaperRow] = &[
-    (
-        200,
-        "CartPole-Swingup",
-        Some("cartpole-swingup"),
-        [(0.371, 0.065), (0.309, 0.003), (0.293, 0.026)],
-    ),
-    (
-        200,
-        "MountainCar",
-        Some("mountaincar-continuous"),
-        [(0.074, 0.011), (0.028, 0.007), (0.015, 0.001)],
-    ),
-    (
-        200,
-        "CartPole-Balance",
-        Some("cartpole-balance"),
-        [(0.261, 0.036), (0.249, 0.038), (0.326, 0.061)],
-    ),
-    (
-        200,
-        "Cheetah-Run",
-        Some("cheetah-run"),
-        [(0.109, 0.015), (0.096, 0.003), (0.094, 0.003)],
-    ),
-    (
-        200,
-        "Reacher-Easy",
-        Some("reacher-easy"),
-        [(0.301, 0.014), (0.236, 0.014), (0.232, 0.012)],
-    ),
-    (
-        200,
-        "Walker-Walk",
-        Some("walker-walk"),
-        [(0.208, 0.005), (0.170, 0.003), (0.172, 0.002)],
-    ),
-    (
-        500,
-        "CartPole-Swingup",
-        Some("cartpole-swingup"),
-        [(0.370, 0.043), (0.275, 0.014), (0.278, 0.009)],
-    ),
-    (
-        500,
-        "MountainCar",
-        Some("mountaincar-continuous"),
-        [(0.047, 0.010), (0.010, 0.004), (0.012, 0.001)],
-    ),
-    (
-        500,
-        "CartPole-Balance",
-        Some("cartpole-balance"),
-        [(0.123, 0.041), (0.143, 0.029), (0.154, 0.028)],
-    ),
-    (
-        500,
-        "Cheetah-Run",
-        Some("cheetah-run"),
-        [(0.116, 0.027), (0.102, 0.014), (0.089, 0.006)],
-    ),
-    (
-        500,
-        "Reacher-Easy",
-        Some("reacher-easy"),
-        [(0.239, 0.013), (0.225, 0.013), (0.218, 0.011)],
-    ),
-    (
-        500,
-        "Walker-Walk",
-        Some("walker-walk"),
-        [(0.204, 0.002), (0.167, 0.003), (0.168, 0.002)],
-    ),
-    (
-        3000,
-        "CartPole-Swingup",
-        Some("cartpole-swingup"),
-        [(0.246, 0.013), (0.253, 0.015), (0.272, 0.006)],
-    ),
-    (
-        3000,
-        "MountainCar",
-        Some("mountaincar-continuous"),
-        [(0.021, 0.001), (0.005, 0.001), (0.014, 0.001)],
-    ),
-    (
-        3000,
-        "CartPole-Balance",
-        Some("cartpole-balance"),
-        [(0.060, 0.003), (0.059, 0.005), (0.094, 0.005)],
-    ),
-    (
-        3000,
-        "Cheetah-Run",
-        Some("cheetah-run"),
-        [(0.085, 0.002), (0.085, 0.001), (0.084, 0.003)],
-    ),
-    (
-        3000,
-        "Reacher-Easy",
-        Some("reacher-easy"),
-        [(0.218, 0.006), (0.168, 0.005), (0.182, 0.006)],
-    ),
-    (
-        3000,
-        "Walker-Walk",
-        Some("walker-walk"),
-        [(0.180, 0.002), (0.152, 0.003), (0.163, 0.003)],
-    ),
-];
+use crate::outln;
+use crate::output::Output;
+use crate::paper::{PAPER_MODELS, PAPER_TABLE1, PaperRow};
+use crate::results::Collection;
+use crate::rundir::write_atomic;
+use crate::stats::mean_std;
 
 /// A Table 1 row being built: label, our task (if available), the paper's values (if any).
 type TableRow = (String, Option<String>, Option<[(f64, f64); 3]>);
-
-/// The paper's three models, in its column order.
-pub const PAPER_MODELS: [&str; 3] = ["nn", "dynode-euler", "dynode-rk4"];
-
-/// Mean and sample standard deviation (0 for one value).
-pub fn mean_std(xs: &[f64]) -> (f64, f64) {
-    let n = xs.len() as f64;
-    let mean = xs.iter().sum::<f64>() / n;
-    if xs.len() < 2 {
-        return (mean, 0.0);
-    }
-    let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0);
-    (mean, var.sqrt())
-}
-
-/// The standard error of the mean of `n` values whose sample std is `std` (from [`mean_std`]):
-/// `std / sqrt(n)`, the band of the paper's Figure 8.
-pub fn standard_error(std: f64, n: usize) -> f64 {
-    if n == 0 { 0.0 } else { std / (n as f64).sqrt() }
-}
-
-/// Runs grouped by (task, model, samples), each group's summaries sorted by seed.
-#[derive(Debug, Default)]
-pub struct Collection {
-    /// The groups.
-    pub groups: BTreeMap<(String, String, usize), Vec<RunSummary>>,
-    /// Run directories found.
-    pub dirs: Vec<PathBuf>,
-    /// Directories with a `config.ron` but no `summary.json` (unfinished or failed runs).
-    pub unfinished: Vec<PathBuf>,
-    /// Tasks that could not run here, with the reason (filled by `reproduce`; their Table 1
-    /// rows read "n/a").
-    pub unavailable: BTreeMap<String, String>,
-    /// Agent runs grouped by (task, algorithm), each group sorted by seed.
-    pub agents: BTreeMap<(String, String), Vec<AgentSummary>>,
-}
-
-impl Collection {
-    /// Task names present, in first-seen order of the paper's table, then others.
-    pub fn tasks(&self) -> Vec<String> {
-        let mut out: Vec<String> = Vec::new();
-        for (_, _, t, _) in PAPER_TABLE1 {
-            if let Some(t) = t
-                && self.groups.keys().any(|k| k.0 == *t)
-                && !out.iter().any(|o| o == t)
-            {
-                out.push(t.to_string());
-            }
-        }
-        for k in self.groups.keys() {
-            if !out.contains(&k.0) {
-                out.push(k.0.clone());
-            }
-        }
-        out
-    }
-
-    /// Model names present: the paper's three first, then others.
-    pub fn models(&self) -> Vec<String> {
-        let mut out: Vec<String> = PAPER_MODELS
-            .iter()
-            .filter(|m| self.groups.keys().any(|k| k.1 == **m))
-            .map(|m| m.to_string())
-            .collect();
-        for k in self.groups.keys() {
-            if !out.contains(&k.1) {
-                out.push(k.1.clone());
-            }
-        }
-        out
-    }
-
-    /// Sample sizes present, ascending.
-    pub fn samples(&self) -> Vec<usize> {
-        let mut s: Vec<usize> = self.groups.keys().map(|k| k.2).collect();
-        s.sort_unstable();
-        s.dedup();
-        s
-    }
-
-    /// MPE mean and std over seeds of a group, with the number of seeds.
-    pub fn mpe(&self, task: &str, model: &str, samples: usize) -> Option<(f64, f64, usize)> {
-        let g = self
-            .groups
-            .get(&(task.to_string(), model.to_string(), samples))?;
-        let xs: Vec<f64> = g.iter().map(|s| s.eval.mpe).collect();
-        let (m, s) = mean_std(&xs);
-        Some((m, s, xs.len()))
-    }
-}
-
-/// Finds every run directory (one holding `config.ron`) under the given paths, recursively, and
-/// reads the summaries of the finished ones.
-pub fn collect(paths: &[PathBuf]) -> Result<Collection> {
-    let mut dirs = Vec::new();
-    for p in paths {
-        if !p.exists() {
-            anyhow::bail!("{}: no such run directory", p.display());
-        }
-        find_runs(p, &mut dirs)?;
-    }
-    dirs.sort();
-    dirs.dedup();
-    let mut c = Collection::default();
-    for d in &dirs {
-        if !d.join(files::SUMMARY).exists() {
-            c.unfinished.push(d.clone());
-            continue;
-        }
-        match read_any_summary(d)? {
-            Summary::Model(s) => c
-                .groups
-                .entry((s.task.clone(), s.model.clone(), s.samples))
-                .or_default()
-                .push(*s),
-            Summary::Agent(s) => c
-                .agents
-                .entry((s.task.clone(), s.algorithm.clone()))
-                .or_default()
-                .push(*s),
-        }
-    }
-    for g in c.groups.values_mut() {
-        g.sort_by_key(|s| s.seed);
-        g.dedup_by_key(|s| s.seed);
-    }
-    for g in c.agents.values_mut() {
-        g.sort_by_key(|s| s.seed);
-        g.dedup_by_key(|s| s.seed);
-    }
-    c.dirs = dirs;
-    Ok(c)
-}
-
-/// A run's `summary.json`: a model run or an agent run.
-enum Summary {
-    Model(Box<RunSummary>),
-    Agent(Box<AgentSummary>),
-}
-
-/// Reads a `summary.json` of either kind (agent summaries have an `algorithm` field) and checks
-/// that it belongs to its directory's `config.ron`.
-fn read_any_summary(dir: &Path) -> Result<Summary> {
-    let path = dir.join(files::SUMMARY);
-    let text =
-        std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
-    let corrupt = || format!("{} is corrupt ({SUMMARY_REMEDY})", path.display());
-    let value: serde_json::Value = serde_json::from_str(&text).with_context(corrupt)?;
-    Ok(if value.get("algorithm").is_some() {
-        let s: AgentSummary = serde_json::from_value(value).with_context(corrupt)?;
-        crate::agent::check_agent_summary_of(&read_spec(dir)?, &stored_spec_hash(dir)?, &s, &path)?;
-        Summary::Agent(Box::new(s))
-    } else {
-        let s: RunSummary = serde_json::from_value(value).with_context(corrupt)?;
-        crate::run::check_summary_of(&read_spec(dir)?, &stored_spec_hash(dir)?, &s, &path)?;
-        Summary::Model(Box::new(s))
-    })
-}
-
-fn find_runs(p: &Path, out: &mut Vec<PathBuf>) -> Result<()> {
-    if p.join(files::CONFIG).is_file() {
-        out.push(p.to_path_buf());
-        return Ok(());
-    }
-    let mut entries: Vec<PathBuf> = std::fs::read_dir(p)
-        .with_context(|| format!("listing {}", p.display()))?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.is_dir())
-        .collect();
-    entries.sort();
-    for e in entries {
-        find_runs(&e, out)?;
-    }
-    Ok(())
-}
 
 fn cell(v: Option<(f64, f64, usize)>) -> String {
     match v {
@@ -506,6 +219,38 @@ pub struct ReportFiles {
     pub removed: Vec<PathBuf>,
 }
 
+impl ReportFiles {
+    /// The files written: tables, CSVs, then plots.
+    pub fn written(&self) -> Vec<PathBuf> {
+        [&self.table, &self.csv, &self.agent_table, &self.agent_csv]
+            .into_iter()
+            .flatten()
+            .chain(&self.plots)
+            .cloned()
+            .collect()
+    }
+
+    /// Prints a `wrote:` line per file written (saying which replaced a different earlier one)
+    /// and a `removed:` line per stale file removed.
+    pub fn print(&self, out: &mut Output) {
+        for p in self.written() {
+            let note = if self.replaced.contains(&p) {
+                " (replaced an earlier, different one)"
+            } else {
+                ""
+            };
+            outln!(out, "wrote:  {}{note}", p.display());
+        }
+        for p in &self.removed {
+            outln!(
+                out,
+                "removed: {} (stale: from an earlier report, not produced now)",
+                p.display()
+            );
+        }
+    }
+}
+
 /// Every file [`write_report`] may write.
 const REPORT_FILES: [&str; 7] = [
     "table1.md",
@@ -610,19 +355,10 @@ pub fn write_report(c: &Collection, out: &Path, fig4_samples: usize) -> Result<R
         files.agent_table = Some(table);
         files.agent_csv = Some(csv);
     }
-    let written: Vec<&PathBuf> = [
-        &files.table,
-        &files.csv,
-        &files.agent_table,
-        &files.agent_csv,
-    ]
-    .into_iter()
-    .flatten()
-    .chain(&files.plots)
-    .collect();
+    let written = files.written();
     for name in REPORT_FILES {
         let p = out.join(name);
-        if !written.contains(&&p) && p.is_file() {
+        if !written.contains(&p) && p.is_file() {
             std::fs::remove_file(&p).with_context(|| format!("removing stale {}", p.display()))?;
             files.removed.push(p);
         }
@@ -633,22 +369,6 @@ pub fn write_report(c: &Collection, out: &Path, fig4_samples: usize) -> Result<R
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn mean_std_is_sample_std() {
-        let (m, s) = mean_std(&[1.0, 2.0, 3.0]);
-        assert_eq!(m, 2.0);
-        assert!((s - 1.0).abs() < 1e-12);
-        assert_eq!(mean_std(&[4.0]), (4.0, 0.0));
-    }
-
-    #[test]
-    fn standard_error_is_std_over_root_n() {
-        let (_, s) = mean_std(&[1.0, 2.0, 3.0, 4.0]);
-        assert!((standard_error(s, 4) - s / 2.0).abs() < 1e-15);
-        assert_eq!(standard_error(0.0, 1), 0.0);
-        assert_eq!(standard_error(1.0, 0), 0.0);
-    }
 
     #[test]
     fn unavailable_tasks_read_na_with_the_reason() {

@@ -20,6 +20,7 @@
 
 use std::fs::{File, OpenOptions};
 use std::io::Write as _;
+use std::marker::PhantomData;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 
@@ -69,13 +70,68 @@ pub fn digest(bytes: &[u8]) -> String {
     format!("{:016x}", fnv1a64(bytes))
 }
 
-/// A run spec as a run directory's `config.ron` holds it.
+/// The kind of a run: what a `summary.json` says it is (`"kind": "model"` or `"agent"`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum RunKind {
+    /// A model run ([`crate::run`]).
+    Model,
+    /// An agent run ([`crate::agent`]).
+    Agent,
+}
+
+impl RunKind {
+    /// `model` or `agent`, as in `summary.json`.
+    pub fn name(self) -> &'static str {
+        match self {
+            RunKind::Model => "model",
+            RunKind::Agent => "agent",
+        }
+    }
+}
+
+/// A run spec as a run directory's `config.ron` holds it, with the types of the files its run
+/// writes there.
 pub trait DirSpec: Clone + PartialEq + Serialize + DeserializeOwned {
+    /// `summary.json`.
+    type Summary: SummaryFile;
+    /// `checkpoint.json`.
+    type Checkpoint: CheckpointFile;
+    /// A row of `metrics.csv`.
+    type Metric: MetricsCsv;
     /// The name of the experiment the run was made for. A label only: two specs that differ in
     /// nothing else are the same run (Table 1's runs are also Figure 2's).
     fn experiment(&self) -> &str;
     /// Relabels the spec.
     fn set_experiment(&mut self, name: &str);
+    /// Whether a summary of an older version (no spec hash) is this spec's, by what it names
+    /// of its run (task, model or algorithm, samples, seed).
+    fn is_run_of(&self, s: &Self::Summary) -> bool;
+}
+
+/// What a `summary.json` holds: written last, its presence marks a finished run.
+pub trait SummaryFile: Serialize + DeserializeOwned {
+    /// The kind of run it summarises (written as `"kind"`).
+    const KIND: RunKind;
+    /// [`RunDir::spec_hash`] of its run (empty in summaries of older versions).
+    fn spec_hash(&self) -> &str;
+}
+
+/// What a `checkpoint.json` holds.
+pub trait CheckpointFile: Serialize + DeserializeOwned {
+    /// What it is, for messages: "a dynode model-run checkpoint".
+    const WHAT: &'static str;
+}
+
+/// A row of a run's `metrics.csv`: three columns under a header.
+pub trait MetricsCsv: Sized {
+    /// The header line (without its newline).
+    const HEADER: &'static str;
+    /// Parses a row's three fields.
+    fn parse(fields: &[&str]) -> Result<Self>;
+    /// The row's three fields, comma-separated (no newline); `f64`'s `Display` round-trips,
+    /// so rows read back serialise to the same text.
+    fn csv(&self) -> String;
 }
 
 /// The identity of the run a `config.ron` text describes: [`digest`] of the text without its
@@ -264,15 +320,16 @@ pub fn lock_dir(dir: &Path) -> Result<DirLock> {
     }
 }
 
-/// A claimed run directory: locked for this process while it lives.
+/// A claimed run directory of a run of spec type `S`: locked for this process while it lives.
 #[derive(Debug)]
-pub struct RunDir {
+pub struct RunDir<S> {
     path: PathBuf,
     spec_hash: String,
     _lock: DirLock,
+    _spec: PhantomData<fn() -> S>,
 }
 
-impl RunDir {
+impl<S: DirSpec> RunDir<S> {
     /// The directory.
     pub fn path(&self) -> &Path {
         &self.path
@@ -288,16 +345,81 @@ impl RunDir {
     pub fn file(&self, name: &str) -> PathBuf {
         self.path.join(name)
     }
+
+    /// The summary of the run if it finished earlier, checked to be `spec`'s.
+    pub fn finished(&self, spec: &S) -> Result<Option<S::Summary>> {
+        let path = self.file(files::SUMMARY);
+        if !path.exists() {
+            return Ok(None);
+        }
+        let s: S::Summary = load_summary(&path)?;
+        check_summary(&path, s.spec_hash(), &self.spec_hash, spec.is_run_of(&s))?;
+        Ok(Some(s))
+    }
+
+    /// The checkpoint, if there is one (a corrupt one is an error saying that deleting it
+    /// restarts the run). Its stamp and contents are the caller's to check.
+    pub fn checkpoint(&self) -> Result<Option<S::Checkpoint>> {
+        let path = self.file(files::CHECKPOINT);
+        if !path.exists() {
+            return Ok(None);
+        }
+        load_checkpoint(&path, "delete it to restart this run from scratch").map(Some)
+    }
+
+    /// Reads `metrics.csv`, keeping the rows `covered` by the checkpoint, and checks them
+    /// against the checkpoint's `stamp`. Rows after the checkpoint are dropped: metrics are
+    /// written before their checkpoint, so an interruption between the two leaves some.
+    pub fn resume_metrics(
+        &self,
+        stamp: &Stamp,
+        covered: impl Fn(&S::Metric) -> bool,
+    ) -> Result<Vec<S::Metric>> {
+        let path = self.file(files::METRICS);
+        let (mut rows, present) = if path.exists() {
+            (read_metrics(&path)?, true)
+        } else {
+            (Vec::new(), false)
+        };
+        rows.retain(covered);
+        let n = present.then_some(rows.len());
+        stamp.check_metrics(&self.file(files::CHECKPOINT), &path, n, &metrics_csv(&rows))?;
+        Ok(rows)
+    }
+
+    /// Writes `metrics.csv` (`rows`), then the checkpoint `make` builds from their [`Stamp`]:
+    /// a checkpoint never refers to rows that are not on disk.
+    pub fn save_checkpoint(
+        &self,
+        rows: &[S::Metric],
+        make: impl FnOnce(Stamp) -> S::Checkpoint,
+    ) -> Result<()> {
+        let csv = metrics_csv(rows);
+        write_atomic(&self.file(files::METRICS), csv.as_bytes())?;
+        let ck = make(Stamp::new(self.spec_hash.clone(), rows.len(), &csv));
+        save_json(&self.file(files::CHECKPOINT), &ck, false)
+    }
+
+    /// Writes `summary.json` (with its `"kind"`): the run is finished.
+    pub fn save_summary(&self, s: &S::Summary) -> Result<()> {
+        save_summary(&self.file(files::SUMMARY), s)
+    }
 }
 
 /// Claims `dir` for `spec`: locks it, removes temporary files left by dead processes, and writes
 /// `config.ron`, or checks that the one there is the same run (possibly written by another
 /// experiment, whose label it keeps; a directory holding another run, of either kind, is
 /// refused, never overwritten).
-pub fn claim_dir<T: DirSpec>(spec: &T, dir: &Path) -> Result<RunDir> {
+pub fn claim_dir<T: DirSpec>(spec: &T, dir: &Path) -> Result<RunDir<T>> {
     let lock = lock_dir(dir)?;
     remove_stale_tmp(dir)?;
     let path = dir.join(files::CONFIG);
+    let claimed = |text: &str, lock| RunDir {
+        path: dir.to_path_buf(),
+        spec_hash: spec_hash_of_text(text),
+        _lock: lock,
+        _spec: PhantomData,
+    };
     if path.exists() {
         let text = std::fs::read_to_string(&path)
             .with_context(|| format!("reading {}", path.display()))?;
@@ -305,11 +427,7 @@ pub fn claim_dir<T: DirSpec>(spec: &T, dir: &Path) -> Result<RunDir> {
             Ok(mut old) => {
                 old.set_experiment(spec.experiment());
                 if &old == spec {
-                    return Ok(RunDir {
-                        path: dir.to_path_buf(),
-                        spec_hash: spec_hash_of_text(&text),
-                        _lock: lock,
-                    });
+                    return Ok(claimed(&text, lock));
                 }
                 "its config.ron is another run's".to_string()
             }
@@ -323,11 +441,7 @@ pub fn claim_dir<T: DirSpec>(spec: &T, dir: &Path) -> Result<RunDir> {
     }
     let text = to_ron(spec);
     write_atomic(&path, text.as_bytes())?;
-    Ok(RunDir {
-        path: dir.to_path_buf(),
-        spec_hash: spec_hash_of_text(&text),
-        _lock: lock,
-    })
+    Ok(claimed(&text, lock))
 }
 
 /// Reads a run directory's `config.ron`.
@@ -472,9 +586,9 @@ pub fn load_json<T: DeserializeOwned>(path: &Path, what: &str, remedy: &str) -> 
     })
 }
 
-/// Reads a three-column CSV file with a header line, one value per row from `row`; a row
-/// that does not parse is an error naming the file, the line and the row.
-pub(crate) fn read_csv3<T>(path: &Path, row: impl Fn(&[&str]) -> Result<T>) -> Result<Vec<T>> {
+/// Reads a run's `metrics.csv` (a header line, then three-column rows); a row that does not
+/// parse is an error naming the file, the line and the row.
+pub fn read_metrics<R: MetricsCsv>(path: &Path) -> Result<Vec<R>> {
     let text =
         std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
     let mut rows = Vec::new();
@@ -490,36 +604,96 @@ pub(crate) fn read_csv3<T>(path: &Path, row: impl Fn(&[&str]) -> Result<T>) -> R
         if f.len() != 3 {
             bail!(bad());
         }
-        rows.push(row(&f).with_context(bad)?);
+        rows.push(R::parse(&f).with_context(bad)?);
     }
     Ok(rows)
 }
 
-/// Reads a run's metrics file with `read`, keeping the rows `covered` by its checkpoint, and
-/// checks them against the checkpoint's `stamp` (`ck` is the checkpoint's path); `csv` is the
-/// rows' canonical form. Rows after the checkpoint are dropped: metrics are written before
-/// their checkpoint, so an interruption between the two leaves some.
-pub fn resume_metrics<R>(
-    dir: &RunDir,
-    stamp: &Stamp,
-    read: impl Fn(&Path) -> Result<Vec<R>>,
-    covered: impl Fn(&R) -> bool,
-    csv: impl Fn(&[R]) -> String,
-) -> Result<Vec<R>> {
-    let path = dir.file(files::METRICS);
-    let (mut rows, present) = if path.exists() {
-        (read(&path)?, true)
-    } else {
-        (Vec::new(), false)
+/// The canonical CSV of metrics rows: what `metrics.csv` holds (rows read back serialise to
+/// the same text).
+pub fn metrics_csv<R: MetricsCsv>(rows: &[R]) -> String {
+    let mut s = format!("{}\n", R::HEADER);
+    for r in rows {
+        s.push_str(&r.csv());
+        s.push('\n');
+    }
+    s
+}
+
+/// Loads a checkpoint; a corrupt file is an error naming it, followed by `remedy` (what to do
+/// about it where the caller knows, e.g. that deleting it restarts the run).
+pub fn load_checkpoint<C: CheckpointFile>(path: &Path, remedy: &str) -> Result<C> {
+    load_json(path, C::WHAT, remedy)
+}
+
+/// `summary.json` as written: `"kind"` first, then the summary's fields.
+#[derive(Serialize)]
+struct WithKind<'a, T> {
+    kind: RunKind,
+    #[serde(flatten)]
+    summary: &'a T,
+}
+
+/// Writes a summary to `path` atomically (pretty JSON, with its `"kind"`).
+pub fn save_summary<T: SummaryFile>(path: &Path, summary: &T) -> Result<()> {
+    let tagged = WithKind {
+        kind: T::KIND,
+        summary,
     };
-    rows.retain(covered);
-    let n = present.then_some(rows.len());
-    stamp.check_metrics(&dir.file(files::CHECKPOINT), &path, n, &csv(&rows))?;
-    Ok(rows)
+    save_json(path, &tagged, true)
+}
+
+/// Reads a summary of the kind `T` from `path`; a corrupt file, or a summary of the other kind,
+/// is an error naming it (followed by [`SUMMARY_REMEDY`]). Summaries of older versions have no
+/// `"kind"` and are read as `T`.
+pub fn load_summary<T: SummaryFile>(path: &Path) -> Result<T> {
+    let what = format!("a dynode {}-run summary", T::KIND.name());
+    let value: serde_json::Value = load_json(path, &what, SUMMARY_REMEDY)?;
+    if let Some(kind) = summary_kind(&value, path)?
+        && kind != T::KIND
+    {
+        bail!(
+            "{} is the summary of a run of another kind ({}), not {what}",
+            path.display(),
+            kind.name()
+        );
+    }
+    serde_json::from_value(value).with_context(|| {
+        format!(
+            "{} is corrupt or not {what} ({SUMMARY_REMEDY})",
+            path.display()
+        )
+    })
+}
+
+/// The `"kind"` of a summary's JSON (`None`: a summary of an older version, without one).
+pub fn summary_kind(value: &serde_json::Value, path: &Path) -> Result<Option<RunKind>> {
+    value
+        .get("kind")
+        .map(RunKind::deserialize)
+        .transpose()
+        .with_context(|| {
+            format!(
+                "{} is corrupt: its \"kind\" is neither \"model\" nor \"agent\" ({SUMMARY_REMEDY})",
+                path.display()
+            )
+        })
+}
+
+/// Checks that the summary `s`, read from `path` in the run directory `dir`, belongs to the
+/// run of the directory's `config.ron` (a spec of type `S`).
+pub fn check_summary_in<S: DirSpec>(dir: &Path, s: &S::Summary, path: &Path) -> Result<()> {
+    let spec: S = read_spec(dir)?;
+    check_summary(
+        path,
+        s.spec_hash(),
+        &stored_spec_hash(dir)?,
+        spec.is_run_of(s),
+    )
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
     fn scratch(name: &str) -> PathBuf {
@@ -543,7 +717,8 @@ mod tests {
         spec_hash_of_text(&to_ron(spec))
     }
 
-    fn quick_run() -> crate::run::RunSpec {
+    /// The first run of the quick Table 1 config.
+    pub(crate) fn quick_run() -> crate::config::RunSpec {
         use crate::config::ConfigFile as _;
         crate::config::ModelAccuracyConfig::from_ron(
             include_str!("../../../configs/quick/table1.ron"),

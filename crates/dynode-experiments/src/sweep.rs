@@ -6,11 +6,16 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::mpsc;
 use std::time::Instant;
 
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 
-use crate::agent::{AgentOutcome, AgentRunSpec};
-use crate::run::{RunOptions, RunOutcome, RunSpec, execute};
+use crate::agent::AgentOutcome;
+use crate::config::RunSpec;
+use crate::config::agent::AgentRunSpec;
+use crate::outln;
+use crate::output::{Output, note};
+use crate::run::{RunOptions, RunOutcome, execute};
+use crate::rundir::{lock_dir, write_atomic};
 
 /// One run a sweep can execute: a model run ([`RunSpec`]) or an agent run ([`AgentRunSpec`]).
 pub trait Job: Clone + Sync {
@@ -187,6 +192,106 @@ pub fn run_sweep<J: Job>(
             outcome: outcome.unwrap_or_else(|| Err(anyhow::anyhow!("run did not report"))),
         })
         .collect()
+}
+
+/// Runs `specs` under `out` on the local worker pool (`jobs`, default one per core) and fails
+/// if any run failed, after every run has had its turn. With `whole` (every run of the config,
+/// not one `--index`), `out` is locked for the command: another such command on it is refused.
+/// `--index` tasks of a Slurm array share `out` and lock only their run's directory.
+pub fn run_locally<J: Job>(
+    specs: &[J],
+    out: &Path,
+    whole: bool,
+    jobs: Option<usize>,
+    stop_after: Option<u64>,
+    quiet: bool,
+) -> Result<()> {
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let _lock = whole.then(|| lock_dir(out)).transpose()?;
+    let opts = RunOptions { stop_after };
+    let jobs = jobs.unwrap_or_else(default_jobs);
+    finish_sweep(&run_sweep(specs, out, jobs, &opts, !quiet))
+}
+
+/// Fails if any run failed, printing each error once: a single failure is the command's error;
+/// several are listed on stderr, then counted. (The live progress line only says which run
+/// failed.)
+pub fn finish_sweep<J: Job>(results: &[SweepResult<J>]) -> Result<()> {
+    let errors: Vec<&anyhow::Error> = results
+        .iter()
+        .filter_map(|r| r.outcome.as_ref().err())
+        .collect();
+    match errors.as_slice() {
+        [] => Ok(()),
+        [only] => bail!(
+            "1 of {} runs failed (the others are kept): {only:#}",
+            results.len()
+        ),
+        many => {
+            for e in many {
+                note(format_args!("error: {e:#}"));
+            }
+            bail!(
+                "{} of {} runs failed (each shown above); the others are kept",
+                many.len(),
+                results.len()
+            )
+        }
+    }
+}
+
+/// Which runs of a config a command runs here: `--slurm FILE` (none: a job-array script) or
+/// `--index I` (only run `I`), else all.
+#[derive(Clone, Copy, Debug)]
+pub struct Selection<'a> {
+    /// The subcommand the Slurm script's array tasks run.
+    pub command: SlurmCommand,
+    /// `--slurm FILE`.
+    pub slurm: Option<&'a Path>,
+    /// `--index I`.
+    pub index: Option<usize>,
+}
+
+impl Selection<'_> {
+    /// With `--slurm FILE`: writes the job-array script for `specs` (of the config `config`
+    /// named `name`, runs under `out`) and returns `None`; with `--index I`: only run `I`.
+    pub fn select<J>(
+        &self,
+        name: &str,
+        config: &Path,
+        out: &Path,
+        mut specs: Vec<J>,
+        stdout: &mut Output,
+    ) -> Result<Option<Vec<J>>> {
+        if let Some(file) = self.slurm {
+            let exe = std::env::current_exe().unwrap_or_else(|_| PathBuf::from("dynode"));
+            let script = slurm_script(self.command, name, config, out, specs.len(), &exe)?;
+            // Slurm opens the log files before the script runs: their directory must exist.
+            let logs = out.join("slurm");
+            std::fs::create_dir_all(&logs)
+                .with_context(|| format!("creating {}", logs.display()))?;
+            write_atomic(file, script.as_bytes())?;
+            outln!(
+                stdout,
+                "wrote {} ({} array tasks); submit with `sbatch {}`",
+                file.display(),
+                specs.len(),
+                file.display()
+            );
+            return Ok(None);
+        }
+        if let Some(i) = self.index {
+            if i >= specs.len() {
+                bail!(
+                    "--index {i}: the config has {} runs (0..{})",
+                    specs.len(),
+                    specs.len()
+                );
+            }
+            specs = vec![specs.swap_remove(i)];
+        }
+        Ok(Some(specs))
+    }
 }
 
 /// The `dynode` subcommand a Slurm array task runs: model-accuracy runs (`dynode sweep`) or

@@ -1,0 +1,301 @@
+//! Agent configs: an [`AgentConfig`] (RON: tasks x algorithms x seeds over one base
+//! [`RlConfig`], `dynode train-agent`, Figure 8) expands to [`AgentRunSpec`]s, each one agent
+//! run's `config.ron` (run by [`crate::agent`]).
+
+use std::path::{Path, PathBuf};
+
+use dynode_rl::{Algorithm, RlConfig, RlError};
+use serde::{Deserialize, Serialize};
+
+use crate::config::{ConfigError, ConfigFile};
+
+/// What an agent run writes besides its metrics and summary.
+///
+/// Not the model runs' [`crate::config::OutputConfig`]: the same field names, but counted in
+/// env steps, with `train/*` losses averaged over windows of `log_every` and checkpoints on
+/// window boundaries (hence the multiple-of rule), and other defaults (5000 and 100).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AgentOutputConfig {
+    /// Write a checkpoint every this many env steps (0: only at the end); a multiple of
+    /// `log_every`.
+    #[serde(default = "default_checkpoint_every")]
+    pub checkpoint_every: u64,
+    /// Average the `train/*` losses over windows of this many env steps.
+    #[serde(default = "default_log_every")]
+    pub log_every: u64,
+    /// Write a Rerun recording (`recording.rrd`) per run.
+    #[serde(default = "default_true")]
+    pub recording: bool,
+}
+
+fn default_checkpoint_every() -> u64 {
+    5000
+}
+fn default_log_every() -> u64 {
+    100
+}
+fn default_true() -> bool {
+    true
+}
+
+impl Default for AgentOutputConfig {
+    fn default() -> Self {
+        AgentOutputConfig {
+            checkpoint_every: default_checkpoint_every(),
+            log_every: default_log_every(),
+            recording: true,
+        }
+    }
+}
+
+/// An RL experiment (`dynode train-agent`, Figure 8): every task x algorithm x seed is one run
+/// of the base `rl` config.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AgentConfig {
+    /// A name for the experiment.
+    pub name: String,
+    /// Task names (see [`crate::tasks`]).
+    pub tasks: Vec<String>,
+    /// `sac`, `mve-sac`, `dynode-sac`.
+    pub algorithms: Vec<String>,
+    /// Seeds (each run's `rl.seed`).
+    pub seeds: Vec<u64>,
+    /// Every other setting ([`RlConfig`]; leave out `algorithm` and `seed`, they come from
+    /// `algorithms` and `seeds`).
+    #[serde(default)]
+    pub rl: RlConfig,
+    /// Checkpoints, metrics and recording.
+    #[serde(default)]
+    pub output: AgentOutputConfig,
+}
+
+/// Everything that determines an agent run's results (a run directory's `config.ron`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AgentRunSpec {
+    /// The experiment it belongs to.
+    pub experiment: String,
+    /// Canonical task name.
+    pub task: String,
+    /// The full RL config (algorithm and seed set).
+    pub rl: RlConfig,
+    /// Checkpoints, metrics, recording.
+    pub output: AgentOutputConfig,
+}
+
+impl AgentRunSpec {
+    /// The run's directory relative to an output directory:
+    /// `runs/<task>/<algorithm>/seed<seed>`.
+    pub fn rel_dir(&self) -> PathBuf {
+        PathBuf::from("runs")
+            .join(&self.task)
+            .join(self.rl.algorithm.name())
+            .join(format!("seed{}", self.rl.seed))
+    }
+
+    /// A one-line label for logs.
+    pub fn label(&self) -> String {
+        format!(
+            "{} {} seed={} ({} steps)",
+            self.task,
+            self.rl.algorithm.name(),
+            self.rl.seed,
+            self.rl.total_steps
+        )
+    }
+}
+
+/// The field and reason of an RL config error, with `prefix` before the field.
+fn rl_field(e: RlError, prefix: &str) -> (String, String) {
+    match e {
+        RlError::Config { field, why } => (format!("{prefix}{field}"), why),
+        other => (prefix.trim_end_matches('.').to_string(), other.to_string()),
+    }
+}
+
+/// Checks the output settings; errors name `path` and the field.
+pub(crate) fn validate_output(o: &AgentOutputConfig, path: &Path) -> Result<(), ConfigError> {
+    let bad = |field: &str, reason: String| ConfigError::Invalid {
+        path: path.to_path_buf(),
+        field: field.into(),
+        reason,
+    };
+    if o.log_every == 0 {
+        return Err(bad("output.log_every", "must be at least 1".into()));
+    }
+    if !o.checkpoint_every.is_multiple_of(o.log_every) {
+        return Err(bad(
+            "output.checkpoint_every",
+            format!(
+                "{}: must be a multiple of output.log_every ({}), so that checkpoints fall on \
+                 metrics-window boundaries",
+                o.checkpoint_every, o.log_every
+            ),
+        ));
+    }
+    Ok(())
+}
+
+impl ConfigFile for AgentConfig {
+    fn validate(&self, path: &Path) -> Result<(), ConfigError> {
+        let bad = |field: String, reason: String| {
+            Err(ConfigError::Invalid {
+                path: path.to_path_buf(),
+                field,
+                reason,
+            })
+        };
+        if self.name.trim().is_empty() || self.name.contains(['/', '\\']) {
+            return bad(
+                "name".into(),
+                format!("{:?}: must be a non-empty name without slashes", self.name),
+            );
+        }
+        if self.tasks.is_empty() {
+            return bad("tasks".into(), "need at least one task".into());
+        }
+        let mut seen = std::collections::BTreeSet::new();
+        for (i, t) in self.tasks.iter().enumerate() {
+            match crate::tasks::canonical(t) {
+                Ok(name) if !seen.insert(name) => {
+                    return bad(format!("tasks[{i}]"), format!("{t:?} is listed twice"));
+                }
+                Ok(_) => {}
+                Err(e) => return bad(format!("tasks[{i}]"), e.to_string()),
+            }
+        }
+        if self.algorithms.is_empty() {
+            return bad("algorithms".into(), "need at least one algorithm".into());
+        }
+        let mut algos = std::collections::BTreeSet::new();
+        for (i, a) in self.algorithms.iter().enumerate() {
+            match Algorithm::parse(a) {
+                Ok(a) if !algos.insert(a.name()) => {
+                    return bad(
+                        format!("algorithms[{i}]"),
+                        format!("{} is listed twice", a.name()),
+                    );
+                }
+                Ok(_) => {}
+                Err(e) => return bad(format!("algorithms[{i}]"), rl_field(e, "").1),
+            }
+        }
+        if self.seeds.is_empty() {
+            return bad("seeds".into(), "need at least one seed".into());
+        }
+        if std::collections::BTreeSet::from_iter(&self.seeds).len() != self.seeds.len() {
+            return bad("seeds".into(), "seeds must be distinct".into());
+        }
+        if self.rl.algorithm != Algorithm::Sac {
+            return bad(
+                "rl.algorithm".into(),
+                "set by `algorithms`: leave it out of `rl`".into(),
+            );
+        }
+        if self.rl.seed != 0 {
+            return bad(
+                "rl.seed".into(),
+                "set by `seeds`: leave it out of `rl`".into(),
+            );
+        }
+        if self.rl.total_steps == 0 {
+            return bad("rl.total_steps".into(), "must be at least 1".into());
+        }
+        for spec in self.runs() {
+            if let Err(e) = spec.rl.validate() {
+                let (field, reason) = rl_field(e, "rl.");
+                return bad(field, format!("({}) {reason}", spec.rl.algorithm.name()));
+            }
+        }
+        validate_output(&self.output, path)
+    }
+}
+
+impl AgentConfig {
+    /// Every run, in a fixed order (task, algorithm, seed).
+    pub fn runs(&self) -> Vec<AgentRunSpec> {
+        let mut out = Vec::new();
+        for task in &self.tasks {
+            let task = crate::tasks::canonical(task)
+                .map(str::to_string)
+                .unwrap_or_else(|_| task.clone());
+            for algo in &self.algorithms {
+                let Ok(algorithm) = Algorithm::parse(algo) else {
+                    continue;
+                };
+                for &seed in &self.seeds {
+                    let mut rl = self.rl.clone();
+                    rl.algorithm = algorithm;
+                    rl.seed = seed;
+                    out.push(AgentRunSpec {
+                        experiment: self.name.clone(),
+                        task: task.clone(),
+                        rl,
+                        output: self.output.clone(),
+                    });
+                }
+            }
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::{parse_ron, to_ron};
+
+    const GOOD: &str = r#"(
+        name: "t",
+        tasks: ["mountaincar-continuous"],
+        algorithms: ["sac", "dynode-sac"],
+        seeds: [0, 1],
+        rl: (total_steps: 300, sac: (hidden: [16, 16])),
+    )"#;
+
+    #[test]
+    fn config_expands_and_round_trips() {
+        let c = AgentConfig::from_ron(GOOD, Path::new("a.ron")).unwrap();
+        let runs = c.runs();
+        assert_eq!(runs.len(), 4);
+        assert_eq!(runs[2].rl.algorithm, Algorithm::DynodeSac);
+        assert_eq!(runs[3].rl.seed, 1);
+        assert_eq!(
+            runs[3].rel_dir(),
+            PathBuf::from("runs/mountaincar-continuous/dynode-sac/seed1")
+        );
+        let text = to_ron(&runs[3]);
+        let back: AgentRunSpec = parse_ron(&text, Path::new("x.ron")).unwrap();
+        assert_eq!(back, runs[3]);
+    }
+
+    #[test]
+    fn errors_name_file_and_field() {
+        let cases = [
+            ("\"dynode-sac\"", "\"ppo\"", "algorithms[1]"),
+            ("total_steps: 300", "total_steps: 300, seed: 4", "rl.seed"),
+            (
+                "hidden: [16, 16]",
+                "hidden: [16, 16], tau: 2.0",
+                "rl.sac.tau",
+            ),
+            (
+                "seeds: [0, 1],",
+                "seeds: [0, 1], output: (log_every: 7),",
+                "output.checkpoint_every",
+            ),
+        ];
+        for (from, to, field) in cases {
+            let e = AgentConfig::from_ron(&GOOD.replace(from, to), Path::new("b.ron"))
+                .unwrap_err()
+                .to_string();
+            assert!(e.starts_with("b.ron: field `") && e.contains(field), "{e}");
+        }
+        let e = AgentConfig::from_ron(&GOOD.replace("seeds", "sedes"), Path::new("c.ron"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("c.ron:5:"), "{e}");
+    }
+}

@@ -1,0 +1,299 @@
+//! `dynode reproduce`: a table or figure of the paper from a shipped config (or `--config`):
+//! its runs (a sweep of model or agent runs, or Figure 3's pipeline), then its report, all
+//! under `--out`. Tasks that cannot run here (MuJoCo without the `mujoco` feature or library)
+//! are left out and shown as "n/a".
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use clap::ValueEnum;
+
+use crate::config::agent::AgentConfig;
+use crate::config::{ConfigError, ConfigFile, ModelAccuracyConfig, RunSpec, to_ron};
+use crate::fig3::Fig3Config;
+use crate::outln;
+use crate::output::{Output, note};
+use crate::run::RunOptions;
+use crate::rundir::{lock_dir, write_atomic};
+use crate::{report, sweep};
+
+/// What `reproduce` can reproduce.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum Target {
+    /// Table 1: MPE of the NN baseline, DyNODE-Euler and DyNODE-RK4 at 200, 500 and 3000
+    /// samples on the paper's tasks (configs/table1.ron).
+    Table1,
+    /// Figure 2: MPE vs training samples.
+    Fig2,
+    /// Figure 3: MountainCar phase space of a SAC policy's data, true and reconstructed.
+    Fig3,
+    /// Figure 4: prediction error vs horizon, 1000 samples.
+    Fig4,
+    /// Figure 8: SAC vs MVE-SAC vs DyNODE-SAC learning curves.
+    Fig8,
+}
+
+impl Target {
+    /// The target's name on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Target::Table1 => "table1",
+            Target::Fig2 => "fig2",
+            Target::Fig3 => "fig3",
+            Target::Fig4 => "fig4",
+            Target::Fig8 => "fig8",
+        }
+    }
+}
+
+/// What a reproduction is asked to do (the `reproduce` command's flags).
+#[derive(Clone, Debug)]
+pub struct Settings {
+    /// Which table or figure.
+    pub target: Target,
+    /// The quick profile.
+    pub quick: bool,
+    /// Output directory: everything goes under it.
+    pub out: PathBuf,
+    /// Parallel runs (default: the number of cores).
+    pub jobs: Option<usize>,
+    /// An experiment config instead of the shipped one.
+    pub config: Option<PathBuf>,
+    /// No progress output.
+    pub quiet: bool,
+}
+
+/// A shipped config: its path for messages and its text, embedded at build time.
+macro_rules! shipped {
+    ($name:literal) => {
+        (
+            concat!("configs/", $name),
+            include_str!(concat!("../../../configs/", $name)),
+        )
+    };
+}
+
+/// The shipped config of a target: (its path for messages, its text), embedded at build time.
+pub fn shipped_config(target: Target, quick: bool) -> (&'static str, &'static str) {
+    match (target, quick) {
+        (Target::Table1, false) => shipped!("table1.ron"),
+        (Target::Table1, true) => shipped!("quick/table1.ron"),
+        (Target::Fig2, false) => shipped!("fig2.ron"),
+        (Target::Fig2, true) => shipped!("quick/fig2.ron"),
+        (Target::Fig3, false) => shipped!("fig3.ron"),
+        (Target::Fig3, true) => shipped!("quick/fig3.ron"),
+        (Target::Fig4, false) => shipped!("fig4.ron"),
+        (Target::Fig4, true) => shipped!("quick/fig4.ron"),
+        (Target::Fig8, false) => shipped!("fig8.ron"),
+        (Target::Fig8, true) => shipped!("quick/fig8.ron"),
+    }
+}
+
+/// The config text of a reproduction: `--config FILE` or the shipped one, with a label for
+/// messages.
+fn reproduction_config(a: &Settings) -> Result<(String, String)> {
+    Ok(match &a.config {
+        Some(p) => (
+            p.display().to_string(),
+            std::fs::read_to_string(p).map_err(|source| ConfigError::Io {
+                path: p.clone(),
+                source,
+            })?,
+        ),
+        None => {
+            let (path, text) = shipped_config(a.target, a.quick);
+            (format!("{path} (built into this binary)"), text.to_string())
+        }
+    })
+}
+
+/// Tasks that cannot run here, with the reason.
+pub type Unavailable = Vec<(String, String)>;
+
+/// Splits `tasks` into those that can run here and those that cannot (with the reason);
+/// any other error (an unknown name) is returned.
+pub fn available_tasks(tasks: &[String]) -> Result<(Vec<String>, Unavailable)> {
+    let (mut ok, mut missing) = (Vec::new(), Vec::new());
+    for t in tasks {
+        match crate::tasks::check_available(t) {
+            Ok(()) => ok.push(crate::tasks::canonical(t)?.to_string()),
+            Err(e) if e.is_unavailable() => {
+                missing.push((crate::tasks::canonical(t)?.to_string(), e.to_string()))
+            }
+            Err(e) => return Err(e.into()),
+        }
+    }
+    Ok((ok, missing))
+}
+
+/// Writes a reproduction's `config.ron` under `out`, saying when it replaces a different one
+/// (an earlier reproduction with another config in the same directory).
+fn write_reproduction_config(out: &Path, text: &str) -> Result<()> {
+    let path = out.join("config.ron");
+    if std::fs::read_to_string(&path).is_ok_and(|old| old != text) {
+        note(format_args!(
+            "note: replacing {} (an earlier reproduction's config; its runs stay under runs/ \
+             and are not part of this report)",
+            path.display()
+        ));
+    }
+    write_atomic(&path, text.as_bytes())
+}
+
+/// A reproduction under way: its settings, the label of its config (for messages) and the
+/// worker threads it runs on.
+struct Reproduction<'a> {
+    settings: &'a Settings,
+    label: String,
+    jobs: usize,
+}
+
+impl Reproduction<'_> {
+    /// ` (quick)` for the quick profile, else nothing.
+    fn quick(&self) -> &'static str {
+        if self.settings.quick { " (quick)" } else { "" }
+    }
+
+    /// Says on stderr what is about to run, and which tasks are left out.
+    fn announce(&self, runs: usize, missing: &[(String, String)]) {
+        note(format_args!(
+            "reproduce {}{}: {runs} runs from {} -> {}",
+            self.settings.target.name(),
+            self.quick(),
+            self.label,
+            self.settings.out.display()
+        ));
+        for (t, why) in missing {
+            note(format_args!("note: {t} left out (shown as n/a): {why}"));
+        }
+    }
+
+    /// Runs a sweep reproduction's specs (tasks not available here already left out, listed
+    /// in the report), then reports on its runs under `out/runs`; `layout` names the
+    /// recordings' paths in the message. Returns the number of runs.
+    fn sweep<J: sweep::Job>(
+        &self,
+        specs: Vec<J>,
+        missing: Unavailable,
+        layout: &str,
+        out: &mut Output,
+    ) -> Result<usize> {
+        let root = &self.settings.out;
+        self.announce(specs.len(), &missing);
+        let progress = !self.settings.quiet;
+        let results = sweep::run_sweep(&specs, root, self.jobs, &RunOptions::default(), progress);
+        let sweep_result = sweep::finish_sweep(&results);
+        // Only this config's runs: `runs/` may hold an earlier config's runs with another
+        // protocol.
+        let dirs: Vec<PathBuf> = specs
+            .iter()
+            .map(|s| root.join(s.rel_dir()))
+            .filter(|d| d.exists())
+            .collect();
+        let mut c = crate::results::collect(&dirs)?;
+        c.unavailable = missing.into_iter().collect();
+        let rep = report::write_report(&c, root, 1000)?;
+        sweep_result?;
+        rep.print(out);
+        outln!(
+            out,
+            "recordings: {}/runs/{layout}/recording.rrd (open with `rerun FILE`)",
+            root.display()
+        );
+        Ok(specs.len())
+    }
+}
+
+/// Reproduces `settings.target` under `settings.out` (locked for the command): writes the
+/// config used (`config.ron`), runs and reports, then `timing.txt`. Lines go to `out`.
+pub fn reproduce(settings: &Settings, out: &mut Output) -> Result<()> {
+    let t = Instant::now();
+    let (label, text) = reproduction_config(settings)?;
+    let path = PathBuf::from(&label);
+    let root = &settings.out;
+    std::fs::create_dir_all(root).with_context(|| format!("creating {}", root.display()))?;
+    let _lock = lock_dir(root)?;
+    let r = Reproduction {
+        settings,
+        label,
+        jobs: settings.jobs.unwrap_or_else(sweep::default_jobs),
+    };
+    let runs = match settings.target {
+        Target::Table1 | Target::Fig2 | Target::Fig4 => {
+            let config = ModelAccuracyConfig::from_ron(&text, &path)?;
+            write_reproduction_config(root, &to_ron(&config))?;
+            let (ok, missing) = available_tasks(&config.tasks)?;
+            let specs: Vec<RunSpec> = config
+                .runs()
+                .into_iter()
+                .filter(|s| ok.contains(&s.task))
+                .collect();
+            r.sweep(specs, missing, "<task>/<model>/n<samples>/seed<seed>", out)?
+        }
+        Target::Fig8 => {
+            let config = AgentConfig::from_ron(&text, &path)?;
+            crate::config::validate_name(&config.name, &path)?;
+            write_reproduction_config(root, &to_ron(&config))?;
+            let (ok, missing) = available_tasks(&config.tasks)?;
+            let specs: Vec<_> = config
+                .runs()
+                .into_iter()
+                .filter(|s| ok.contains(&s.task))
+                .collect();
+            r.sweep(specs, missing, "<task>/<algorithm>/seed<seed>", out)?
+        }
+        Target::Fig3 => {
+            let config = Fig3Config::from_ron(&text, &path)?;
+            write_reproduction_config(root, &to_ron(&config))?;
+            r.announce(1, &[]);
+            let f = crate::fig3::reproduce(&config, root, !settings.quiet)?;
+            for p in [&f.table, &f.summary, &f.plot, &f.recording] {
+                outln!(out, "wrote:  {}", p.display());
+            }
+            1
+        }
+    };
+    let timing = format!(
+        "reproduce {}{}: {} runs in {:.1} s with {} jobs\n",
+        settings.target.name(),
+        if settings.quick { " --quick" } else { "" },
+        runs,
+        t.elapsed().as_secs_f64(),
+        r.jobs
+    );
+    write_atomic(&root.join("timing.txt"), timing.as_bytes())?;
+    out.write(format_args!("{timing}"));
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shipped_configs_parse_and_validate() {
+        for quick in [false, true] {
+            for t in [
+                Target::Table1,
+                Target::Fig2,
+                Target::Fig3,
+                Target::Fig4,
+                Target::Fig8,
+            ] {
+                let (path, text) = shipped_config(t, quick);
+                let p = Path::new(path);
+                match t {
+                    Target::Fig3 => Fig3Config::from_ron(text, p).map(|_| ()),
+                    Target::Fig8 => AgentConfig::from_ron(text, p).map(|_| ()),
+                    _ => ModelAccuracyConfig::from_ron(text, p).map(|_| ()),
+                }
+                .unwrap_or_else(|e| panic!("{path}: {e}"));
+                // Quick profiles stay on pure-Rust tasks (the README's main job needs no MuJoCo).
+                if quick {
+                    assert!(!text.contains("cheetah-run") && !text.contains("walker-walk"));
+                }
+            }
+        }
+    }
+}

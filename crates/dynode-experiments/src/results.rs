@@ -1,0 +1,484 @@
+//! What runs produce, of either kind: their summaries ([`RunSummary`] of a model run,
+//! [`AgentSummary`] of an agent run) and `metrics.csv` rows ([`MetricsRow`], [`AgentMetric`]),
+//! and the [`Collection`] of finished runs that reports and plots are made of.
+//!
+//! A `summary.json` says which kind it is: `"kind": "model"` or `"kind": "agent"` (written
+//! first, by [`crate::rundir::save_summary`]). Summaries written before the field existed have
+//! no `"kind"`; they are told apart as before: an agent summary has an `"algorithm"` field, a
+//! model summary does not ([`Summary::read`]).
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use dynode_dynamics::{EvalReport, null_as_nan};
+use dynode_rl::EvalRecord;
+use serde::{Deserialize, Serialize};
+
+use crate::config::RunSpec;
+use crate::config::agent::AgentRunSpec;
+use crate::paper::{PAPER_MODELS, PAPER_TABLE1};
+use crate::rundir::{
+    MetricsCsv, RunKind, SUMMARY_REMEDY, SummaryFile, check_summary_in, files, summary_kind,
+};
+use crate::stats::mean_std;
+
+/// Wall-clock timings of a model run (not part of its reproducible results).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Timing {
+    /// Seconds of training, over all sessions of a resumed run.
+    pub train_seconds: f64,
+    /// Seconds of evaluation.
+    pub eval_seconds: f64,
+}
+
+/// What a finished model run reports (`summary.json`, `"kind": "model"`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RunSummary {
+    /// Task.
+    pub task: String,
+    /// Model name.
+    pub model: String,
+    /// Training transitions.
+    pub samples: usize,
+    /// Seed.
+    pub seed: u64,
+    /// Iterations trained.
+    pub iterations: u64,
+    /// Training loss of the last iteration (NaN if training diverged: see
+    /// [`null_as_nan`], which keeps such a summary readable).
+    #[serde(deserialize_with = "null_as_nan::f64")]
+    pub final_loss: f64,
+    /// Trainable scalars.
+    pub num_parameters: usize,
+    /// MPE of predicting "no change" on the same sequences (a reference point).
+    #[serde(deserialize_with = "null_as_nan::f64")]
+    pub no_change_mpe: f64,
+    /// The evaluation (MPE, normalised MPE, per-step curve, cumulative curve, per dimension,
+    /// per sequence).
+    pub eval: EvalReport,
+    /// Timings (differ between identical runs).
+    pub timing: Timing,
+    /// [`crate::rundir::RunDir::spec_hash`] of the run (empty in summaries of older versions).
+    #[serde(default)]
+    pub spec_hash: String,
+}
+
+impl SummaryFile for RunSummary {
+    const KIND: RunKind = RunKind::Model;
+    fn spec_hash(&self) -> &str {
+        &self.spec_hash
+    }
+}
+
+/// One row of a model run's `metrics.csv`: `iteration,loss,grad_norm`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MetricsRow {
+    /// Iterations done.
+    pub iteration: u64,
+    /// Training loss.
+    pub loss: f64,
+    /// Gradient norm.
+    pub grad_norm: f64,
+}
+
+impl MetricsCsv for MetricsRow {
+    const HEADER: &'static str = "iteration,loss,grad_norm";
+    fn parse(f: &[&str]) -> Result<Self> {
+        Ok(MetricsRow {
+            iteration: f[0].parse()?,
+            loss: f[1].parse()?,
+            grad_norm: f[2].parse()?,
+        })
+    }
+    fn csv(&self) -> String {
+        format!("{},{},{}", self.iteration, self.loss, self.grad_norm)
+    }
+}
+
+/// Wall-clock timings of an agent run (not part of its reproducible results).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct AgentTiming {
+    /// Seconds of training, over all sessions of a resumed run.
+    pub train_seconds: f64,
+    /// Environment steps per second over the run.
+    pub steps_per_second: f64,
+}
+
+/// What a finished agent run reports (`summary.json`, `"kind": "agent"`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct AgentSummary {
+    /// Task.
+    pub task: String,
+    /// `sac`, `mve-sac` or `dynode-sac`.
+    pub algorithm: String,
+    /// Seed.
+    pub seed: u64,
+    /// Environment steps done.
+    pub steps: u64,
+    /// Finished training episodes.
+    pub episodes: u64,
+    /// Mean return of the last evaluation.
+    pub final_eval_return: Option<f64>,
+    /// Best mean evaluation return.
+    pub best_eval_return: Option<f64>,
+    /// Every evaluation (step and the episodes' returns).
+    pub evals: Vec<EvalRecord>,
+    /// Timings (differ between identical runs).
+    pub timing: AgentTiming,
+    /// [`crate::rundir::RunDir::spec_hash`] of the run (empty in summaries of older versions).
+    #[serde(default)]
+    pub spec_hash: String,
+}
+
+impl SummaryFile for AgentSummary {
+    const KIND: RunKind = RunKind::Agent;
+    fn spec_hash(&self) -> &str {
+        &self.spec_hash
+    }
+}
+
+/// One row of an agent run's `metrics.csv`: `step,metric,value`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct AgentMetric {
+    /// Environment step.
+    pub step: u64,
+    /// Metric name (`eval/return`, `train/critic_loss`, ...; see [`dynode_rl::metrics`]).
+    pub name: String,
+    /// Value.
+    pub value: f64,
+}
+
+impl MetricsCsv for AgentMetric {
+    const HEADER: &'static str = "step,metric,value";
+    fn parse(f: &[&str]) -> Result<Self> {
+        Ok(AgentMetric {
+            step: f[0].parse()?,
+            name: f[1].to_string(),
+            value: f[2].parse()?,
+        })
+    }
+    fn csv(&self) -> String {
+        format!("{},{},{}", self.step, self.name, self.value)
+    }
+}
+
+/// A run's `summary.json`, of either kind.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Summary {
+    /// A model run's.
+    Model(Box<RunSummary>),
+    /// An agent run's.
+    Agent(Box<AgentSummary>),
+}
+
+impl Summary {
+    /// The kind of run it summarises.
+    pub fn kind(&self) -> RunKind {
+        match self {
+            Summary::Model(_) => RunKind::Model,
+            Summary::Agent(_) => RunKind::Agent,
+        }
+    }
+
+    /// Reads the `summary.json` of the run directory `dir`, of either kind, and checks that it
+    /// belongs to the directory's `config.ron`. The kind is the summary's `"kind"`; a summary
+    /// of an older version, without one, is an agent run's if it has an `"algorithm"` field
+    /// and a model run's otherwise.
+    pub fn read(dir: &Path) -> Result<Summary> {
+        let path = dir.join(files::SUMMARY);
+        let text = std::fs::read_to_string(&path)
+            .with_context(|| format!("reading {}", path.display()))?;
+        let corrupt = || format!("{} is corrupt ({SUMMARY_REMEDY})", path.display());
+        let value: serde_json::Value = serde_json::from_str(&text).with_context(corrupt)?;
+        let kind = match summary_kind(&value, &path)? {
+            Some(kind) => kind,
+            None if value.get("algorithm").is_some() => RunKind::Agent,
+            None => RunKind::Model,
+        };
+        Ok(match kind {
+            RunKind::Agent => {
+                let s: AgentSummary = serde_json::from_value(value).with_context(corrupt)?;
+                check_summary_in::<AgentRunSpec>(dir, &s, &path)?;
+                Summary::Agent(Box::new(s))
+            }
+            RunKind::Model => {
+                let s: RunSummary = serde_json::from_value(value).with_context(corrupt)?;
+                check_summary_in::<RunSpec>(dir, &s, &path)?;
+                Summary::Model(Box::new(s))
+            }
+        })
+    }
+}
+
+/// Reads a model run's `summary.json` (in `dir`).
+pub fn read_summary(dir: &Path) -> Result<RunSummary> {
+    crate::rundir::load_summary(&dir.join(files::SUMMARY))
+}
+
+/// Reads an agent run's `summary.json` (in `dir`).
+pub fn read_agent_summary(dir: &Path) -> Result<AgentSummary> {
+    crate::rundir::load_summary(&dir.join(files::SUMMARY))
+}
+
+/// Reads a model run's `metrics.csv`.
+pub fn read_metrics(path: &Path) -> Result<Vec<MetricsRow>> {
+    crate::rundir::read_metrics(path)
+}
+
+/// Reads an agent run's `metrics.csv`.
+pub fn read_agent_metrics(path: &Path) -> Result<Vec<AgentMetric>> {
+    crate::rundir::read_metrics(path)
+}
+
+/// Runs grouped by (task, model, samples), each group's summaries sorted by seed.
+#[derive(Debug, Default)]
+pub struct Collection {
+    /// The groups.
+    pub groups: BTreeMap<(String, String, usize), Vec<RunSummary>>,
+    /// Run directories found.
+    pub dirs: Vec<PathBuf>,
+    /// Directories with a `config.ron` but no `summary.json` (unfinished or failed runs).
+    pub unfinished: Vec<PathBuf>,
+    /// Tasks that could not run here, with the reason (filled by `reproduce`; their Table 1
+    /// rows read "n/a").
+    pub unavailable: BTreeMap<String, String>,
+    /// Agent runs grouped by (task, algorithm), each group sorted by seed.
+    pub agents: BTreeMap<(String, String), Vec<AgentSummary>>,
+}
+
+impl Collection {
+    /// Task names present, in first-seen order of the paper's table, then others.
+    pub fn tasks(&self) -> Vec<String> {
+        let mut out: Vec<String> = Vec::new();
+        for (_, _, t, _) in PAPER_TABLE1 {
+            if let Some(t) = t
+                && self.groups.keys().any(|k| k.0 == *t)
+                && !out.iter().any(|o| o == t)
+            {
+                out.push(t.to_string());
+            }
+        }
+        for k in self.groups.keys() {
+            if !out.contains(&k.0) {
+                out.push(k.0.clone());
+            }
+        }
+        out
+    }
+
+    /// Model names present: the paper's three first, then others.
+    pub fn models(&self) -> Vec<String> {
+        let mut out: Vec<String> = PAPER_MODELS
+            .iter()
+            .filter(|m| self.groups.keys().any(|k| k.1 == **m))
+            .map(|m| m.to_string())
+            .collect();
+        for k in self.groups.keys() {
+            if !out.contains(&k.1) {
+                out.push(k.1.clone());
+            }
+        }
+        out
+    }
+
+    /// Sample sizes present, ascending.
+    pub fn samples(&self) -> Vec<usize> {
+        let mut s: Vec<usize> = self.groups.keys().map(|k| k.2).collect();
+        s.sort_unstable();
+        s.dedup();
+        s
+    }
+
+    /// MPE mean and std over seeds of a group, with the number of seeds.
+    pub fn mpe(&self, task: &str, model: &str, samples: usize) -> Option<(f64, f64, usize)> {
+        let g = self
+            .groups
+            .get(&(task.to_string(), model.to_string(), samples))?;
+        let xs: Vec<f64> = g.iter().map(|s| s.eval.mpe).collect();
+        let (m, s) = mean_std(&xs);
+        Some((m, s, xs.len()))
+    }
+}
+
+/// Finds every run directory (one holding `config.ron`) under the given paths, recursively, and
+/// reads the summaries of the finished ones, of both kinds.
+pub fn collect(paths: &[PathBuf]) -> Result<Collection> {
+    let mut dirs = Vec::new();
+    for p in paths {
+        if !p.exists() {
+            bail!("{}: no such run directory", p.display());
+        }
+        find_runs(p, &mut dirs)?;
+    }
+    dirs.sort();
+    dirs.dedup();
+    let mut c = Collection::default();
+    for d in &dirs {
+        if !d.join(files::SUMMARY).exists() {
+            c.unfinished.push(d.clone());
+            continue;
+        }
+        match Summary::read(d)? {
+            Summary::Model(s) => c
+                .groups
+                .entry((s.task.clone(), s.model.clone(), s.samples))
+                .or_default()
+                .push(*s),
+            Summary::Agent(s) => c
+                .agents
+                .entry((s.task.clone(), s.algorithm.clone()))
+                .or_default()
+                .push(*s),
+        }
+    }
+    for g in c.groups.values_mut() {
+        g.sort_by_key(|s| s.seed);
+        g.dedup_by_key(|s| s.seed);
+    }
+    for g in c.agents.values_mut() {
+        g.sort_by_key(|s| s.seed);
+        g.dedup_by_key(|s| s.seed);
+    }
+    c.dirs = dirs;
+    Ok(c)
+}
+
+fn find_runs(p: &Path, out: &mut Vec<PathBuf>) -> Result<()> {
+    if p.join(files::CONFIG).is_file() {
+        out.push(p.to_path_buf());
+        return Ok(());
+    }
+    let mut entries: Vec<PathBuf> = std::fs::read_dir(p)
+        .with_context(|| format!("listing {}", p.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.is_dir())
+        .collect();
+    entries.sort();
+    for e in entries {
+        find_runs(&e, out)?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::{ConfigFile as _, to_ron};
+    use crate::rundir::tests::quick_run;
+    use crate::rundir::{save_json, save_summary};
+
+    fn scratch(name: &str) -> PathBuf {
+        let dir =
+            std::env::temp_dir().join(format!("dynode-results-{}-{name}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        dir
+    }
+
+    fn model_summary(spec: &RunSpec, spec_hash: &str) -> RunSummary {
+        RunSummary {
+            task: spec.task.clone(),
+            model: spec.model.name().to_string(),
+            samples: spec.samples,
+            seed: spec.seed,
+            iterations: 3,
+            final_loss: f64::NAN,
+            num_parameters: 4,
+            no_change_mpe: 0.5,
+            eval: EvalReport {
+                mpe: f64::INFINITY,
+                normalized_mpe: f64::NAN,
+                per_step: vec![1.0, f64::INFINITY],
+                mpe_up_to: vec![1.0, f64::NAN],
+                per_dim: vec![f64::NEG_INFINITY],
+                per_sequence: vec![2.0],
+            },
+            timing: Timing {
+                train_seconds: 1.0,
+                eval_seconds: 2.0,
+            },
+            spec_hash: spec_hash.into(),
+        }
+    }
+
+    /// A diverged model's summary (NaN loss, infinite errors: JSON `null`) reads back, as NaN.
+    #[test]
+    fn summaries_with_non_finite_values_stay_readable() {
+        let dir = scratch("nan");
+        let spec = quick_run();
+        save_summary(&dir.join(files::SUMMARY), &model_summary(&spec, "h")).unwrap();
+        let back = read_summary(&dir).unwrap();
+        assert!(back.final_loss.is_nan() && back.eval.mpe.is_nan());
+        assert_eq!(back.eval.per_step[0], 1.0);
+        assert!(back.eval.per_step[1].is_nan() && back.eval.per_dim[0].is_nan());
+        assert_eq!(back.no_change_mpe, 0.5);
+        // The kind is written, first, and an agent reader refuses the file.
+        let text = std::fs::read_to_string(dir.join(files::SUMMARY)).unwrap();
+        assert!(text.starts_with("{\n  \"kind\": \"model\",\n"), "{text}");
+        let e = read_agent_summary(&dir).unwrap_err().to_string();
+        assert!(e.contains("of another kind (model)"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// Summaries of older versions have no `"kind"`: the kind is read off their fields (an
+    /// agent summary has `"algorithm"`), and they still pass the directory's checks.
+    #[test]
+    fn summaries_without_a_kind_are_told_apart_by_their_fields() {
+        let model_dir = scratch("old-model");
+        let spec = quick_run();
+        std::fs::write(model_dir.join(files::CONFIG), to_ron(&spec)).unwrap();
+        // The old format: the struct alone, no `kind`, no spec hash.
+        save_json(
+            &model_dir.join(files::SUMMARY),
+            &model_summary(&spec, ""),
+            true,
+        )
+        .unwrap();
+        let old = std::fs::read_to_string(model_dir.join(files::SUMMARY)).unwrap();
+        assert!(!old.contains("\"kind\""));
+        let Summary::Model(s) = Summary::read(&model_dir).unwrap() else {
+            panic!("an old model summary read as an agent's");
+        };
+        assert_eq!((s.samples, s.seed), (spec.samples, spec.seed));
+
+        let agent_dir = scratch("old-agent");
+        let agent = crate::config::agent::AgentConfig::from_ron(
+            include_str!("../../../configs/quick/fig8.ron"),
+            Path::new("configs/quick/fig8.ron"),
+        )
+        .unwrap()
+        .runs()
+        .remove(0);
+        std::fs::write(agent_dir.join(files::CONFIG), to_ron(&agent)).unwrap();
+        let old_agent = serde_json::json!({
+            "task": agent.task,
+            "algorithm": agent.rl.algorithm.name(),
+            "seed": agent.rl.seed,
+            "steps": 10,
+            "episodes": 1,
+            "final_eval_return": 1.5,
+            "best_eval_return": 2.5,
+            "evals": [],
+            "timing": {"train_seconds": 1.0, "steps_per_second": 10.0},
+        });
+        std::fs::write(agent_dir.join(files::SUMMARY), old_agent.to_string()).unwrap();
+        let Summary::Agent(a) = Summary::read(&agent_dir).unwrap() else {
+            panic!("an old agent summary read as a model's");
+        };
+        assert_eq!(a.best_eval_return, Some(2.5));
+        assert_eq!(read_agent_summary(&agent_dir).unwrap(), *a);
+
+        // A kind that is neither is corrupt.
+        std::fs::write(
+            agent_dir.join(files::SUMMARY),
+            r#"{"kind": "robot", "algorithm": "sac"}"#,
+        )
+        .unwrap();
+        let e = Summary::read(&agent_dir).unwrap_err().to_string();
+        assert!(e.contains("is corrupt") && e.contains("\"kind\""), "{e}");
+        for d in [model_dir, agent_dir] {
+            std::fs::remove_dir_all(d).unwrap();
+        }
+    }
+}
