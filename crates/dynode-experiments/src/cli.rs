@@ -16,7 +16,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, Parser, Subcommand, ValueEnum};
-use dynode_dynamics::{ModelConfig, evaluate};
+use dynode_dynamics::ModelConfig;
 
 use crate::config::agent::AgentConfig;
 use crate::config::{
@@ -486,24 +486,12 @@ fn evaluate_cmd(a: EvaluateArgs, out: &mut Output) -> Result<()> {
         };
         anyhow::anyhow!("--{field} {v}: {why}")
     })?;
-    let model = run::load_model_of(&a.run, &spec)?;
-    let mut env = crate::tasks::make(&spec.task)?;
-    let trajs = data::eval_trajectories(
-        env.as_mut(),
-        &spec.task,
-        eval.sequences,
-        eval.horizon,
-        eval.seed,
-    )?;
-    let set = data::eval_set(&trajs, eval.horizon)?;
-    let ck_path = a.run.join(crate::rundir::files::CHECKPOINT);
-    let rep = evaluate(model.as_ref(), &set)
-        .with_context(|| format!("evaluating {}", ck_path.display()))?;
+    let (iteration, rep) = run::reevaluate(&a.run, &spec, &eval)?;
     outln!(
         out,
         "{} (iteration {}): MPE {:.4}, normalized MPE {:.4} over {} x {} steps",
         spec.label(),
-        model.iteration(),
+        iteration,
         rep.mpe,
         rep.normalized_mpe,
         eval.sequences,

@@ -8,9 +8,10 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use clap::ValueEnum;
+use serde::Serialize;
 
 use crate::config::agent::AgentConfig;
-use crate::config::{ConfigError, ConfigFile, ModelAccuracyConfig, RunSpec, to_ron};
+use crate::config::{ConfigError, ConfigFile, ModelAccuracyConfig, to_ron};
 use crate::fig3::Fig3Config;
 use crate::outln;
 use crate::output::{Output, note};
@@ -169,16 +170,24 @@ impl Reproduction<'_> {
         }
     }
 
-    /// Runs a sweep reproduction's specs (tasks not available here already left out, listed
-    /// in the report), then reports on its runs under `out/runs`; `layout` names the
-    /// recordings' paths in the message. Returns the number of runs.
+    /// Runs a sweep reproduction: writes its `config`, leaves out the runs of `tasks` that
+    /// cannot run here (listed in the report), runs the others of `specs`, then reports on them
+    /// (under `out/runs`); `layout` names the recordings' paths in the message. Returns the
+    /// number of runs.
     fn sweep<J: sweep::Job>(
         &self,
+        config: &impl Serialize,
+        tasks: &[String],
         specs: Vec<J>,
-        missing: Unavailable,
         layout: &str,
         out: &mut Output,
     ) -> Result<usize> {
+        write_reproduction_config(&self.settings.out, &to_ron(config))?;
+        let (ok, missing) = available_tasks(tasks)?;
+        let specs: Vec<J> = specs
+            .into_iter()
+            .filter(|s| ok.iter().any(|t| t == s.task()))
+            .collect();
         let root = &self.settings.out;
         self.announce(specs.len(), &missing);
         let progress = !self.settings.quiet;
@@ -222,26 +231,14 @@ pub fn reproduce(settings: &Settings, out: &mut Output) -> Result<()> {
     let runs = match settings.target {
         Target::Table1 | Target::Fig2 | Target::Fig4 => {
             let config = ModelAccuracyConfig::from_ron(&text, &path)?;
-            write_reproduction_config(root, &to_ron(&config))?;
-            let (ok, missing) = available_tasks(&config.tasks)?;
-            let specs: Vec<RunSpec> = config
-                .runs()
-                .into_iter()
-                .filter(|s| ok.contains(&s.task))
-                .collect();
-            r.sweep(specs, missing, "<task>/<model>/n<samples>/seed<seed>", out)?
+            let layout = "<task>/<model>/n<samples>/seed<seed>";
+            r.sweep(&config, &config.tasks, config.runs(), layout, out)?
         }
         Target::Fig8 => {
             let config = AgentConfig::from_ron(&text, &path)?;
             crate::config::validate_name(&config.name, &path)?;
-            write_reproduction_config(root, &to_ron(&config))?;
-            let (ok, missing) = available_tasks(&config.tasks)?;
-            let specs: Vec<_> = config
-                .runs()
-                .into_iter()
-                .filter(|s| ok.contains(&s.task))
-                .collect();
-            r.sweep(specs, missing, "<task>/<algorithm>/seed<seed>", out)?
+            let layout = "<task>/<algorithm>/seed<seed>";
+            r.sweep(&config, &config.tasks, config.runs(), layout, out)?
         }
         Target::Fig3 => {
             let config = Fig3Config::from_ron(&text, &path)?;

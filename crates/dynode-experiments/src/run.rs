@@ -22,12 +22,12 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use dynode_dynamics::{
-    DynamicsModel, ModelCheckpoint, build_model, constant_prediction, evaluate, load_model,
-    null_as_nan, score,
+    DynamicsModel, EvalReport, ModelCheckpoint, build_model, constant_prediction, evaluate,
+    load_model, null_as_nan, score,
 };
 use serde::{Deserialize, Serialize};
 
-use crate::config::RunSpec;
+use crate::config::{EvalConfig, RunSpec};
 use crate::data;
 use crate::results::{MetricsRow, RunSummary, Timing};
 use crate::rundir::{
@@ -262,16 +262,30 @@ fn execute_inner(spec: &RunSpec, dir: &Path, opts: &RunOptions) -> Result<RunOut
     Ok(RunOutcome::Finished(Box::new(summary)))
 }
 
-/// Restores the model of the run directory `dir`'s checkpoint, checked to be the run of `spec`
-/// (its `config.ron`) on its task's sizes, e.g. to evaluate it again (`dynode evaluate`). A
-/// corrupt checkpoint is an error naming it (without a remedy: deleting it would not bring the
-/// model back).
-pub fn load_model_of(dir: &Path, spec: &RunSpec) -> Result<Box<dyn DynamicsModel>> {
+/// Evaluates the model of the run directory `dir` (the run of `spec`, its `config.ron`) again,
+/// on the held-out sequences of `eval` (the run's protocol or another): `dynode evaluate`.
+/// Returns the iteration the model was trained to and the evaluation. The checkpoint is checked
+/// to be the run's on its task's sizes; a corrupt one is an error naming it (without a remedy:
+/// deleting it would not bring the model back).
+pub fn reevaluate(dir: &Path, spec: &RunSpec, eval: &EvalConfig) -> Result<(u64, EvalReport)> {
     let ck_path = dir.join(files::CHECKPOINT);
     let ck: RunCheckpoint = load_checkpoint(&ck_path, "")?;
     let task = crate::tasks::task_info(&spec.task)?;
     let (od, ad) = (task.observation_spec.dim(), task.action_spec.dim());
     let hash = stored_spec_hash(dir)?;
     check_checkpoint(spec, &hash, &ck, &ck_path, od, ad)?;
-    load_model(&ck.model).with_context(|| format!("restoring checkpoint {}", ck_path.display()))
+    let model = load_model(&ck.model)
+        .with_context(|| format!("restoring checkpoint {}", ck_path.display()))?;
+    let mut env = crate::tasks::make(&spec.task)?;
+    let trajs = data::eval_trajectories(
+        env.as_mut(),
+        &spec.task,
+        eval.sequences,
+        eval.horizon,
+        eval.seed,
+    )?;
+    let set = data::eval_set(&trajs, eval.horizon)?;
+    let rep = evaluate(model.as_ref(), &set)
+        .with_context(|| format!("evaluating {}", ck_path.display()))?;
+    Ok((model.iteration(), rep))
 }

@@ -21,6 +21,8 @@ use crate::rundir::{lock_dir, write_atomic};
 pub trait Job: Clone + Sync {
     /// How it ends.
     type Outcome: Send;
+    /// Its (canonical) task.
+    fn task(&self) -> &str;
     /// Its directory relative to the sweep's output.
     fn rel_dir(&self) -> PathBuf;
     /// A one-line label.
@@ -35,6 +37,9 @@ pub trait Job: Clone + Sync {
 
 impl Job for RunSpec {
     type Outcome = RunOutcome;
+    fn task(&self) -> &str {
+        &self.task
+    }
     fn rel_dir(&self) -> PathBuf {
         RunSpec::rel_dir(self)
     }
@@ -62,6 +67,9 @@ impl Job for RunSpec {
 
 impl Job for AgentRunSpec {
     type Outcome = AgentOutcome;
+    fn task(&self) -> &str {
+        &self.task
+    }
     fn rel_dir(&self) -> PathBuf {
         AgentRunSpec::rel_dir(self)
     }
