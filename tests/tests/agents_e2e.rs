@@ -6,8 +6,8 @@
 
 use std::path::Path;
 
-use dynode_experiments::agent::{AgentSummary, read_agent_metrics, read_agent_summary};
 use dynode_experiments::record::read_scalars;
+use dynode_experiments::results::{AgentSummary, read_agent_metrics, read_agent_summary};
 use dynode_tests::{dynode, s, tmp};
 
 /// A tiny agent config: SAC and DyNODE-SAC (value expansion from step 300) on MountainCar,
@@ -23,7 +23,7 @@ const AGENTS: &str = r#"(
         learning_starts: 200,
         sac: (hidden: [16, 16], batch_size: 16),
         mve: (horizon: 3, start_step: 300),
-        model: Some((kind: DyNode(solver: Rk4, horizon: 3, substeps: 1), hidden: [16, 16], batch_size: 16)),
+        model: Some((kind: DyNode(solver: Rk4, window: 3, substeps: 1), hidden: [16, 16], batch_size: 16)),
         model_training: (every: 50, steps: 5, warmup_steps: 20),
         eval: (every: 200, episodes: 1),
     ),
@@ -361,7 +361,7 @@ const FIG3: &str = r#"(
     eval: (episodes: 1, seed: 12),
     models: [
         (kind: Nn, hidden: [16, 16], iterations: 20),
-        (kind: DyNode(solver: Rk4, horizon: 3, substeps: 1), hidden: [16, 16], iterations: 10),
+        (kind: DyNode(solver: Rk4, window: 3, substeps: 1), hidden: [16, 16], iterations: 10),
     ],
 )
 "#;

@@ -9,7 +9,7 @@
 use std::path::{Path, PathBuf};
 
 use dynode_experiments::record::read_scalars;
-use dynode_experiments::run::{RunSummary, read_metrics, read_summary};
+use dynode_experiments::results::{RunSummary, read_metrics, read_summary};
 use dynode_tests::{dynode, dynode_stdout, s, tmp};
 
 /// A profile even smaller than `configs/quick/table1.ron`, to keep the test fast: two tasks,
@@ -19,13 +19,13 @@ const TEST_PROFILE: &str = r#"(
     tasks: ["cartpole-swingup", "mountaincar-continuous"],
     models: [
         (kind: Nn, hidden: [32, 32], iterations: 60),
-        (kind: DyNode(solver: Euler, horizon: 10, substeps: 1), hidden: [32, 32], iterations: 30),
-        (kind: DyNode(solver: Rk4, horizon: 5, substeps: 1), hidden: [32, 32], iterations: 30),
+        (kind: DyNode(solver: Euler, window: 10, substeps: 1), hidden: [32, 32], iterations: 30),
+        (kind: DyNode(solver: Rk4, window: 5, substeps: 1), hidden: [32, 32], iterations: 30),
     ],
     samples: [200, 400],
     seeds: [0],
     data: (max_len: 100),
-    eval: (sequences: 3, horizon: 40, seed: 77),
+    eval: (sequences: 3, steps: 40, seed: 77),
     output: (checkpoint_every: 10, log_every: 5, recording: true),
 )
 "#;
@@ -277,8 +277,8 @@ fn corrupt_config_and_checkpoint_give_clear_errors_and_keep_results() {
     assert!(msg.contains("bad.ron:10:"), "{msg}");
     // Impossible values name the field.
     for (from, to, field) in [
-        ("horizon: 40", "horizon: 0", "eval.horizon"),
-        ("horizon: 10,", "horizon: 0,", "models[1].kind.horizon"),
+        ("steps: 40", "steps: 0", "eval.steps"),
+        ("window: 10,", "window: 0,", "models[1].kind.window"),
         (
             "iterations: 60)",
             "iterations: 60, state_noise_std: -1.0)",
@@ -361,7 +361,7 @@ const TINY: &str = r#"(
     samples: [50],
     seeds: [0],
     data: (max_len: 50),
-    eval: (sequences: 1, horizon: 5, seed: 77),
+    eval: (sequences: 1, steps: 5, seed: 77),
     output: (checkpoint_every: 0, log_every: 1, recording: false),
 )
 "#;
@@ -401,12 +401,7 @@ fn oversized_and_do_nothing_settings_are_refused_before_anything_runs() {
             "eval.sequences",
             "held-out",
         ),
-        (
-            "horizon: 5,",
-            "horizon: 1000000000,",
-            "eval.horizon",
-            "held-out",
-        ),
+        ("steps: 5,", "steps: 1000000000,", "eval.steps", "held-out"),
         (
             "iterations: 3)",
             "iterations: 100000000000)",
@@ -514,7 +509,12 @@ fn oversized_and_do_nothing_settings_are_refused_before_anything_runs() {
         s(&run),
     ])
     .unwrap();
-    for (flag, field) in [("--sequences", "sequences"), ("--horizon", "horizon")] {
+    // `--horizon` is the old name of `--steps`.
+    for (flag, field) in [
+        ("--sequences", "sequences"),
+        ("--steps", "steps"),
+        ("--horizon", "steps"),
+    ] {
         let msg = m(&["evaluate", s(&run), flag, "10000000000"]);
         assert!(
             msg.starts_with(&format!("--{field} 10000000000: ")) && msg.contains("limit: 8 GiB"),

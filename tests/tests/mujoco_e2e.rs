@@ -4,7 +4,7 @@
 //! does) and fails with the reason when it is missing, unless `DYNODE_SKIP_MUJOCO=1` asks to skip;
 //! a build without the feature skips with a note (it cannot run them at all).
 
-use dynode_experiments::run::read_summary;
+use dynode_experiments::results::read_summary;
 use dynode_experiments::tasks;
 use dynode_tests::{dynode, s, tmp};
 
@@ -35,12 +35,12 @@ const CHEETAH: &str = r#"(
     tasks: ["cheetah-run"],
     models: [
         (kind: Nn, hidden: [16, 16], iterations: 6),
-        (kind: DyNode(solver: Euler, horizon: 4, substeps: 1), hidden: [16, 16], iterations: 3),
+        (kind: DyNode(solver: Euler, window: 4, substeps: 1), hidden: [16, 16], iterations: 3),
     ],
     samples: [200],
     seeds: [0],
     data: (max_len: 100),
-    eval: (sequences: 2, horizon: 20, seed: 77),
+    eval: (sequences: 2, steps: 20, seed: 77),
     output: (checkpoint_every: 2, log_every: 1, recording: true),
 )
 "#;

@@ -16,7 +16,7 @@ fn config(name: &str, samples: &str, sequences: usize, steps: usize) -> String {
     samples: [{samples}],
     seeds: [0],
     data: (max_len: 100),
-    eval: (sequences: {sequences}, horizon: {steps}, seed: 5),
+    eval: (sequences: {sequences}, steps: {steps}, seed: 5),
     output: (checkpoint_every: 10, log_every: 5, recording: false),
 )
 "#

@@ -39,8 +39,8 @@ pub enum ModelKind {
         /// The solver.
         solver: Solver,
         /// `H`: actions per training window (paper: 20 for Euler, 7 for RK4). Configs of
-        /// earlier versions call it `window`.
-        #[serde(alias = "window")]
+        /// earlier versions call it `horizon`.
+        #[serde(alias = "horizon")]
         window: usize,
         /// `m`: solver steps per control step.
         substeps: usize,

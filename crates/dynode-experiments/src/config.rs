@@ -3,7 +3,11 @@
 //! name the field and the reason).
 //!
 //! A [`ModelAccuracyConfig`] describes the model-accuracy experiments of the paper (Table 1,
-//! Figures 2 and 4): every combination of task x model x sample size x seed is one run.
+//! Figures 2 and 4): every combination of task x model x sample size x seed is one run, a
+//! [`RunSpec`] (a model run's `config.ron`). Agent configs and their run specs are in
+//! [`agent`]; Figure 3's config is [`crate::fig3::Fig3Config`].
+
+pub mod agent;
 
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
@@ -40,7 +44,7 @@ pub enum ConfigError {
     Invalid {
         /// The file.
         path: PathBuf,
-        /// The field, e.g. `models[1].kind.horizon` or `eval.horizon`.
+        /// The field, e.g. `models[1].kind.window` or `eval.steps`.
         field: String,
         /// Why it is invalid.
         reason: String,
@@ -149,9 +153,10 @@ pub struct EvalConfig {
     /// Number of held-out sequences (paper: 10).
     #[serde(default = "default_sequences")]
     pub sequences: usize,
-    /// Length of each sequence, the open-loop horizon (paper: 200).
-    #[serde(default = "default_horizon")]
-    pub horizon: usize,
+    /// Steps of each sequence, predicted open loop (paper: 200). Configs of earlier versions
+    /// call it `horizon`.
+    #[serde(default = "default_steps", alias = "horizon")]
+    pub steps: usize,
     /// Seed of the held-out sequences (kept apart from the training seeds; combined with the
     /// task name so that every task has its own fixed set).
     #[serde(default = "default_eval_seed")]
@@ -161,7 +166,7 @@ pub struct EvalConfig {
 fn default_sequences() -> usize {
     10
 }
-fn default_horizon() -> usize {
+fn default_steps() -> usize {
     200
 }
 fn default_eval_seed() -> u64 {
@@ -169,15 +174,15 @@ fn default_eval_seed() -> u64 {
 }
 
 impl EvalConfig {
-    /// Checks the memory `sequences x horizon` held-out steps need ([`dynode_dynamics::limits`]);
-    /// the error names the field (`sequences` or `horizon`, whichever is larger).
+    /// Checks the memory `sequences x steps` held-out steps need ([`dynode_dynamics::limits`]);
+    /// the error names the field (`sequences` or `steps`, whichever is larger).
     pub fn check_sizes(&self) -> Result<(), (&'static str, String)> {
         use dynode_dynamics::limits::{TRANSITION_BYTES, check, product};
-        let (n, h) = (self.sequences as u128, self.horizon as u128);
-        let field = if self.sequences > self.horizon {
+        let (n, h) = (self.sequences as u128, self.steps as u128);
+        let field = if self.sequences > self.steps {
             "sequences"
         } else {
-            "horizon"
+            "steps"
         };
         check(
             product(&[n, h, TRANSITION_BYTES]),
@@ -219,13 +224,18 @@ impl Default for EvalConfig {
     fn default() -> Self {
         EvalConfig {
             sequences: default_sequences(),
-            horizon: default_horizon(),
+            steps: default_steps(),
             seed: default_eval_seed(),
         }
     }
 }
 
-/// What each run writes besides its metrics and summary.
+/// What each model run writes besides its metrics and summary.
+///
+/// Not the same type as the agent runs' [`agent::AgentOutputConfig`], though the fields have the
+/// same names: here they count training iterations (a metrics row every `log_every`), there env
+/// steps (`train/*` losses averaged over windows of `log_every`, checkpoints on window
+/// boundaries), and the defaults differ accordingly (500 and 10 here, 5000 and 100 there).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct OutputConfig {
@@ -424,7 +434,7 @@ impl ConfigFile for ModelAccuracyConfig {
         if self.samples.is_empty() {
             return bad("samples".into(), "need at least one sample size".into());
         }
-        let max_h = self.models.iter().map(|m| m.horizon()).max().unwrap_or(1);
+        let max_h = self.models.iter().map(|m| m.window()).max().unwrap_or(1);
         for (i, &n) in self.samples.iter().enumerate() {
             if n == 0 {
                 return bad(format!("samples[{i}]"), "must be at least 1".into());
@@ -460,9 +470,9 @@ impl ConfigFile for ModelAccuracyConfig {
         if self.eval.sequences == 0 {
             return bad("eval.sequences".into(), "must be at least 1".into());
         }
-        if self.eval.horizon == 0 {
+        if self.eval.steps == 0 {
             return bad(
-                "eval.horizon".into(),
+                "eval.steps".into(),
                 "must be at least 1 (paper: 200)".into(),
             );
         }
@@ -484,7 +494,7 @@ impl ConfigFile for ModelAccuracyConfig {
 
 impl ModelAccuracyConfig {
     /// Every run of the experiment, in a fixed order (task, samples, model, seed).
-    pub fn runs(&self) -> Vec<crate::run::RunSpec> {
+    pub fn runs(&self) -> Vec<RunSpec> {
         let mut out = Vec::new();
         for task in &self.tasks {
             let task = crate::tasks::canonical(task)
@@ -495,7 +505,7 @@ impl ModelAccuracyConfig {
                     for &seed in &self.seeds {
                         let mut model = model.clone();
                         model.seed = seed;
-                        out.push(crate::run::RunSpec {
+                        out.push(RunSpec {
                             experiment: self.name.clone(),
                             task: task.clone(),
                             model,
@@ -510,6 +520,68 @@ impl ModelAccuracyConfig {
             }
         }
         out
+    }
+}
+
+/// Everything that determines a model run's results (a run directory's `config.ron`): one run
+/// of a [`ModelAccuracyConfig`] ([`ModelAccuracyConfig::runs`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunSpec {
+    /// The experiment it belongs to.
+    pub experiment: String,
+    /// Canonical task name.
+    pub task: String,
+    /// The model (its `seed` is the run's seed).
+    pub model: ModelConfig,
+    /// Training transitions.
+    pub samples: usize,
+    /// Training seed (data collection and model).
+    pub seed: u64,
+    /// Data collection.
+    pub data: DataConfig,
+    /// Evaluation protocol.
+    pub eval: EvalConfig,
+    /// Checkpoints, metrics, recording.
+    pub output: OutputConfig,
+}
+
+impl RunSpec {
+    /// The run's directory relative to a sweep's output: `runs/<task>/<model>/n<samples>/seed<seed>`.
+    pub fn rel_dir(&self) -> PathBuf {
+        PathBuf::from("runs")
+            .join(&self.task)
+            .join(self.model.name())
+            .join(format!("n{}", self.samples))
+            .join(format!("seed{}", self.seed))
+    }
+
+    /// A one-line label for logs.
+    pub fn label(&self) -> String {
+        format!(
+            "{} {} n={} seed={}",
+            self.task,
+            self.model.name(),
+            self.samples,
+            self.seed
+        )
+    }
+
+    /// Checks the spec by the rules of the experiment configs: a spec is valid when the
+    /// one-run experiment it is the run of is. Errors name `path` and that experiment's field
+    /// (`tasks[0]`, `models[0].iterations`, `samples[0]`, `eval.seed`, ...).
+    pub fn validate(&self, path: &Path) -> Result<(), ConfigError> {
+        ModelAccuracyConfig {
+            name: self.experiment.clone(),
+            tasks: vec![self.task.clone()],
+            models: vec![self.model.clone()],
+            samples: vec![self.samples],
+            seeds: vec![self.seed],
+            data: self.data.clone(),
+            eval: self.eval.clone(),
+            output: self.output.clone(),
+        }
+        .validate(path)
     }
 }
 
@@ -533,10 +605,31 @@ mod tests {
     #[test]
     fn good_config_parses_with_defaults() {
         let c = ModelAccuracyConfig::from_ron(GOOD, Path::new("good.ron")).unwrap();
-        assert_eq!(c.eval.horizon, 200);
+        assert_eq!(c.eval.steps, 200);
         assert_eq!(c.runs().len(), 1);
         let again = ModelAccuracyConfig::from_ron(&to_ron(&c), Path::new("x.ron")).unwrap();
         assert_eq!(again, c);
+    }
+
+    /// Configs (and run directories' config.ron) of earlier versions, which called the
+    /// training window and the evaluation length `horizon`, read as the same config.
+    #[test]
+    fn old_field_names_still_read() {
+        let new = GOOD.replace(
+            "models: [(kind: Nn, iterations: 10)],",
+            "models: [(kind: DyNode(solver: Rk4, window: 7, substeps: 1))],\n        \
+             eval: (steps: 50),",
+        );
+        let old = new
+            .replace("window: 7", "horizon: 7")
+            .replace("steps: 50", "horizon: 50");
+        let (new, old) = (
+            ModelAccuracyConfig::from_ron(&new, Path::new("new.ron")).unwrap(),
+            ModelAccuracyConfig::from_ron(&old, Path::new("old.ron")).unwrap(),
+        );
+        assert_eq!(new, old);
+        assert_eq!((old.models[0].window(), old.eval.steps), (7, 50));
+        assert!(to_ron(&old).contains("window: 7") && to_ron(&old).contains("steps: 50"));
     }
 
     /// An ablation over one kind's settings lives in one experiment once its models carry
@@ -547,8 +640,8 @@ mod tests {
             GOOD.replace(
                 "models: [(kind: Nn, iterations: 10)]",
                 &format!(
-                    "models: [(kind: DyNode(solver: Rk4, horizon: 7, substeps: 1){a}), \
-                     (kind: DyNode(solver: Rk4, horizon: 14, substeps: 1){b})]"
+                    "models: [(kind: DyNode(solver: Rk4, window: 7, substeps: 1){a}), \
+                     (kind: DyNode(solver: Rk4, window: 14, substeps: 1){b})]"
                 ),
             )
         };
@@ -598,21 +691,21 @@ mod tests {
         );
         let h0 = GOOD.replace(
             "(kind: Nn, iterations: 10)",
-            "(kind: DyNode(solver: Euler, horizon: 0, substeps: 1))",
+            "(kind: DyNode(solver: Euler, window: 0, substeps: 1))",
         );
         let e = ModelAccuracyConfig::from_ron(&h0, Path::new("d.ron"))
             .unwrap_err()
             .to_string();
-        assert!(e.contains("models[0].kind.horizon"), "{e}");
+        assert!(e.contains("models[0].kind.window"), "{e}");
         let noise = GOOD.replace("iterations: 10", "iterations: 10, state_noise_std: -0.5");
         let e = ModelAccuracyConfig::from_ron(&noise, Path::new("e.ron"))
             .unwrap_err()
             .to_string();
         assert!(e.contains("models[0].state_noise_std"), "{e}");
-        let eval = GOOD.replace("seeds: [0],", "seeds: [0], eval: (horizon: 0),");
+        let eval = GOOD.replace("seeds: [0],", "seeds: [0], eval: (steps: 0),");
         let e = ModelAccuracyConfig::from_ron(&eval, Path::new("f.ron"))
             .unwrap_err()
             .to_string();
-        assert!(e.contains("eval.horizon"), "{e}");
+        assert!(e.contains("eval.steps"), "{e}");
     }
 }

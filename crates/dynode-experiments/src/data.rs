@@ -77,14 +77,14 @@ pub fn training_data(
     collect_trajectories(env, samples, max_len, data_seed(task, seed))
 }
 
-/// The held-out evaluation trajectories of a task: `sequences` episodes of `horizon` steps
-/// from fresh resets. Episodes that end early (termination) are skipped, so each has the full
-/// horizon.
+/// The held-out evaluation trajectories of a task: `sequences` episodes of `steps` steps
+/// from fresh resets. Episodes that end early (termination) are skipped, so each has all
+/// `steps` steps.
 pub fn eval_trajectories(
     env: &mut dyn Env,
     task: &str,
     sequences: usize,
-    horizon: usize,
+    steps: usize,
     seed: u64,
 ) -> Result<Vec<Trajectory>> {
     let base = eval_seed(task, seed);
@@ -93,20 +93,15 @@ pub fn eval_trajectories(
     while out.len() < sequences {
         if attempt > 100 * sequences as u64 + 100 {
             anyhow::bail!(
-                "{task}: could not collect {sequences} evaluation episodes of {horizon} steps \
+                "{task}: could not collect {sequences} evaluation episodes of {steps} steps \
                  (episodes end earlier)"
             );
         }
-        let t = random_rollouts(
-            env,
-            Budget::Episodes(1),
-            horizon,
-            base.wrapping_add(attempt),
-        )
-        .context("collecting evaluation sequences")?;
+        let t = random_rollouts(env, Budget::Episodes(1), steps, base.wrapping_add(attempt))
+            .context("collecting evaluation sequences")?;
         attempt += 1;
         if let Some(t) = t.into_iter().next()
-            && t.len() == horizon
+            && t.len() == steps
         {
             out.push(t);
         }
@@ -115,10 +110,10 @@ pub fn eval_trajectories(
 }
 
 /// The [`EvalSet`] of evaluation trajectories.
-pub fn eval_set(trajs: &[Trajectory], horizon: usize) -> Result<EvalSet> {
+pub fn eval_set(trajs: &[Trajectory], steps: usize) -> Result<EvalSet> {
     let first = trajs.first().context("no evaluation trajectories")?;
     let rollouts: Vec<Rollout> = trajs.iter().map(to_rollout).collect();
-    EvalSet::from_rollouts(&rollouts, first.obs_dim, first.action_dim, horizon)
+    EvalSet::from_rollouts(&rollouts, first.obs_dim, first.action_dim, steps)
         .context("building the evaluation set")
 }
 

@@ -18,7 +18,8 @@ use rand::{RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::agent::{AgentOutcome, AgentOutputConfig, AgentRunSpec};
+use crate::agent::AgentOutcome;
+use crate::config::agent::{AgentOutputConfig, AgentRunSpec, validate_output};
 use crate::config::{ConfigError, ConfigFile};
 use crate::run::RunOptions;
 use crate::rundir::write_atomic;
@@ -89,18 +90,9 @@ impl ConfigFile for Fig3Config {
             .validate()
             .map_err(|e| ConfigError::from_library(path, e).within("agent"))?;
         // The agent-output rules are the agent config's.
-        let probe = crate::agent::AgentConfig {
-            name: self.name.clone(),
-            tasks: vec![TASK.into()],
-            algorithms: vec!["sac".into()],
-            seeds: vec![0],
-            rl: RlConfig {
-                seed: 0,
-                ..self.agent.clone()
-            },
-            output: self.agent_output.clone(),
-        };
-        if let Err(ConfigError::Invalid { field, reason, .. }) = probe.validate(path) {
+        if let Err(ConfigError::Invalid { field, reason, .. }) =
+            validate_output(&self.agent_output, path)
+        {
             return bad(format!("agent_{field}"), reason);
         }
         for (name, d) in [("data", &self.data), ("eval", &self.eval)] {
@@ -257,7 +249,7 @@ fn points(flat: &[f64]) -> Vec<(f64, f64)> {
 fn sequence0(set: &EvalSet, flat: &[f64]) -> Vec<(f64, f64)> {
     let o = set.obs_dim;
     std::iter::once((set.start[0], set.start[1]))
-        .chain((0..set.horizon).map(|k| {
+        .chain((0..set.steps).map(|k| {
             let at = k * set.sequences * o;
             (flat[at], flat[at + 1])
         }))

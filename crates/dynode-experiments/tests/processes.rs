@@ -20,11 +20,11 @@ fn model_spec(iterations: u64) -> String {
         r#"(
     experiment: "processes",
     task: "mountaincar-continuous",
-    model: (kind: DyNode(solver: Euler, horizon: 10, substeps: 1), hidden: [16, 16], iterations: {iterations}, seed: 3),
+    model: (kind: DyNode(solver: Euler, window: 10, substeps: 1), hidden: [16, 16], iterations: {iterations}, seed: 3),
     samples: 300,
     seed: 3,
     data: (max_len: 100),
-    eval: (sequences: 3, horizon: 40, seed: 77),
+    eval: (sequences: 3, steps: 40, seed: 77),
     output: (checkpoint_every: 10, log_every: 5, recording: true),
 )
 "#
@@ -45,7 +45,7 @@ fn agent_config(steps: u64) -> String {
         learning_starts: 200,
         sac: (hidden: [16, 16], batch_size: 16),
         mve: (horizon: 3, start_step: 300),
-        model: Some((kind: DyNode(solver: Rk4, horizon: 3, substeps: 1), hidden: [16, 16], batch_size: 16)),
+        model: Some((kind: DyNode(solver: Rk4, window: 3, substeps: 1), hidden: [16, 16], batch_size: 16)),
         model_training: (every: 50, steps: 5, warmup_steps: 20),
         eval: (every: 200, episodes: 1),
     ),

@@ -77,7 +77,7 @@ fn reproduce_with_a_closed_stdout_still_writes_its_files() {
             samples: [50],
             seeds: [0],
             data: (max_len: 50),
-            eval: (sequences: 1, horizon: 5, seed: 77),
+            eval: (sequences: 1, steps: 5, seed: 77),
             output: (checkpoint_every: 0, log_every: 1, recording: false),
         )"#,
     )
@@ -155,7 +155,7 @@ fn a_failed_run_is_reported_once() {
     samples: [50, 60],
     seeds: [0],
     data: (max_len: 50),
-    eval: (sequences: 1, horizon: 5, seed: 1),
+    eval: (sequences: 1, steps: 5, seed: 1),
     output: (checkpoint_every: 0, log_every: 1, recording: false),
 )"#,
     )

@@ -325,7 +325,7 @@ impl RlConfig {
         .map_err(|why| config(("total_steps".into(), why)))?;
         if let Some(m) = model {
             // Each imagined step: the model, then the actor and the critics on its output.
-            let per_step = (m.evaluations_per_window() / m.horizon().max(1) as u128)
+            let per_step = (m.evaluations_per_window() / m.window().max(1) as u128)
                 .max(1)
                 .saturating_mul(mlp_units(&m.hidden))
                 .saturating_add(NETWORKS.saturating_mul(units));

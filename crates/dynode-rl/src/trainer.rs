@@ -309,7 +309,7 @@ impl Trainer {
         if steps == 0 {
             return Ok(());
         }
-        let (batch, horizon) = (model.config().batch_size, model.config().horizon());
+        let (batch, horizon) = (model.config().batch_size, model.config().window());
         let (mut loss, mut reward_loss) = (0.0, None::<f64>);
         for _ in 0..steps {
             let w =

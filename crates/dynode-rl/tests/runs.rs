@@ -29,8 +29,8 @@ fn small(algorithm: Algorithm, steps: u64) -> RlConfig {
         let mut m = c.model_config().unwrap();
         m.hidden = vec![32, 32];
         m.batch_size = 16;
-        if let dynode_dynamics::ModelKind::DyNode { horizon, .. } = &mut m.kind {
-            *horizon = 4;
+        if let dynode_dynamics::ModelKind::DyNode { window, .. } = &mut m.kind {
+            *window = 4;
         }
         if let Some(r) = &mut m.reward_head {
             r.hidden = vec![32];

@@ -30,7 +30,7 @@ fn dynode_step(solver: Solver, horizon: usize, secs: f64) -> Measurement {
     const OBS: usize = 5;
     let mut config = ModelConfig::new(ModelKind::DyNode {
         solver,
-        horizon,
+        window: horizon,
         substeps: 1,
     });
     config.hidden = vec![200; 4];
@@ -44,7 +44,7 @@ fn dynode_step(solver: Solver, horizon: usize, secs: f64) -> Measurement {
     let f64s = |v: Vec<f32>| v.into_iter().map(f64::from).collect::<Vec<f64>>();
     let batch = Windows {
         batch: B,
-        horizon,
+        steps: horizon,
         obs_dim: OBS,
         act_dim: 1,
         start: f64s(randn(B * OBS, &mut rng)),
