@@ -11,10 +11,12 @@
 //! - [`NnModel`]: the baseline, an MLP on `(s, a)` predicting the normalised state change,
 //!   trained on single transitions.
 //!
-//! Both implement [`DynamicsModel`] (predict, roll out, train, checkpoint). Around them:
+//! Both are the one generic [`Model`], whose kind ([`OneStep`] or [`NeuralOde`], read from
+//! [`ModelConfig::kind`] by [`build_model`]) supplies the control step and the training loss;
+//! it implements [`DynamicsModel`] (predict, roll out, train, checkpoint). Around them:
 //! [`Dataset`]s of rollouts with window sampling, [`Normalizer`] statistics fitted on the
-//! training data and stored with the model, a [`train`] loop with a metrics callback, and the
-//! paper's evaluation protocol ([`EvalSet`], [`evaluate`]: MPE over held-out open-loop
+//! training data and stored with the model, the one [`train`] loop (a callback sees every
+//! step: log, checkpoint, stop), and the paper's evaluation protocol ([`EvalSet`], [`evaluate`]: MPE over held-out open-loop
 //! predictions, per-step error curves). Everything the paper and the reference code vary is a
 //! field of [`ModelConfig`].
 //!
