@@ -9,7 +9,7 @@
 //! - [`Env`]: gymnasium / dm_env-style trait: `reset(seed)`, `step(action)`, specs, physics state
 //!   get/set, the reward as a pure function of observations, and a [`Drawing`] of the state.
 //! - [`make`], [`TASKS`], [`list`]: the registry of task names.
-//! - [`rollout`]: seeded random-policy rollouts ([`rollout::Trajectory`]).
+//! - [`random_rollouts`]: seeded random-policy rollouts ([`Trajectory`]).
 //! - [`reference`](mod@reference): replaying recorded trajectories (shared by the test and the
 //!   `replay` example, reusable by any crate implementing [`Env`]).
 //!
@@ -35,14 +35,14 @@
 pub mod cartpole;
 pub mod check;
 pub mod dmc;
-pub mod draw;
+mod draw;
 mod env;
 pub mod mountaincar;
 mod numpy_rng;
 pub mod reacher;
 pub mod reference;
 mod registry;
-pub mod rollout;
+mod rollout;
 
 pub use draw::{Color, Drawing, Shape};
 pub use env::{BoxSpec, Env, EnvError, StepOutcome};

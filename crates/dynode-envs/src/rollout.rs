@@ -93,7 +93,7 @@ pub fn uniform_action(spec: &BoxSpec, rng: &mut impl Rng, out: &mut [f64]) -> Re
 /// terminates or truncates, or after `max_len` steps.
 ///
 /// ```
-/// use dynode_envs::rollout::{Budget, random_rollouts};
+/// use dynode_envs::{Budget, random_rollouts};
 /// let mut env = dynode_envs::make("mountaincar-continuous").unwrap();
 /// let trajs = random_rollouts(env.as_mut(), Budget::Transitions(250), 100, 7).unwrap();
 /// assert_eq!(trajs.iter().map(|t| t.len()).sum::<usize>(), 250);

@@ -7,7 +7,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use dynode_envs::Env;
-use dynode_envs::rollout::uniform_action;
+use dynode_envs::uniform_action;
 
 use super::{Measurement, Workload, steps_per_second};
 
