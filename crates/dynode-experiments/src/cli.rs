@@ -428,20 +428,20 @@ fn flag_error(e: ConfigError, a: &TrainModelArgs) -> anyhow::Error {
         h.iter().map(usize::to_string).collect::<Vec<_>>().join(",")
     };
     let flag = match field.as_str() {
-        "tasks[0]" => format!("--task {}", a.task),
-        "samples[0]" => format!("--samples {}", a.samples),
+        "task" => format!("--task {}", a.task),
+        "samples" => format!("--samples {}", a.samples),
         "eval.seed" => {
             let why = "is the seed of the held-out evaluation data: use another";
             return anyhow::anyhow!("--seed {}: {why}", a.seed);
         }
-        "models[0].iterations" if a.iterations.is_some() => {
+        "model.iterations" if a.iterations.is_some() => {
             format!("--iterations {}", a.iterations.unwrap_or_default())
         }
-        f if f.starts_with("models[0].hidden") && a.hidden.is_some() => {
-            format!("--hidden {}: {}", hidden(), &f["models[0].".len()..])
+        f if f.starts_with("model.hidden") && a.hidden.is_some() => {
+            format!("--hidden {}: {}", hidden(), &f["model.".len()..])
         }
-        f if f.starts_with("models[0].") => match &a.model_config {
-            Some(p) => format!("{}: field `{}`", p.display(), &f["models[0].".len()..]),
+        f if f.starts_with("model.") => match &a.model_config {
+            Some(p) => format!("{}: field `{}`", p.display(), &f["model.".len()..]),
             None => {
                 let preset = a
                     .model
@@ -450,7 +450,7 @@ fn flag_error(e: ConfigError, a: &TrainModelArgs) -> anyhow::Error {
                 format!(
                     "--model {}: field `{}`",
                     preset.unwrap_or_default(),
-                    &f["models[0].".len()..]
+                    &f["model.".len()..]
                 )
             }
         },

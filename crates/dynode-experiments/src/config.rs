@@ -207,15 +207,20 @@ pub fn check_samples(samples: usize) -> Result<(), String> {
 /// Checks an experiment's `name`: non-empty, no slashes, no control characters (it goes into
 /// run directories' configs, reports and Slurm scripts).
 pub fn validate_name(name: &str, path: &Path) -> Result<(), ConfigError> {
+    check_name(name, path).map_err(|e| e.within("name"))
+}
+
+/// [`validate_name`]'s rule; the error's field is the value itself.
+fn check_name(name: &str, path: &Path) -> Result<(), ConfigError> {
     if name.trim().is_empty() || name.contains(['/', '\\']) || name.chars().any(char::is_control) {
-        return Err(ConfigError::Invalid {
-            path: path.to_path_buf(),
-            field: "name".into(),
-            reason: format!(
+        return Err(ConfigError::invalid(
+            path,
+            "",
+            format!(
                 "{name:?}: must be a non-empty name without slashes or control characters \
                  (newlines, tabs, ...)"
             ),
-        });
+        ));
     }
     Ok(())
 }
@@ -258,6 +263,20 @@ fn default_log_every() -> u64 {
 }
 fn default_true() -> bool {
     true
+}
+
+impl OutputConfig {
+    /// Checks the settings; fields relative to the output config.
+    fn check(&self, path: &Path) -> Result<(), ConfigError> {
+        if self.log_every == 0 {
+            return Err(ConfigError::invalid(
+                path,
+                "log_every",
+                "must be at least 1",
+            ));
+        }
+        Ok(())
+    }
 }
 
 impl Default for OutputConfig {
@@ -304,50 +323,53 @@ pub fn validate_models(
     log_every: Option<u64>,
     path: &Path,
 ) -> Result<(), ConfigError> {
-    let bad = |field: String, reason: String| {
-        Err(ConfigError::Invalid {
-            path: path.to_path_buf(),
-            field,
-            reason,
-        })
-    };
     if models.is_empty() {
-        return bad("models".into(), "need at least one model".into());
+        return Err(ConfigError::invalid(
+            path,
+            "models",
+            "need at least one model",
+        ));
     }
     let mut names = BTreeSet::new();
     for (i, m) in models.iter().enumerate() {
-        m.validate()
-            .map_err(|e| ConfigError::from_library(path, e).within(&format!("models[{i}]")))?;
-        if m.iterations == 0 {
-            return bad(
-                format!("models[{i}].iterations"),
-                "must be at least 1".into(),
-            );
-        }
-        if let Some(log_every) = log_every {
-            use dynode_dynamics::limits::{ROW_BYTES, check, product};
-            let rows = u128::from(m.iterations / log_every.max(1)) + 1;
-            if let Err(why) = check(product(&[rows, ROW_BYTES]), "metrics rows", || {
-                format!(
-                    "{} iterations logged every {log_every} (output.log_every)",
-                    m.iterations
-                )
-            }) {
-                return bad(format!("models[{i}].iterations"), why);
-            }
-        }
+        let within = |e: ConfigError| e.within(&format!("models[{i}]"));
+        check_model(m, log_every, path).map_err(within)?;
         if !names.insert(m.name()) {
-            return bad(
-                format!("models[{i}]"),
-                format!(
-                    "a second `{}` model: model names must be distinct (they name the run \
-                     directories); give the models that differ a `label`, e.g. \
-                     `label: Some(\"{}-2\")`",
-                    m.name(),
-                    m.kind_name()
-                ),
+            let reason = format!(
+                "a second `{}` model: model names must be distinct (they name the run \
+                 directories); give the models that differ a `label`, e.g. \
+                 `label: Some(\"{}-2\")`",
+                m.name(),
+                m.kind_name()
             );
+            return Err(within(ConfigError::invalid(path, "", reason)));
         }
+    }
+    Ok(())
+}
+
+/// Checks one model: valid, at least one iteration, and (with the `log_every` of its metrics)
+/// a metrics table that fits in memory; fields relative to the model.
+fn check_model(m: &ModelConfig, log_every: Option<u64>, path: &Path) -> Result<(), ConfigError> {
+    m.validate()
+        .map_err(|e| ConfigError::from_library(path, e))?;
+    if m.iterations == 0 {
+        return Err(ConfigError::invalid(
+            path,
+            "iterations",
+            "must be at least 1",
+        ));
+    }
+    if let Some(log_every) = log_every {
+        use dynode_dynamics::limits::{ROW_BYTES, check, product};
+        let rows = u128::from(m.iterations / log_every.max(1)) + 1;
+        check(product(&[rows, ROW_BYTES]), "metrics rows", || {
+            format!(
+                "{} iterations logged every {log_every} (output.log_every)",
+                m.iterations
+            )
+        })
+        .map_err(|why| ConfigError::invalid(path, "iterations", why))?;
     }
     Ok(())
 }
@@ -405,86 +427,108 @@ pub fn to_ron<T: Serialize>(value: &T) -> String {
 
 impl ConfigFile for ModelAccuracyConfig {
     fn validate(&self, path: &Path) -> Result<(), ConfigError> {
-        let bad = |field: String, reason: String| {
-            Err(ConfigError::Invalid {
-                path: path.to_path_buf(),
-                field,
-                reason,
-            })
-        };
+        let bad = |field: &str, reason: &str| Err(ConfigError::invalid(path, field, reason));
         validate_name(&self.name, path)?;
         if self.tasks.is_empty() {
-            return bad("tasks".into(), "need at least one task".into());
+            return bad("tasks", "need at least one task");
         }
         let mut seen = BTreeSet::new();
         for (i, t) in self.tasks.iter().enumerate() {
-            match crate::tasks::canonical(t) {
-                Ok(name) => {
-                    if !seen.insert(name) {
-                        return bad(format!("tasks[{i}]"), format!("{t:?} is listed twice"));
-                    }
-                }
-                Err(e) => return bad(format!("tasks[{i}]"), e.to_string()),
+            let name = check_task(t, path).map_err(|e| e.within(&format!("tasks[{i}]")))?;
+            if !seen.insert(name) {
+                return bad(&format!("tasks[{i}]"), &format!("{t:?} is listed twice"));
             }
         }
-        if self.output.log_every == 0 {
-            return bad("output.log_every".into(), "must be at least 1".into());
-        }
+        self.output.check(path).map_err(|e| e.within("output"))?;
         validate_models(&self.models, Some(self.output.log_every), path)?;
         if self.samples.is_empty() {
-            return bad("samples".into(), "need at least one sample size".into());
+            return bad("samples", "need at least one sample size");
         }
-        let max_h = self.models.iter().map(|m| m.window()).max().unwrap_or(1);
+        let window = self.models.iter().map(|m| m.window()).max().unwrap_or(1);
         for (i, &n) in self.samples.iter().enumerate() {
-            if n == 0 {
-                return bad(format!("samples[{i}]"), "must be at least 1".into());
-            }
-            if let Err(why) = check_samples(n) {
-                return bad(format!("samples[{i}]"), why);
-            }
-            if n < max_h {
-                return bad(
-                    format!("samples[{i}]"),
-                    format!("{n} transitions cannot hold one training window of {max_h} steps"),
-                );
-            }
+            check_sample_size(n, window, path).map_err(|e| e.within(&format!("samples[{i}]")))?;
         }
         if BTreeSet::from_iter(&self.samples).len() != self.samples.len() {
-            return bad("samples".into(), "sample sizes must be distinct".into());
+            return bad("samples", "sample sizes must be distinct");
         }
         if self.seeds.is_empty() {
-            return bad("seeds".into(), "need at least one seed".into());
+            return bad("seeds", "need at least one seed");
         }
         if BTreeSet::from_iter(&self.seeds).len() != self.seeds.len() {
-            return bad("seeds".into(), "seeds must be distinct".into());
+            return bad("seeds", "seeds must be distinct");
         }
-        if self.data.max_len < max_h {
-            return bad(
-                "data.max_len".into(),
+        self.data
+            .check(window, path)
+            .map_err(|e| e.within("data"))?;
+        self.eval
+            .check(&self.seeds, path)
+            .map_err(|e| e.within("eval"))
+    }
+}
+
+/// Checks a task name (the error's field is the value itself: place it with
+/// [`ConfigError::within`]); returns its canonical name.
+fn check_task(task: &str, path: &Path) -> Result<&'static str, ConfigError> {
+    crate::tasks::canonical(task).map_err(|e| ConfigError::invalid(path, "", e.to_string()))
+}
+
+/// Checks a sample size: at least one training `window`, and data that fit in memory (the
+/// error's field is the value itself).
+fn check_sample_size(n: usize, window: usize, path: &Path) -> Result<(), ConfigError> {
+    let bad = |reason: String| Err(ConfigError::invalid(path, "", reason));
+    if n == 0 {
+        return bad("must be at least 1".into());
+    }
+    if let Err(why) = check_samples(n) {
+        return bad(why);
+    }
+    if n < window {
+        return bad(format!(
+            "{n} transitions cannot hold one training window of {window} steps"
+        ));
+    }
+    Ok(())
+}
+
+impl DataConfig {
+    /// Checks the rollout length against the longest training `window`; fields relative to
+    /// the data config.
+    fn check(&self, window: usize, path: &Path) -> Result<(), ConfigError> {
+        if self.max_len < window {
+            return Err(ConfigError::invalid(
+                path,
+                "max_len",
                 format!(
-                    "{}: rollouts must be at least as long as the longest training window ({max_h})",
-                    self.data.max_len
+                    "{}: rollouts must be at least as long as the longest training window \
+                     ({window})",
+                    self.max_len
                 ),
-            );
+            ));
         }
-        if self.eval.sequences == 0 {
-            return bad("eval.sequences".into(), "must be at least 1".into());
+        Ok(())
+    }
+}
+
+impl EvalConfig {
+    /// Checks the protocol, and that its seed is none of the `training_seeds` (the held-out
+    /// data stay apart); fields relative to the evaluation config.
+    fn check(&self, training_seeds: &[u64], path: &Path) -> Result<(), ConfigError> {
+        let bad = |field: &str, reason: String| Err(ConfigError::invalid(path, field, reason));
+        if self.sequences == 0 {
+            return bad("sequences", "must be at least 1".into());
         }
-        if self.eval.steps == 0 {
+        if self.steps == 0 {
+            return bad("steps", "must be at least 1 (paper: 200)".into());
+        }
+        if let Err((field, why)) = self.check_sizes() {
+            return bad(field, why);
+        }
+        if training_seeds.contains(&self.seed) {
             return bad(
-                "eval.steps".into(),
-                "must be at least 1 (paper: 200)".into(),
-            );
-        }
-        if let Err((field, why)) = self.eval.check_sizes() {
-            return bad(format!("eval.{field}"), why);
-        }
-        if self.seeds.contains(&self.eval.seed) {
-            return bad(
-                "eval.seed".into(),
+                "seed",
                 format!(
                     "{} is also a training seed: keep the held-out data apart",
-                    self.eval.seed
+                    self.seed
                 ),
             );
         }
@@ -567,21 +611,23 @@ impl RunSpec {
         )
     }
 
-    /// Checks the spec by the rules of the experiment configs: a spec is valid when the
-    /// one-run experiment it is the run of is. Errors name `path` and that experiment's field
-    /// (`tasks[0]`, `models[0].iterations`, `samples[0]`, `eval.seed`, ...).
+    /// Checks the spec by the rules of the experiment configs, value by value (the checks
+    /// [`ModelAccuracyConfig`]'s validation applies to each of its values). Errors name `path`
+    /// and the spec's field (`task`, `model.iterations`, `samples`, `eval.seed`, ...).
     pub fn validate(&self, path: &Path) -> Result<(), ConfigError> {
-        ModelAccuracyConfig {
-            name: self.experiment.clone(),
-            tasks: vec![self.task.clone()],
-            models: vec![self.model.clone()],
-            samples: vec![self.samples],
-            seeds: vec![self.seed],
-            data: self.data.clone(),
-            eval: self.eval.clone(),
-            output: self.output.clone(),
-        }
-        .validate(path)
+        check_name(&self.experiment, path).map_err(|e| e.within("experiment"))?;
+        check_task(&self.task, path).map_err(|e| e.within("task"))?;
+        self.output.check(path).map_err(|e| e.within("output"))?;
+        check_model(&self.model, Some(self.output.log_every), path)
+            .map_err(|e| e.within("model"))?;
+        let window = self.model.window();
+        check_sample_size(self.samples, window, path).map_err(|e| e.within("samples"))?;
+        self.data
+            .check(window, path)
+            .map_err(|e| e.within("data"))?;
+        self.eval
+            .check(&[self.seed], path)
+            .map_err(|e| e.within("eval"))
     }
 }
 
@@ -609,6 +655,31 @@ mod tests {
         assert_eq!(c.runs().len(), 1);
         let again = ModelAccuracyConfig::from_ron(&to_ron(&c), Path::new("x.ron")).unwrap();
         assert_eq!(again, c);
+    }
+
+    /// A run's spec is checked value by value with the experiment's rules, and its errors
+    /// name the spec's own fields.
+    #[test]
+    fn run_spec_errors_name_the_spec_fields() {
+        let c = ModelAccuracyConfig::from_ron(GOOD, Path::new("good.ron")).unwrap();
+        let spec = c.runs().remove(0);
+        spec.validate(Path::new("s.ron")).unwrap();
+        let field = |f: &dyn Fn(&mut RunSpec)| {
+            let mut s = spec.clone();
+            f(&mut s);
+            match s.validate(Path::new("s.ron")) {
+                Err(ConfigError::Invalid { field, .. }) => field,
+                other => panic!("{other:?}"),
+            }
+        };
+        assert_eq!(field(&|s| s.samples = 0), "samples");
+        assert_eq!(field(&|s| s.task = "pendulum".into()), "task");
+        assert_eq!(field(&|s| s.model.hidden = vec![8, 0]), "model.hidden");
+        assert_eq!(field(&|s| s.model.iterations = 0), "model.iterations");
+        assert_eq!(field(&|s| s.eval.seed = s.seed), "eval.seed");
+        assert_eq!(field(&|s| s.data.max_len = 0), "data.max_len");
+        assert_eq!(field(&|s| s.output.log_every = 0), "output.log_every");
+        assert_eq!(field(&|s| s.experiment = "a/b".into()), "experiment");
     }
 
     /// Configs (and run directories' config.ron) of earlier versions, which called the
