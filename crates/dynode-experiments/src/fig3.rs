@@ -19,7 +19,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::agent::AgentOutcome;
-use crate::config::agent::{AgentOutputConfig, AgentRunSpec, validate_output};
+use crate::config::agent::{AgentOutputConfig, AgentRunSpec};
 use crate::config::{ConfigError, ConfigFile};
 use crate::run::RunOptions;
 use crate::rundir::write_atomic;
@@ -90,11 +90,9 @@ impl ConfigFile for Fig3Config {
             .validate()
             .map_err(|e| ConfigError::from_library(path, e).within("agent"))?;
         // The agent-output rules are the agent config's.
-        if let Err(ConfigError::Invalid { field, reason, .. }) =
-            validate_output(&self.agent_output, path)
-        {
-            return bad(format!("agent_{field}"), reason);
-        }
+        self.agent_output
+            .check(path)
+            .map_err(|e| e.within("agent_output"))?;
         for (name, d) in [("data", &self.data), ("eval", &self.eval)] {
             if d.episodes == 0 {
                 return bad(format!("{name}.episodes"), "must be at least 1".into());

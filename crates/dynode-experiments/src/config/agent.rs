@@ -107,27 +107,29 @@ impl AgentRunSpec {
     }
 }
 
-/// Checks the output settings; errors name `path` and the field.
-pub(crate) fn validate_output(o: &AgentOutputConfig, path: &Path) -> Result<(), ConfigError> {
-    let bad = |field: &str, reason: String| ConfigError::Invalid {
-        path: path.to_path_buf(),
-        field: field.into(),
-        reason,
-    };
-    if o.log_every == 0 {
-        return Err(bad("output.log_every", "must be at least 1".into()));
+impl AgentOutputConfig {
+    /// Checks the settings; fields relative to the output config.
+    pub(crate) fn check(&self, path: &Path) -> Result<(), ConfigError> {
+        if self.log_every == 0 {
+            return Err(ConfigError::invalid(
+                path,
+                "log_every",
+                "must be at least 1",
+            ));
+        }
+        if !self.checkpoint_every.is_multiple_of(self.log_every) {
+            return Err(ConfigError::invalid(
+                path,
+                "checkpoint_every",
+                format!(
+                    "{}: must be a multiple of log_every ({}), so that checkpoints fall on \
+                     metrics-window boundaries",
+                    self.checkpoint_every, self.log_every
+                ),
+            ));
+        }
+        Ok(())
     }
-    if !o.checkpoint_every.is_multiple_of(o.log_every) {
-        return Err(bad(
-            "output.checkpoint_every",
-            format!(
-                "{}: must be a multiple of output.log_every ({}), so that checkpoints fall on \
-                 metrics-window boundaries",
-                o.checkpoint_every, o.log_every
-            ),
-        ));
-    }
-    Ok(())
 }
 
 impl ConfigFile for AgentConfig {
@@ -205,7 +207,7 @@ impl ConfigFile for AgentConfig {
                 return Err(ConfigError::invalid(path, field, reason).within("rl"));
             }
         }
-        validate_output(&self.output, path)
+        self.output.check(path).map_err(|e| e.within("output"))
     }
 }
 
