@@ -8,7 +8,7 @@ use crate::config::{ModelConfig, ModelKind, Solver};
 use crate::error::{DynamicsError, Result};
 use crate::model::{Dynamics, Model};
 use crate::normalize::Normalizer;
-use crate::shared::{Core, Prepared, loss_between};
+use crate::shared::{Core, Prepared, loss_between, mean_over_steps};
 
 /// The DyNODE model. In normalised units the vector field is
 /// `ds̃/dt = shift + scale ⊙ f(s̃, ã)` with `shift = μ_Δ / (σ_s dt)` and
@@ -99,18 +99,11 @@ impl Dynamics for NeuralOde {
     ) -> Result<Var<'t, T>> {
         let (b, o, a) = (p.batch, core.obs_dim, core.act_dim);
         let mut s = tape.constant(&p.start, b, o);
-        let mut total = None;
-        for k in 0..p.steps {
+        mean_over_steps(p.steps, |k| {
             let act = tape.constant(&p.actions[k * b * a..(k + 1) * b * a], b, a);
             s = self.step(core, s, act)?;
             let target = tape.constant(&p.targets[k * b * o..(k + 1) * b * o], b, o);
-            let l = loss_between(core.config.loss(), s, target);
-            total = Some(match total {
-                None => l,
-                Some(t) => t + l,
-            });
-        }
-        let total = total.expect("steps >= 1, checked when preparing the batch");
-        Ok(total.scale(T::from_f64(1.0 / p.steps as f64)))
+            Ok(loss_between(core.config.loss(), s, target))
+        })
     }
 }

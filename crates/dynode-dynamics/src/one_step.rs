@@ -6,7 +6,7 @@ use dynode_autodiff::{Scalar, Tape, Var};
 use crate::config::{ModelConfig, ModelKind};
 use crate::error::{DynamicsError, Result};
 use crate::model::{Dynamics, Model};
-use crate::shared::{Core, Prepared, loss_between};
+use crate::shared::{Core, Prepared, loss_between, mean_over_steps};
 
 /// The one-step NN baseline: `s' = s + μ_Δ + σ_Δ ⊙ net(s̃, ã)` (in normalised units
 /// `s̃' = s̃ + shift + scale ⊙ net(s̃, ã)`), trained with a one-step loss on the normalised
@@ -47,9 +47,8 @@ impl Dynamics for OneStep {
         p: &Prepared<T>,
     ) -> Result<Var<'t, T>> {
         let (b, o, a) = (p.batch, core.obs_dim, core.act_dim);
-        let mut total = None;
         let mut x = tape.constant(&p.start, b, o);
-        for k in 0..p.steps {
+        mean_over_steps(p.steps, |k| {
             let act = tape.constant(&p.actions[k * b * a..(k + 1) * b * a], b, a);
             let next = tape.constant(&p.targets[k * b * o..(k + 1) * b * o], b, o);
             let pred = core.net_on(x, act);
@@ -60,14 +59,8 @@ impl Dynamics for OneStep {
                     (next - x - tape.constant(&m.shift, 1, o)) * tape.constant(&m.inv_scale, 1, o)
                 }
             };
-            let l = loss_between(core.config.loss(), pred, target);
-            total = Some(match total {
-                None => l,
-                Some(t) => t + l,
-            });
             x = next;
-        }
-        let total = total.expect("steps >= 1, checked when preparing the batch");
-        Ok(total.scale(T::from_f64(1.0 / p.steps as f64)))
+            Ok(loss_between(core.config.loss(), pred, target))
+        })
     }
 }

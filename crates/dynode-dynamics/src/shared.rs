@@ -442,3 +442,21 @@ pub fn loss_between<'t, T: Scalar>(kind: Loss, pred: Var<'t, T>, target: Var<'t,
         Loss::Mse => d.square().mean(),
     }
 }
+
+/// The mean over a window's `steps` of each step's loss, `step_loss(k)` for `k = 0..steps`,
+/// summed in step order: the shape of both models' training losses.
+pub fn mean_over_steps<'t, T: Scalar>(
+    steps: usize,
+    mut step_loss: impl FnMut(usize) -> Result<Var<'t, T>>,
+) -> Result<Var<'t, T>> {
+    let mut total = None;
+    for k in 0..steps {
+        let l = step_loss(k)?;
+        total = Some(match total {
+            None => l,
+            Some(t) => t + l,
+        });
+    }
+    let total = total.expect("steps >= 1, checked when preparing the batch");
+    Ok(total.scale(T::from_f64(1.0 / steps as f64)))
+}

@@ -69,13 +69,7 @@ pub struct Fig3Config {
 
 impl ConfigFile for Fig3Config {
     fn validate(&self, path: &Path) -> Result<(), ConfigError> {
-        let bad = |field: String, reason: String| {
-            Err(ConfigError::Invalid {
-                path: path.to_path_buf(),
-                field,
-                reason,
-            })
-        };
+        let bad = |field: String, reason: String| Err(ConfigError::invalid(path, field, reason));
         crate::config::validate_name(&self.name, path)?;
         if self.agent.algorithm != Algorithm::Sac {
             return bad(

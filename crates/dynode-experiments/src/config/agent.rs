@@ -134,19 +134,8 @@ impl AgentOutputConfig {
 
 impl ConfigFile for AgentConfig {
     fn validate(&self, path: &Path) -> Result<(), ConfigError> {
-        let bad = |field: String, reason: String| {
-            Err(ConfigError::Invalid {
-                path: path.to_path_buf(),
-                field,
-                reason,
-            })
-        };
-        if self.name.trim().is_empty() || self.name.contains(['/', '\\']) {
-            return bad(
-                "name".into(),
-                format!("{:?}: must be a non-empty name without slashes", self.name),
-            );
-        }
+        let bad = |field: String, reason: String| Err(ConfigError::invalid(path, field, reason));
+        crate::config::validate_name(&self.name, path)?;
         if self.tasks.is_empty() {
             return bad("tasks".into(), "need at least one task".into());
         }
