@@ -143,7 +143,7 @@ impl SummaryFile for AgentSummary {
 pub struct AgentMetric {
     /// Environment step.
     pub step: u64,
-    /// Metric name (`eval/return`, `train/critic_loss`, ...; see [`dynode_rl::metrics`]).
+    /// Metric name (`eval/return`, `train/critic_loss`, ...; see [`dynode_rl::MetricsSink`]).
     pub name: String,
     /// Value.
     pub value: f64,

@@ -1,4 +1,4 @@
-//! The MuJoCo engine behind dynode-envs' [`Env`](dynode_envs::Env) trait: dm_control's
+//! The MuJoCo engine behind dynode-envs' [`Env`] trait: dm_control's
 //! cheetah-run and walker-walk (the paper's two multibody tasks), and a generic env for any
 //! MuJoCo XML.
 //!
@@ -10,7 +10,7 @@
 //!
 //! - [`make`], [`TASKS`], [`task_info`], [`list`]: the task registry, shaped like dynode-envs'.
 //! - [`MujocoEnv`]: the env (dm_control's stepping, reset and observation conventions).
-//! - [`reference`]: replaying dm_control's recorded trajectories (dynode-envs' replay logic).
+//! - [`reference`](mod@reference): replaying dm_control's recorded trajectories (dynode-envs' replay logic).
 //! - [`Sim`]: safe bindings of the part of the MuJoCo C API the envs use.
 //!
 //! ```no_run
