@@ -108,6 +108,11 @@ pub struct ModelConfig {
     /// Normalise states, actions and outputs with statistics of the training data.
     #[serde(default = "default_true")]
     pub normalize: bool,
+    /// With normalisation: every std at least this fraction of its group's largest (see
+    /// [`Normalizer::fit_with_floor`](crate::Normalizer::fit_with_floor)); `None`: the raw
+    /// stds (a dimension that barely moved in the data keeps its tiny std).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub std_floor: Option<f64>,
     /// Optimiser (Adam, reference lr 1e-3).
     #[serde(default)]
     pub optimizer: AdamConfig,
@@ -162,6 +167,7 @@ impl ModelConfig {
             dt: None,
             state_noise_std: 0.0,
             normalize: true,
+            std_floor: None,
             optimizer: AdamConfig::default(),
             grad_clip: None,
             batch_size: default_batch(),
@@ -330,6 +336,11 @@ impl ModelConfig {
                 "state_noise_std",
                 format!("{}: must be finite and >= 0", self.state_noise_std),
             );
+        }
+        if let Some(f) = self.std_floor
+            && !(f > 0.0 && f <= 1.0)
+        {
+            return bad("std_floor", format!("{f}: must be in (0, 1]"));
         }
         if self.batch_size == 0 {
             return bad("batch_size", "must be at least 1".into());

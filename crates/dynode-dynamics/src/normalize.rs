@@ -46,12 +46,24 @@ fn mean_std(rows: impl Iterator<Item = impl AsRef<[f64]>>, dim: usize) -> (Vec<f
     let std = sq
         .iter()
         .zip(&mean)
-        .map(|(q, m)| {
-            let s = (q / n - m * m).max(0.0).sqrt();
-            if s < MIN_STD { 1.0 } else { s }
-        })
+        .map(|(q, m)| (q / n - m * m).max(0.0).sqrt())
         .collect();
     (mean, std)
+}
+
+/// The stds in use from a group's raw stds: a (numerically) constant dimension gets 1; with a
+/// `relative_floor` `f`, every other std is at least `f` times the group's largest, so that a
+/// dimension that barely moved in the training data (cos θ of a pendulum hanging still) cannot
+/// blow held-out inputs up to hundreds of its stds.
+fn stds_in_use(raw: Vec<f64>, relative_floor: Option<f64>) -> Vec<f64> {
+    let largest = raw.iter().copied().fold(0.0, f64::max);
+    raw.into_iter()
+        .map(|s| match relative_floor {
+            _ if s < MIN_STD => 1.0,
+            Some(f) => s.max(f * largest),
+            None => s,
+        })
+        .collect()
 }
 
 impl Normalizer {
@@ -69,6 +81,12 @@ impl Normalizer {
 
     /// Statistics of `data` (every observation, action and transition of every rollout).
     pub fn fit(data: &Dataset) -> Result<Self> {
+        Self::fit_with_floor(data, None)
+    }
+
+    /// [`fit`](Self::fit), with every std at least `relative_floor` times the largest std of
+    /// its group (observations, actions, state changes); `None` is [`fit`](Self::fit).
+    pub fn fit_with_floor(data: &Dataset, relative_floor: Option<f64>) -> Result<Self> {
         if data.transitions() == 0 {
             return Err(DynamicsError::Dataset(
                 "cannot fit normalisation on a dataset without transitions".into(),
@@ -96,11 +114,11 @@ impl Normalizer {
         let (delta_mean, delta_std) = mean_std(deltas, o);
         Ok(Normalizer {
             obs_mean,
-            obs_std,
+            obs_std: stds_in_use(obs_std, relative_floor),
             act_mean,
-            act_std,
+            act_std: stds_in_use(act_std, relative_floor),
             delta_mean,
-            delta_std,
+            delta_std: stds_in_use(delta_std, relative_floor),
         })
     }
 
@@ -163,5 +181,24 @@ mod tests {
         assert_eq!(n.delta_mean, vec![2.0, 0.0]);
         assert_eq!(n.delta_std, vec![1.0, 1.0]);
         assert!(Normalizer::fit(&Dataset::new(2, 1)).is_err());
+    }
+
+    #[test]
+    fn a_relative_floor_lifts_only_the_small_stds_of_a_group() {
+        let mut d = Dataset::new(3, 1);
+        // Dimension 0 moves by 10, dimension 1 by 0.01, dimension 2 not at all.
+        d.push(Rollout {
+            observations: vec![0.0, 1.0, 7.0, 10.0, 1.01, 7.0, 20.0, 1.02, 7.0],
+            actions: vec![-1.0, 1.0],
+            rewards: vec![0.0, 0.0],
+        })
+        .unwrap();
+        let plain = Normalizer::fit(&d).unwrap();
+        let floored = Normalizer::fit_with_floor(&d, Some(0.1)).unwrap();
+        assert!(plain.obs_std[1] < 0.01);
+        assert_eq!(floored.obs_std[0], plain.obs_std[0]);
+        assert_eq!(floored.obs_std[1], 0.1 * plain.obs_std[0]);
+        assert_eq!((plain.obs_std[2], floored.obs_std[2]), (1.0, 1.0));
+        assert_eq!(floored.obs_mean, plain.obs_mean);
     }
 }

@@ -170,7 +170,7 @@ impl<T: Scalar> Core<T> {
     pub fn fit_normalizer(&mut self, data: &Dataset) -> Result<()> {
         self.check_dims(data.obs_dim(), data.act_dim())?;
         if self.config.normalize {
-            self.set_normalizer(Normalizer::fit(data)?);
+            self.set_normalizer(Normalizer::fit_with_floor(data, self.config.std_floor)?);
         }
         Ok(())
     }

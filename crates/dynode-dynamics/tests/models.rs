@@ -351,3 +351,50 @@ fn a_diverging_rollout_names_the_iteration_and_step() {
         );
     }
 }
+
+/// The protocol's training settings take effect: state noise changes what a training step sees
+/// (a test that fails if noise were silently off), and a std floor changes the model's
+/// normalisation of a dimension that barely moves in the data, but not of the others.
+#[test]
+fn state_noise_and_std_floor_take_effect() {
+    let data = linear_dataset(4, 30, 0.05, 11);
+    let batch = data
+        .sample_windows(8, 1, &mut ChaCha8Rng::seed_from_u64(5))
+        .unwrap();
+    let first_loss = |noise: f64| {
+        let mut cfg = small_config(ModelKind::Nn);
+        cfg.state_noise_std = noise;
+        let mut m = dynode_dynamics::build_model(&cfg, 2, 1, 0.05).unwrap();
+        m.fit_normalizer(&data).unwrap();
+        m.train_on_batch(&batch).unwrap().loss
+    };
+    assert_eq!(first_loss(0.0), first_loss(0.0), "deterministic without noise");
+    assert_ne!(first_loss(0.0), first_loss(0.1), "noise reaches the training inputs");
+
+    // Dimension 1 of this data set barely moves.
+    let mut still = Dataset::new(2, 1);
+    let mut rng = ChaCha8Rng::seed_from_u64(2);
+    let (mut obs, mut actions) = (vec![0.0, 1.0], Vec::new());
+    for t in 0..40 {
+        actions.push(rng.random_range(-1.0..1.0));
+        obs.extend([t as f64 * 0.1, 1.0 + 1e-4 * (t % 2) as f64]);
+    }
+    still
+        .push(Rollout {
+            observations: obs,
+            actions,
+            rewards: vec![0.0; 40],
+        })
+        .unwrap();
+    let stds = |floor: Option<f64>| {
+        let mut cfg = small_config(ModelKind::Nn);
+        cfg.std_floor = floor;
+        let mut m = dynode_dynamics::build_model(&cfg, 2, 1, 0.05).unwrap();
+        m.fit_normalizer(&still).unwrap();
+        m.normalizer().obs_std.clone()
+    };
+    let (plain, floored) = (stds(None), stds(Some(0.1)));
+    assert!(plain[1] < 1e-3, "{plain:?}");
+    assert_eq!(floored[0], plain[0]);
+    assert_eq!(floored[1], 0.1 * plain[0]);
+}
