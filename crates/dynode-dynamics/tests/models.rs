@@ -368,8 +368,16 @@ fn state_noise_and_std_floor_take_effect() {
         m.fit_normalizer(&data).unwrap();
         m.train_on_batch(&batch).unwrap().loss
     };
-    assert_eq!(first_loss(0.0), first_loss(0.0), "deterministic without noise");
-    assert_ne!(first_loss(0.0), first_loss(0.1), "noise reaches the training inputs");
+    assert_eq!(
+        first_loss(0.0),
+        first_loss(0.0),
+        "deterministic without noise"
+    );
+    assert_ne!(
+        first_loss(0.0),
+        first_loss(0.1),
+        "noise reaches the training inputs"
+    );
 
     // Dimension 1 of this data set barely moves.
     let mut still = Dataset::new(2, 1);

@@ -161,6 +161,41 @@ pub struct EvalConfig {
     /// task name so that every task has its own fixed set).
     #[serde(default = "default_eval_seed")]
     pub seed: u64,
+    /// Where the sequences come from: the first `steps` of episodes from fresh resets
+    /// (default), or windows at random offsets of longer held-out episodes.
+    #[serde(default, skip_serializing_if = "EvalWindows::is_fresh_resets")]
+    pub windows: EvalWindows,
+}
+
+/// Where held-out sequences come from (docs/reproduction.md discusses the choice).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub enum EvalWindows {
+    /// Each sequence is the first `steps` steps of an episode from a fresh reset (ours: the
+    /// paper says only "10 sequences of length 200 were collected").
+    #[default]
+    FreshResets,
+    /// Each sequence is a window of `steps` steps at a uniformly random offset (seeded) of a
+    /// held-out episode of `episode_steps` steps (the authors' environment wrapper runs
+    /// 1000-step dm_control episodes), so it starts anywhere in an episode, not at a reset.
+    Offsets {
+        /// Length of each held-out episode (at least `steps`; an env whose episodes are
+        /// shorter, like mountain car's 999 steps, gives episodes of its own length).
+        episode_steps: usize,
+    },
+}
+
+impl EvalWindows {
+    fn is_fresh_resets(&self) -> bool {
+        *self == EvalWindows::FreshResets
+    }
+
+    /// Steps of each held-out episode for sequences of `steps` steps.
+    pub fn episode_steps(&self, steps: usize) -> usize {
+        match *self {
+            EvalWindows::FreshResets => steps,
+            EvalWindows::Offsets { episode_steps } => episode_steps,
+        }
+    }
 }
 
 fn default_sequences() -> usize {
@@ -231,6 +266,7 @@ impl Default for EvalConfig {
             sequences: default_sequences(),
             steps: default_steps(),
             seed: default_eval_seed(),
+            windows: EvalWindows::FreshResets,
         }
     }
 }
@@ -523,6 +559,25 @@ impl EvalConfig {
         if let Err((field, why)) = self.check_sizes() {
             return bad(field, why);
         }
+        if let EvalWindows::Offsets { episode_steps } = self.windows {
+            if episode_steps < self.steps {
+                return bad(
+                    "windows.episode_steps",
+                    format!(
+                        "{episode_steps}: held-out episodes must be at least as long as a \
+                         sequence ({} steps)",
+                        self.steps
+                    ),
+                );
+            }
+            let episodes = EvalConfig {
+                steps: episode_steps,
+                ..self.clone()
+            };
+            if let Err((_, why)) = episodes.check_sizes() {
+                return bad("windows.episode_steps", why);
+            }
+        }
         if training_seeds.contains(&self.seed) {
             return bad(
                 "seed",
@@ -701,6 +756,32 @@ mod tests {
         assert_eq!(new, old);
         assert_eq!((old.models[0].window(), old.eval.steps), (7, 50));
         assert!(to_ron(&old).contains("window: 7") && to_ron(&old).contains("steps: 50"));
+    }
+
+    /// Offset windows parse, serialise only when chosen (older run directories keep their
+    /// config text), and need episodes at least a sequence long.
+    #[test]
+    fn evaluation_windows_are_configurable() {
+        let c = ModelAccuracyConfig::from_ron(GOOD, Path::new("a.ron")).unwrap();
+        assert_eq!(c.eval.windows, EvalWindows::FreshResets);
+        assert!(!to_ron(&c).contains("windows"));
+        let offsets = GOOD.replace(
+            "seeds: [0],",
+            "seeds: [0], eval: (windows: Offsets(episode_steps: 1000)),",
+        );
+        let c = ModelAccuracyConfig::from_ron(&offsets, Path::new("b.ron")).unwrap();
+        assert_eq!(
+            c.eval.windows,
+            EvalWindows::Offsets {
+                episode_steps: 1000
+            }
+        );
+        assert!(to_ron(&c).contains("Offsets"));
+        let short = offsets.replace("1000", "100");
+        let e = ModelAccuracyConfig::from_ron(&short, Path::new("c.ron"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("eval.windows.episode_steps"), "{e}");
     }
 
     /// An ablation over one kind's settings lives in one experiment once its models carry

@@ -4,6 +4,10 @@
 use anyhow::{Context, Result};
 use dynode_dynamics::{Dataset, EvalSet, Rollout};
 use dynode_envs::{Budget, Env, Trajectory, random_rollouts};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use crate::config::{EvalConfig, EvalWindows};
 
 /// The dynamics crate's view of an env trajectory (observations, actions, rewards). This is the
 /// one place the conversion lives.
@@ -109,6 +113,43 @@ pub fn eval_trajectories(
     Ok(out)
 }
 
+/// The held-out set of a task under an evaluation protocol: `sequences` sequences of `steps`
+/// steps, each from a fresh reset ([`EvalWindows::FreshResets`]) or a window at a seeded
+/// random offset of a longer held-out episode ([`EvalWindows::Offsets`]).
+pub fn held_out_set(env: &mut dyn Env, task: &str, eval: &EvalConfig) -> Result<EvalSet> {
+    // An episode cannot outlast the env's time limit (mountain car: 999 steps).
+    let episode_steps = eval
+        .windows
+        .episode_steps(eval.steps)
+        .min(env.max_episode_steps().max(eval.steps));
+    let episodes = eval_trajectories(env, task, eval.sequences, episode_steps, eval.seed)?;
+    let windows = match eval.windows {
+        EvalWindows::FreshResets => episodes,
+        EvalWindows::Offsets { .. } => {
+            let mut rng = ChaCha8Rng::seed_from_u64(eval_seed(task, eval.seed) ^ 0x0ff5_e7);
+            episodes
+                .iter()
+                .map(|t| window(t, rng.random_range(0..=t.len() - eval.steps), eval.steps))
+                .collect()
+        }
+    };
+    eval_set(&windows, eval.steps)
+}
+
+/// Steps `offset..offset + steps` of a trajectory, as a trajectory of its own.
+fn window(t: &Trajectory, offset: usize, steps: usize) -> Trajectory {
+    let (o, a, p) = (t.obs_dim, t.action_dim, t.state_dim);
+    Trajectory {
+        observations: t.observations[offset * o..(offset + steps + 1) * o].to_vec(),
+        actions: t.actions[offset * a..(offset + steps) * a].to_vec(),
+        rewards: t.rewards[offset..offset + steps].to_vec(),
+        states: t.states[offset * p..(offset + steps + 1) * p].to_vec(),
+        truncated: true,
+        terminated: false,
+        ..t.clone()
+    }
+}
+
 /// The [`EvalSet`] of evaluation trajectories.
 pub fn eval_set(trajs: &[Trajectory], steps: usize) -> Result<EvalSet> {
     let first = trajs.first().context("no evaluation trajectories")?;
@@ -136,6 +177,40 @@ mod tests {
             data_seed("cartpole-swingup", 0),
             eval_seed("cartpole-swingup", 0)
         );
+    }
+
+    /// Offset windows are windows of the held-out episodes: each starts at a true state of
+    /// its episode, mostly not the reset one, and the same config gives the same windows.
+    #[test]
+    fn offset_windows_cut_held_out_episodes() {
+        let mut env = crate::tasks::make("cartpole-swingup").unwrap();
+        let task = "cartpole-swingup";
+        let eval = EvalConfig {
+            sequences: 4,
+            steps: 20,
+            seed: 9,
+            windows: EvalWindows::Offsets { episode_steps: 100 },
+        };
+        let set = held_out_set(env.as_mut(), task, &eval).unwrap();
+        assert_eq!((set.sequences, set.steps), (4, 20));
+        assert_eq!(set, held_out_set(env.as_mut(), task, &eval).unwrap());
+        let episodes = eval_trajectories(env.as_mut(), task, 4, 100, 9).unwrap();
+        let o = set.obs_dim;
+        let mut at_reset = 0;
+        for (i, ep) in episodes.iter().enumerate() {
+            let start = &set.start[i * o..(i + 1) * o];
+            let row = (0..=80)
+                .find(|&t| &ep.observations[t * o..(t + 1) * o] == start)
+                .expect("each window starts at a state of its episode");
+            at_reset += usize::from(row == 0);
+        }
+        assert!(at_reset < 4, "offsets are random, not all 0");
+        let fresh = EvalConfig {
+            windows: EvalWindows::FreshResets,
+            ..eval
+        };
+        let fresh = held_out_set(env.as_mut(), task, &fresh).unwrap();
+        assert_eq!(&fresh.start[..o], &episodes[0].observations[..o]);
     }
 
     #[test]

@@ -293,4 +293,62 @@ mod tests {
             }
         }
     }
+
+    /// The protocol study's candidate configs (configs/protocols) parse and validate, and
+    /// differ from today's protocol in what their header says.
+    #[test]
+    fn protocol_configs_parse_and_validate() {
+        let dir = crate::config::configs_dir().join("protocols");
+        let mut names = Vec::new();
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            let c = ModelAccuracyConfig::load(&path).unwrap_or_else(|e| panic!("{e}"));
+            assert_eq!(c.seeds, vec![0, 1, 2], "{}", path.display());
+            assert_eq!(c.runs().len(), 6 * 3 * 3 * 3, "{}", path.display());
+            names.push(c);
+        }
+        let by = |n: &str| {
+            names
+                .iter()
+                .find(|c| c.name == format!("protocol-{n}"))
+                .unwrap_or_else(|| panic!("{n}"))
+        };
+        let today = by("today");
+        assert_eq!(today.data.max_len, 200);
+        assert_eq!(today.eval.windows, crate::config::EvalWindows::FreshResets);
+        let episodes = by("episodes");
+        assert_eq!(episodes.data.max_len, 1000);
+        assert_eq!(
+            episodes.eval.windows,
+            crate::config::EvalWindows::Offsets {
+                episode_steps: 1000
+            }
+        );
+        assert_eq!(episodes.models, today.models);
+        assert!(
+            by("episodes-noise")
+                .models
+                .iter()
+                .all(|m| m.state_noise_std > 0.0)
+        );
+        assert!(
+            by("episodes-floor")
+                .models
+                .iter()
+                .all(|m| m.std_floor.is_some())
+        );
+        assert!(
+            by("episodes-equal-budget")
+                .models
+                .iter()
+                .all(|m| m.iterations == 2000)
+        );
+        let authors = by("authors-code");
+        assert!(authors.models.iter().all(|m| !m.normalize));
+        assert!(
+            authors.models[1..]
+                .iter()
+                .all(|m| m.window() == 40 && m.dt == Some(0.001))
+        );
+    }
 }

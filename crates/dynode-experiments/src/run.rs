@@ -223,14 +223,7 @@ fn execute_inner(spec: &RunSpec, dir: &Path, opts: &RunOptions) -> Result<RunOut
     save_checkpoint(&dir, model.as_ref(), &rows, last_loss, train_seconds)?;
 
     let t_eval = Instant::now();
-    let eval_trajs = data::eval_trajectories(
-        env.as_mut(),
-        &spec.task,
-        spec.eval.sequences,
-        spec.eval.steps,
-        spec.eval.seed,
-    )?;
-    let set = data::eval_set(&eval_trajs, spec.eval.steps)?;
+    let set = data::held_out_set(env.as_mut(), &spec.task, &spec.eval)?;
     let report = evaluate(model.as_ref(), &set).context("evaluating the model")?;
     let no_change = score(&set, &constant_prediction(&set)).mpe;
     let eval_seconds = t_eval.elapsed().as_secs_f64();
@@ -283,14 +276,7 @@ pub fn reevaluate(dir: &Path, spec: &RunSpec, eval: &EvalConfig) -> Result<(u64,
     let model = load_model(&ck.model)
         .with_context(|| format!("restoring checkpoint {}", ck_path.display()))?;
     let mut env = crate::tasks::make(&spec.task)?;
-    let trajs = data::eval_trajectories(
-        env.as_mut(),
-        &spec.task,
-        eval.sequences,
-        eval.steps,
-        eval.seed,
-    )?;
-    let set = data::eval_set(&trajs, eval.steps)?;
+    let set = data::held_out_set(env.as_mut(), &spec.task, eval)?;
     let rep = evaluate(model.as_ref(), &set)
         .with_context(|| format!("evaluating {}", ck_path.display()))?;
     Ok((model.iteration(), rep))
