@@ -6,12 +6,14 @@
 //! and `fig3.md` hold the SAC return and each model's MPE on the held-out trajectories.
 
 use std::fmt::Write as _;
+use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use dynode_dynamics::{
     Dataset, EvalSet, ModelConfig, Rollout, build_model, constant_prediction, evaluate, score,
+    train,
 };
 use dynode_rl::{ActionScale, Algorithm, RlConfig};
 use rand::{RngCore, SeedableRng};
@@ -65,6 +67,22 @@ pub struct Fig3Config {
     pub eval: PolicyData,
     /// The models (distinct names), e.g. the NN baseline and DyNODE.
     pub models: Vec<ModelConfig>,
+    /// Model seeds: for each seed `k` every model is trained (initialisation and batches seeded
+    /// `seed + k`) on its own training data (seeded [`data_seed_of`]`(data.seed, k)`); the SAC
+    /// policy and the held-out episodes are the same for all. Results are mean ± std over seeds; the figure shows the
+    /// first seed's. Default `[0]`: one seed, as configs of earlier versions.
+    #[serde(default = "first_seed")]
+    pub seeds: Vec<u64>,
+}
+
+fn first_seed() -> Vec<u64> {
+    vec![0]
+}
+
+/// The seed of model seed `k`'s training data: `data_seed` itself for `k = 0` (so one-seed
+/// configs reproduce earlier versions' figure), decorrelated for the others.
+pub fn data_seed_of(data_seed: u64, k: u64) -> u64 {
+    data_seed ^ k.wrapping_mul(0x9e37_79b9_7f4a_7c15)
 }
 
 impl ConfigFile for Fig3Config {
@@ -107,10 +125,23 @@ impl ConfigFile for Fig3Config {
                 "the held-out episodes are the near-optimal policy's: must be false".into(),
             );
         }
-        if self.data.seed == self.eval.seed {
+        if self.seeds.is_empty() {
+            return bad("seeds".into(), "need at least one seed".into());
+        }
+        if std::collections::BTreeSet::from_iter(&self.seeds).len() != self.seeds.len() {
+            return bad("seeds".into(), "seeds must be distinct".into());
+        }
+        if let Some(k) = self
+            .seeds
+            .iter()
+            .find(|&&k| data_seed_of(self.data.seed, k) == self.eval.seed)
+        {
             return bad(
                 "eval.seed".into(),
-                "equals data.seed: keep the held-out episodes apart".into(),
+                format!(
+                    "equals the seed of model seed {k}'s training data: keep the held-out \
+                     episodes apart"
+                ),
             );
         }
         crate::config::validate_models(&self.models, None, path)
@@ -129,18 +160,24 @@ impl Fig3Config {
     }
 }
 
-/// One model's result on the held-out trajectories.
+/// One model's result on the held-out trajectories, over the seeds.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Fig3Model {
     /// Model name.
     pub model: String,
-    /// MPE over the held-out trajectories.
+    /// MPE over the held-out trajectories, mean over seeds.
     pub mpe: f64,
-    /// Normalised MPE.
+    /// Its sample standard deviation over seeds (0 for one seed).
+    #[serde(default)]
+    pub mpe_std: f64,
+    /// The MPE of each seed, in the config's order.
+    #[serde(default)]
+    pub mpe_per_seed: Vec<f64>,
+    /// Normalised MPE, mean over seeds.
     pub normalized_mpe: f64,
-    /// Training loss of the last iteration.
+    /// Training loss of the last iteration, mean over seeds.
     pub final_loss: f64,
-    /// Training seconds (differ between identical runs).
+    /// Training seconds of all seeds (differ between identical runs).
     pub train_seconds: f64,
 }
 
@@ -270,13 +307,8 @@ pub fn reproduce(config: &Fig3Config, out: &Path, progress: bool) -> Result<Fig3
         ));
     }
     let trainer = crate::agent::load_trainer(&dir)?;
-    let train = policy_rollouts(&trainer, &config.data).context("collecting policy data")?;
     let held_out = policy_rollouts(&trainer, &config.eval).context("collecting held-out data")?;
     let (od, ad) = (2, 1);
-    let mut data = Dataset::new(od, ad);
-    for r in &train {
-        data.push(r.clone()).context("building the dataset")?;
-    }
     let horizon = held_out.iter().map(|r| r.rewards.len()).min().unwrap_or(0);
     if horizon == 0 {
         bail!("the held-out policy episodes are empty");
@@ -284,35 +316,63 @@ pub fn reproduce(config: &Fig3Config, out: &Path, progress: bool) -> Result<Fig3
     let set =
         EvalSet::from_rollouts(&held_out, od, ad, horizon).context("building the held-out set")?;
     let dt = crate::tasks::make(TASK)?.control_timestep();
+    // Each seed's training data: the config's episodes, seeded per model seed.
+    let mut datasets = Vec::with_capacity(config.seeds.len());
+    for &k in &config.seeds {
+        let d = PolicyData {
+            seed: data_seed_of(config.data.seed, k),
+            ..config.data.clone()
+        };
+        let train = policy_rollouts(&trainer, &d).context("collecting policy data")?;
+        let mut data = Dataset::new(od, ad);
+        for r in &train {
+            data.push(r.clone()).context("building the dataset")?;
+        }
+        datasets.push((train, data));
+    }
     let mut models = Vec::new();
     let mut lines = vec![("true".to_string(), sequence0(&set, &set.observations))];
     for m in &config.models {
-        let t = Instant::now();
-        let mut model = build_model(m, od, ad, dt)?;
-        model.fit_normalizer(&data)?;
-        let mut last = f64::NAN;
-        while model.iteration() < m.iterations {
-            last = model.train_step(&data)?.loss;
+        let mut per_seed = Vec::new();
+        for (&k, (_, data)) in config.seeds.iter().zip(&datasets) {
+            let t = Instant::now();
+            let mut mk = m.clone();
+            mk.seed = m.seed.wrapping_add(k);
+            let mut model = build_model(&mk, od, ad, dt)?;
+            model.fit_normalizer(data)?;
+            let mut last = f64::NAN;
+            train(model.as_mut(), data, mk.iterations, |_, step| {
+                last = step.loss;
+                ControlFlow::<()>::Continue(())
+            })?;
+            let train_seconds = t.elapsed().as_secs_f64();
+            let rep = evaluate(model.as_ref(), &set).context("evaluating the model")?;
+            if progress {
+                crate::output::note(format_args!(
+                    "fig3: {} seed {k} MPE {:.4} ({train_seconds:.1} s)",
+                    m.name(),
+                    rep.mpe
+                ));
+            }
+            if per_seed.is_empty() {
+                let pred = model.rollout(&set.start, &set.actions, set.sequences)?;
+                lines.push((m.name().to_string(), sequence0(&set, &pred)));
+            }
+            per_seed.push((rep, last, train_seconds));
         }
-        let train_seconds = t.elapsed().as_secs_f64();
-        let rep = evaluate(model.as_ref(), &set).context("evaluating the model")?;
-        let pred = model.rollout(&set.start, &set.actions, set.sequences)?;
-        if progress {
-            crate::output::note(format_args!(
-                "fig3: {} MPE {:.4} ({train_seconds:.1} s)",
-                m.name(),
-                rep.mpe
-            ));
-        }
-        lines.push((m.name().to_string(), sequence0(&set, &pred)));
+        let mpes: Vec<f64> = per_seed.iter().map(|(r, _, _)| r.mpe).collect();
+        let mean = |v: &mut dyn Iterator<Item = f64>| v.sum::<f64>() / per_seed.len() as f64;
         models.push(Fig3Model {
             model: m.name().to_string(),
-            mpe: rep.mpe,
-            normalized_mpe: rep.normalized_mpe,
-            final_loss: last,
-            train_seconds,
+            mpe: mean(&mut mpes.iter().copied()),
+            mpe_std: crate::stats::mean_std(&mpes).1,
+            mpe_per_seed: mpes.clone(),
+            normalized_mpe: mean(&mut per_seed.iter().map(|(r, _, _)| r.normalized_mpe)),
+            final_loss: mean(&mut per_seed.iter().map(|(_, l, _)| *l)),
+            train_seconds: per_seed.iter().map(|(_, _, t)| t).sum(),
         });
     }
+    let (train, data) = &datasets[0];
     let mean_return = |rs: &[Rollout]| {
         rs.iter()
             .map(|r| r.rewards.iter().sum::<f64>())
@@ -323,7 +383,7 @@ pub fn reproduce(config: &Fig3Config, out: &Path, progress: bool) -> Result<Fig3
         sac_final_eval_return: agent.final_eval_return,
         sac_best_eval_return: agent.best_eval_return,
         sac_steps: agent.steps,
-        data_mean_return: mean_return(&train),
+        data_mean_return: mean_return(train),
         data_random: config.data.random,
         data_transitions: data.transitions(),
         eval_mean_return: mean_return(&held_out),
@@ -332,11 +392,15 @@ pub fn reproduce(config: &Fig3Config, out: &Path, progress: bool) -> Result<Fig3
         models,
     };
     let training: Vec<(f64, f64)> = train.iter().flat_map(|r| points(&r.observations)).collect();
+    let seeds_note = match config.seeds.len() {
+        1 => String::new(),
+        n => format!(", seed {} of {n}", config.seeds[0]),
+    };
     let plot = out.join("fig3.png");
     crate::plot::phase_space(
         &plot,
         &format!(
-            "Fig. 3: MountainCar phase space (SAC return {:.1}, n={})",
+            "Fig. 3: MountainCar phase space (SAC return {:.1}, n={}{seeds_note})",
             summary.sac_final_eval_return.unwrap_or(f64::NAN),
             summary.data_transitions
         ),
@@ -365,7 +429,8 @@ fn markdown(s: &Fig3Summary) -> String {
         "SAC policy: {} env steps, final evaluation return {} (best {}); the paper's \
          near-optimal policy scores about 93.\n\nModels trained on {} transitions of the {} policy \
          (mean episode return {:.2}); open-loop prediction of the held-out policy episodes \
-         (mean return {:.2}) over {} steps.\n\n| model | MPE | normalized MPE |\n|---|---|---|",
+         (mean return {:.2}) over {} steps.\n\n| model | MPE (mean ± std over seeds) | MPE per \
+         seed | normalized MPE |\n|---|---|---|---|",
         s.sac_steps,
         ret(s.sac_final_eval_return),
         ret(s.sac_best_eval_return),
@@ -380,12 +445,18 @@ fn markdown(s: &Fig3Summary) -> String {
         s.horizon
     );
     for m in &s.models {
+        let per_seed: Vec<String> = m.mpe_per_seed.iter().map(|v| format!("{v:.4}")).collect();
         let _ = writeln!(
             md,
-            "| {} | {:.4} | {:.4} |",
-            m.model, m.mpe, m.normalized_mpe
+            "| {} | {:.4} ± {:.4} (n={}) | {} | {:.4} |",
+            m.model,
+            m.mpe,
+            m.mpe_std,
+            m.mpe_per_seed.len(),
+            per_seed.join(", "),
+            m.normalized_mpe
         );
     }
-    let _ = writeln!(md, "| no change | {:.4} | |", s.no_change_mpe);
+    let _ = writeln!(md, "| no change | {:.4} | | |", s.no_change_mpe);
     md
 }
