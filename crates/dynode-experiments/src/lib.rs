@@ -51,6 +51,7 @@
 //! - [`cli`]: the command-line interface: parses arguments and dispatches.
 
 pub mod agent;
+pub mod agreement;
 pub mod cli;
 pub mod config;
 pub mod data;
