@@ -8,7 +8,7 @@
 
 use std::path::{Path, PathBuf};
 
-use dynode_experiments::record::read_scalars;
+use dynode_experiments::record::{read_scalars, read_views};
 use dynode_experiments::results::{RunSummary, read_metrics, read_summary};
 use dynode_tests::{dynode, dynode_stdout, s, tmp};
 
@@ -159,11 +159,43 @@ fn test_profile_produces_outputs_and_reruns_identically() {
     assert_eq!(step["train/loss"], logged);
     let horizon = read_scalars(&rrd, "horizon").unwrap();
     let summary = read_summary(d).unwrap();
-    let curve: Vec<f64> = horizon["eval/mpe_up_to"].iter().map(|p| p.1).collect();
+    let curve: Vec<f64> = horizon["mpe/up_to"].iter().map(|p| p.1).collect();
     assert_eq!(curve, summary.eval.mpe_up_to);
+    assert_eq!(horizon["mpe/per_step"].len(), 40);
     let eval = read_scalars(&rrd, "eval_step").unwrap();
-    assert_eq!(eval["eval/seq0/position/true"].len(), 41);
-    assert!(eval.contains_key("eval/seq2/velocity/pred"));
+    // True and predicted of a dimension are siblings under one parent (one plot).
+    for seq in [0, 2] {
+        for dim in ["position", "velocity"] {
+            for series in ["true", "predicted"] {
+                let e = format!("eval/seq{seq}/{dim}/{series}");
+                assert_eq!(eval.get(&e).map(Vec::len), Some(41), "{e}");
+            }
+        }
+    }
+    // Every series is also on the `overview` timeline the default layout opens on.
+    let overview = read_scalars(&rrd, "overview").unwrap();
+    assert_eq!(overview["train/loss"], logged);
+    assert_eq!(overview["mpe/up_to"], horizon["mpe/up_to"]);
+    assert_eq!(
+        overview["eval/seq0/position/predicted"],
+        eval["eval/seq0/position/predicted"]
+    );
+    // The blueprint: loss, gradient norm, MPE, the drawings, true vs predicted per dimension.
+    let views = read_views(&rrd).unwrap();
+    let view = |class: &str, origin: &str| (class.to_string(), origin.to_string());
+    for v in [
+        view("TimeSeries", "/train/loss"),
+        view("TimeSeries", "/train/grad_norm"),
+        view("TimeSeries", "/mpe"),
+        view("2D", "/real"),
+        view("2D", "/imagined"),
+        view("TimeSeries", "/eval/seq0/position"),
+        view("TimeSeries", "/eval/seq0/velocity"),
+        view("2D", "/phase_space"),
+    ] {
+        assert!(views.contains(&v), "no view {v:?} in {views:?}");
+    }
+    assert_eq!(views.len(), 8, "{views:?}");
     let _ = std::fs::remove_dir_all(&root);
 }
 

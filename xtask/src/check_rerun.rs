@@ -2,7 +2,8 @@
 //! our recordings. Installs `rerun-sdk==VERSION` from PyPI into `target/rerun-venv-VERSION`
 //! (idempotent), then, for every `.rrd` under the given paths, runs `rerun rrd verify` (the
 //! viewer's loader, including its migration of files from older SDKs) and `rerun rrd print`, and
-//! checks that a model run's recording holds its training loss and evaluation scalars.
+//! checks that a model run's recording holds its training loss and evaluation scalars, its
+//! drawings and its default layout (a blueprint).
 //!
 //! Our files are written by the Rust SDK 0.36.3 (the newest that builds with this toolchain,
 //! see docs/guide.md); the viewer is newer, so this is the check that the pairing works.
@@ -124,10 +125,27 @@ fn check(rerun: &Path, file: &Path) -> Result<()> {
             std::fs::read_to_string(d.join("config.ron")).is_ok_and(|c| c.contains("samples:"))
         });
     if is_model_run {
-        for entity in ["/train/loss", "/eval/mpe_up_to", "/real/", "/imagined/"] {
+        for entity in [
+            "/train/loss",
+            "/mpe/up_to",
+            "/eval/seq0/",
+            "/predicted",
+            "/real/",
+            "/imagined/",
+        ] {
             ensure!(
                 listing.contains(entity),
                 "no {entity} entity in the recording"
+            );
+        }
+        // Its default layout: a blueprint with a root container and views.
+        for part in [
+            "ViewportBlueprint:root_container",
+            "ViewBlueprint:space_origin",
+        ] {
+            ensure!(
+                listing.contains(part),
+                "no blueprint ({part}) in the recording"
             );
         }
     }

@@ -1,21 +1,30 @@
 //! Rerun recordings (`recording.rrd`, written with the `rerun` crate 0.36.3; open with the
-//! Rerun viewer 0.36 or newer, e.g. `pip install rerun-sdk==0.41.*` then `rerun FILE`).
+//! Rerun viewer 0.36 or newer, e.g. `pip install rerun-sdk==0.46.*` then `rerun FILE`).
 //!
-//! Entity layout of a run's recording:
+//! Entity layout of a run's recording ([`entities`]):
 //! - `train/loss`, `train/grad_norm`: scalars on the `step` timeline (training iteration);
-//! - `eval/mpe_up_to`, `eval/error_per_step`: MPE vs horizon on the `horizon` timeline;
-//! - `eval/seq<i>/<dim>/true` and `.../pred`: true vs predicted observation per state dimension
-//!   for each held-out sequence, on the `eval_step` timeline;
+//! - `mpe/up_to`, `mpe/per_step`: MPE vs horizon (cumulative, and the error at each horizon) on
+//!   the `horizon` timeline, children of `mpe` (one plot);
+//! - `eval/seq<i>/<dim>/true` and `.../predicted`: true vs predicted observation per state
+//!   dimension for each held-out sequence, on the `eval_step` timeline, children of
+//!   `eval/seq<i>/<dim>` (one plot);
 //! - `real/...` and `imagined/...`: the env drawing of the true sequence 0 and of the model's
 //!   open-loop prediction of it, side by side, on `eval_step`;
 //! - mountain car only: `phase_space/training` (the training points), `phase_space/true` and
 //!   `phase_space/reconstructed` (sequence 0), position on x and velocity x 10 on y;
 //! - `config`: the run's config as a text document.
 //!
+//! Every row on `step`, `horizon` or `eval_step` is also on the `overview` timeline, at the
+//! same value, and the recording carries a blueprint (its default layout, `record/layout.rs`)
+//! that opens the viewer on `overview` with one panel each for the loss, the gradient norm,
+//! the MPE vs horizon, the real and imagined drawings, and true vs predicted per dimension
+//! (sequence 0); the other sequences and the config are in the streams tree, a click away.
+//!
 //! An agent run's recording ([`write_agent_recording`]) holds every metric (`episode/return`,
 //! `eval/return`, `train/critic_loss`, `model/loss`, ...) as scalars on the `step` timeline
 //! (env steps), and `config`. Figure 3's recording (`fig3.rrd`, [`crate::fig3`]) holds the
 //! phase space: `phase_space/training`, `phase_space/true`, `phase_space/<model>`.
+//! These two keep the viewer's default (heuristic) layout.
 //!
 //! Every writer goes through [`write_recording`] (application id `dynode`, a file sink on a
 //! temporary file renamed over `path` once flushed) and names its timelines from [`timelines`].
@@ -31,6 +40,8 @@ use crate::config::agent::AgentRunSpec;
 use crate::config::{RunSpec, to_ron};
 use crate::results::{AgentMetric, MetricsRow, RunSummary};
 
+mod layout;
+
 /// The timelines of the recordings.
 pub mod timelines {
     /// Training iterations (model runs) or env steps (agent runs).
@@ -39,6 +50,36 @@ pub mod timelines {
     pub const HORIZON: &str = "horizon";
     /// Step of the held-out sequences (0: their start).
     pub const EVAL_STEP: &str = "eval_step";
+    /// A model run's every series at once: each row of [`STEP`], [`HORIZON`] and [`EVAL_STEP`]
+    /// is also on this timeline, at the same value, so that the default layout (opened on it)
+    /// shows the loss, the MPE curve, the eval sequences and the drawings together.
+    pub const OVERVIEW: &str = "overview";
+}
+
+/// The entity paths of a model run's recording.
+pub mod entities {
+    /// Training loss, on `step`.
+    pub const LOSS: &str = "train/loss";
+    /// Gradient norm, on `step`.
+    pub const GRAD_NORM: &str = "train/grad_norm";
+    /// Parent of the two MPE curves (one plot).
+    pub const MPE: &str = "mpe";
+    /// Cumulative MPE up to each horizon, on `horizon`.
+    pub const MPE_UP_TO: &str = "mpe/up_to";
+    /// Error at each horizon, on `horizon`.
+    pub const MPE_PER_STEP: &str = "mpe/per_step";
+    /// The env drawing of held-out sequence 0, on `eval_step`.
+    pub const REAL: &str = "real";
+    /// The env drawing of the model's open-loop prediction of sequence 0, on `eval_step`.
+    pub const IMAGINED: &str = "imagined";
+    /// Mountain car's phase space (static).
+    pub const PHASE_SPACE: &str = "phase_space";
+
+    /// Parent of the `true` and `predicted` series of state dimension `dim` of held-out
+    /// sequence `seq` (one plot), on `eval_step`.
+    pub fn eval_dim(seq: usize, dim: &str) -> String {
+        format!("eval/seq{seq}/{dim}")
+    }
 }
 
 /// The entity holding a run's config (a text document).
@@ -208,10 +249,18 @@ fn log_run(
     train: &[Trajectory],
 ) -> Result<()> {
     log_config(rec, spec)?;
+    let info = crate::tasks::task_info(&spec.task)?;
+    let names = &info.observation_spec.names;
+    let dims: Vec<String> = (0..set.obs_dim)
+        .map(|d| names.get(d).cloned().unwrap_or_else(|| format!("dim{d}")))
+        .collect();
+    let mountaincar = spec.task == "mountaincar-continuous";
+    layout::send(rec, &dims, set.steps, mountaincar)?;
+    layout::log_series_styles(rec, set.sequences, &dims)?;
     for r in metrics {
-        rec.set_time_sequence(timelines::STEP, r.iteration as i64);
-        rec.log("train/loss", &Scalars::single(r.loss))?;
-        rec.log("train/grad_norm", &Scalars::single(r.grad_norm))?;
+        at(rec, timelines::STEP, r.iteration as i64);
+        rec.log(entities::LOSS, &Scalars::single(r.loss))?;
+        rec.log(entities::GRAD_NORM, &Scalars::single(r.grad_norm))?;
     }
     rec.reset_time();
     for (h, (cum, per)) in summary
@@ -221,17 +270,14 @@ fn log_run(
         .zip(&summary.eval.per_step)
         .enumerate()
     {
-        rec.set_time_sequence(timelines::HORIZON, (h + 1) as i64);
-        rec.log("eval/mpe_up_to", &Scalars::single(*cum))?;
-        rec.log("eval/error_per_step", &Scalars::single(*per))?;
+        at(rec, timelines::HORIZON, (h + 1) as i64);
+        rec.log(entities::MPE_UP_TO, &Scalars::single(*cum))?;
+        rec.log(entities::MPE_PER_STEP, &Scalars::single(*per))?;
     }
     rec.reset_time();
-    let info = crate::tasks::task_info(&spec.task)?;
-    let names = &info.observation_spec.names;
-    let dim_name = |d: usize| names.get(d).cloned().unwrap_or_else(|| format!("dim{d}"));
     for i in 0..set.sequences {
         for k in 0..=set.steps {
-            rec.set_time_sequence(timelines::EVAL_STEP, k as i64);
+            at(rec, timelines::EVAL_STEP, k as i64);
             let (t, p): (&[f64], &[f64]) = if k == 0 {
                 let s = &set.start[i * set.obs_dim..(i + 1) * set.obs_dim];
                 (s, s)
@@ -241,17 +287,17 @@ fn log_run(
                     obs_at(pred, set, k - 1, i),
                 )
             };
-            for d in 0..set.obs_dim {
-                let base = format!("eval/seq{i}/{}", dim_name(d));
+            for (d, name) in dims.iter().enumerate() {
+                let base = entities::eval_dim(i, name);
                 rec.log(format!("{base}/true"), &Scalars::single(t[d]))?;
-                rec.log(format!("{base}/pred"), &Scalars::single(p[d]))?;
+                rec.log(format!("{base}/predicted"), &Scalars::single(p[d]))?;
             }
         }
     }
     // Drawings of the real and imagined sequence 0.
     let env = crate::tasks::make(&spec.task)?;
     for k in 0..=set.steps {
-        rec.set_time_sequence(timelines::EVAL_STEP, k as i64);
+        at(rec, timelines::EVAL_STEP, k as i64);
         let (t, p): (&[f64], &[f64]) = if k == 0 {
             (&set.start[..set.obs_dim], &set.start[..set.obs_dim])
         } else {
@@ -260,14 +306,14 @@ fn log_run(
                 obs_at(pred, set, k - 1, 0),
             )
         };
-        log_drawing(rec, "real", &env.draw_observation(t)?)?;
+        log_drawing(rec, entities::REAL, &env.draw_observation(t)?)?;
         // A diverged prediction cannot be drawn: skip the frame rather than fail the run.
         if let Ok(d) = env.draw_observation(p) {
-            log_drawing(rec, "imagined", &d)?;
+            log_drawing(rec, entities::IMAGINED, &d)?;
         }
     }
     rec.reset_time();
-    if spec.task == "mountaincar-continuous" {
+    if mountaincar {
         let scale = |o: &[f64]| [o[0] as f32, (o[1] * PHASE_VELOCITY_SCALE) as f32];
         let pts: Vec<[f32; 2]> = train
             .iter()
@@ -281,7 +327,8 @@ fn log_run(
         };
         rec.log_static(
             "phase_space/true",
-            &LineStrips2D::new([seq(&set.observations)]).with_colors([Color::from_rgb(30, 30, 30)]),
+            &LineStrips2D::new([seq(&set.observations)])
+                .with_colors([Color::from_rgb(200, 200, 200)]),
         )?;
         rec.log_static(
             "phase_space/reconstructed",
@@ -289,6 +336,13 @@ fn log_run(
         )?;
     }
     Ok(())
+}
+
+/// Sets the time of the next rows on `timeline` and on [`timelines::OVERVIEW`], the timeline
+/// the default layout shows (so the loss, the MPE curve and the eval sequences plot together).
+fn at(rec: &RecordingStream, timeline: &'static str, t: i64) {
+    rec.set_time_sequence(timeline, t);
+    rec.set_time_sequence(timelines::OVERVIEW, t);
 }
 
 /// Writes an agent run's recording to `path` (atomically): its config as a text document, and
@@ -325,7 +379,7 @@ pub fn write_phase_space_recording(
 ) -> Result<()> {
     let scale = |&(x, v): &(f64, f64)| [x as f32, (v * PHASE_VELOCITY_SCALE) as f32];
     let palette = [
-        Color::from_rgb(30, 30, 30),
+        Color::from_rgb(200, 200, 200),
         Color::from_rgb(31, 119, 180),
         Color::from_rgb(220, 60, 30),
         Color::from_rgb(44, 160, 44),
@@ -344,6 +398,28 @@ pub fn write_phase_space_recording(
     })
 }
 
+/// Calls `f` on every chunk of the recording at `path` with the kind of its store (the
+/// recording's data, or the blueprint of its layout), in file order.
+fn for_each_chunk(
+    path: &Path,
+    mut f: impl FnMut(rerun::StoreKind, &rerun::log::Chunk),
+) -> Result<()> {
+    use rerun::external::re_log_encoding::DecoderApp;
+    let file = std::fs::File::open(path).with_context(|| format!("opening {}", path.display()))?;
+    let decoder = DecoderApp::decode_eager(std::io::BufReader::new(file))
+        .with_context(|| format!("{} is not a Rerun recording", path.display()))?;
+    for msg in decoder {
+        let msg = msg.with_context(|| format!("decoding {}", path.display()))?;
+        let rerun::log::LogMsg::ArrowMsg(store, arrow) = msg else {
+            continue;
+        };
+        let chunk = rerun::log::Chunk::from_arrow_msg(&arrow)
+            .with_context(|| format!("decoding a chunk of {}", path.display()))?;
+        f(store.kind(), &chunk);
+    }
+    Ok(())
+}
+
 /// Decodes the scalars of a recording: for each entity path with [`Scalars`], its
 /// `(time on timeline, value)` pairs, in file order. Used by tests to check that logged values
 /// come back, and usable to post-process recordings without the viewer.
@@ -351,23 +427,14 @@ pub fn read_scalars(
     path: &Path,
     timeline: &str,
 ) -> Result<std::collections::BTreeMap<String, Vec<(i64, f64)>>> {
-    use rerun::external::re_log_encoding::DecoderApp;
-    let file = std::fs::File::open(path).with_context(|| format!("opening {}", path.display()))?;
-    let decoder = DecoderApp::decode_eager(std::io::BufReader::new(file))
-        .with_context(|| format!("{} is not a Rerun recording", path.display()))?;
     let component = Scalars::descriptor_scalars().component;
     let timeline = rerun::TimelineName::try_new(timeline)
         .map_err(|e| anyhow::anyhow!("timeline {timeline:?}: {e}"))?;
     let mut out: std::collections::BTreeMap<String, Vec<(i64, f64)>> = Default::default();
-    for msg in decoder {
-        let msg = msg.with_context(|| format!("decoding {}", path.display()))?;
-        let rerun::log::LogMsg::ArrowMsg(_, arrow) = msg else {
-            continue;
-        };
-        let chunk = rerun::log::Chunk::from_arrow_msg(&arrow)
-            .with_context(|| format!("decoding a chunk of {}", path.display()))?;
-        if chunk.components().get_array(component).is_none() {
-            continue;
+    for_each_chunk(path, |kind, chunk| {
+        if kind != rerun::StoreKind::Recording || chunk.components().get_array(component).is_none()
+        {
+            return;
         }
         let entity = chunk.entity_path().to_string();
         let entity = entity.trim_start_matches('/').to_string();
@@ -382,6 +449,29 @@ pub fn read_scalars(
                 entry.push((*t, *x));
             }
         }
-    }
+    })?;
+    Ok(out)
+}
+
+/// The views of the blueprint a recording carries, as `(view class, space origin)` pairs
+/// (e.g. `("TimeSeries", "/eval/seq0/position")`), in file order; empty without a blueprint.
+/// Used by tests to check the default layout.
+pub fn read_views(path: &Path) -> Result<Vec<(String, String)>> {
+    use rerun::external::re_sdk_types::blueprint::archetypes::ViewBlueprint;
+    let class = ViewBlueprint::descriptor_class_identifier().component;
+    let origin = ViewBlueprint::descriptor_space_origin().component;
+    let mut out = Vec::new();
+    for_each_chunk(path, |kind, chunk| {
+        if kind != rerun::StoreKind::Blueprint {
+            return;
+        }
+        let classes: Vec<_> = chunk.iter_slices::<String>(class).collect();
+        let origins: Vec<_> = chunk.iter_slices::<String>(origin).collect();
+        for (c, o) in classes.iter().zip(&origins) {
+            if let (Some(c), Some(o)) = (c.first(), o.first()) {
+                out.push((c.as_str().to_owned(), o.as_str().to_owned()));
+            }
+        }
+    })?;
     Ok(out)
 }
