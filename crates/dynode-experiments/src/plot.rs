@@ -8,8 +8,9 @@ use anyhow::{Result, anyhow};
 use plotters::prelude::*;
 use plotters::style::FontStyle;
 
+use crate::paper::{PAPER_MODELS, PAPER_TABLE1};
 use crate::results::Collection;
-use crate::stats::{mean_std, standard_error};
+use crate::stats::{SeedStats, diverged, mean_std, standard_error};
 
 static FONT: &[u8] = include_bytes!("../assets/DejaVuSansMono.ttf");
 
@@ -37,14 +38,18 @@ fn model_color(model: &str, k: usize) -> RGBColor {
     }
 }
 
-/// One curve: x values, mean, and the half-width of the band drawn around it (the std over
-/// seeds, or for Figure 8 the standard error, as in the paper).
+/// One curve: x values, the line (the median over seeds; for Figure 8 the mean) and the band
+/// around it (the 25% and 75% quantiles over seeds; for Figure 8 mean ± standard error, as in
+/// the paper). A value of +∞ is a diverged median or quantile: drawn at the top of the panel.
 struct Curve {
     label: String,
     color: RGBColor,
     x: Vec<f64>,
-    mean: Vec<f64>,
-    band: Vec<f64>,
+    center: Vec<f64>,
+    lo: Vec<f64>,
+    hi: Vec<f64>,
+    /// Points of the paper in the same colour (Figure 2: its Table 1), drawn hollow.
+    paper: Vec<(f64, f64)>,
 }
 
 fn panel_grid(n: usize) -> (usize, usize) {
@@ -64,37 +69,115 @@ fn tick(v: &f64) -> String {
     }
 }
 
-/// Whether a panel's values span so many orders of magnitude (top of the highest band `y1` over
-/// the lowest curve's peak > 100) that a linear axis would hide all but the highest curve.
+/// The ticks of a logarithmic x axis: the x values themselves (Figure 2: the sample sizes
+/// run), ascending, leaving out any closer than 1/12 of the axis's span of decades to the one
+/// before (so that labels do not overlap).
+fn readable_ticks(xs: &[f64]) -> Vec<f64> {
+    let mut xs: Vec<f64> = xs.iter().copied().filter(|x| *x > 0.0).collect();
+    xs.sort_by(f64::total_cmp);
+    xs.dedup();
+    let (Some(&first), Some(&last)) = (xs.first(), xs.last()) else {
+        return xs;
+    };
+    let gap = (last / first).log10() / 12.0;
+    let mut out: Vec<f64> = Vec::new();
+    for x in xs {
+        if out.last().is_none_or(|&p| (x / p).log10() >= gap) {
+            out.push(x);
+        }
+    }
+    out
+}
+
+/// The finite values a panel shows: lines, band edges and the paper's points.
+fn finite_values(curves: &[Curve]) -> impl Iterator<Item = f64> + '_ {
+    curves
+        .iter()
+        .flat_map(|c| {
+            c.center
+                .iter()
+                .chain(&c.lo)
+                .chain(&c.hi)
+                .copied()
+                .chain(c.paper.iter().map(|p| p.1))
+        })
+        .filter(|v| v.is_finite())
+}
+
+/// Whether a panel's values span so many orders of magnitude (its highest finite value `y1`
+/// over the lowest curve's peak > 20: that curve would fill under 5% of the panel's height)
+/// that a linear axis would hide all but the highest curve.
 fn wide_range(curves: &[Curve], y1: f64) -> bool {
     let lowest_peak = curves
         .iter()
-        .map(|c| c.mean.iter().copied().fold(0.0f64, f64::max))
+        .map(|c| {
+            c.center
+                .iter()
+                .copied()
+                .filter(|v| v.is_finite())
+                .fold(0.0f64, f64::max)
+        })
         .fold(f64::INFINITY, f64::min);
-    lowest_peak > 0.0 && lowest_peak.is_finite() && y1 / lowest_peak > 100.0
+    lowest_peak > 0.0 && lowest_peak.is_finite() && y1 / lowest_peak > 20.0
 }
 
-/// The smallest positive mean or lower band edge of a panel (the floor of a log axis).
+/// The smallest positive finite value of a panel (the floor of a log axis).
 fn smallest_positive(curves: &[Curve]) -> Option<f64> {
-    curves
-        .iter()
-        .flat_map(|c| c.mean.iter().zip(&c.band).flat_map(|(&m, &s)| [m, m - s]))
-        .filter(|&v| v > 0.0 && v.is_finite())
-        .reduce(f64::min)
+    finite_values(curves).filter(|&v| v > 0.0).reduce(f64::min)
+}
+
+/// The runs of consecutive finite points of a curve (a line is not drawn through a diverged
+/// median).
+fn finite_runs(x: &[f64], y: &[f64]) -> Vec<Vec<(f64, f64)>> {
+    let mut runs: Vec<Vec<(f64, f64)>> = vec![Vec::new()];
+    for (&x, &y) in x.iter().zip(y) {
+        if y.is_finite() {
+            runs.last_mut().expect("one").push((x, y));
+        } else if !runs.last().expect("one").is_empty() {
+            runs.push(Vec::new());
+        }
+    }
+    runs.retain(|r| !r.is_empty());
+    runs
+}
+
+/// The font size of a title of a figure `width` pixels wide: 26, smaller if the title would
+/// not fit (a one-panel figure is 560 pixels wide; a character of the monospaced font is about
+/// 0.6 of its size wide).
+fn title_size(title: &str, width: u32) -> f64 {
+    (f64::from(width) / (title.chars().count() as f64 * 0.62)).min(26.0)
+}
+
+/// How a figure of panels is drawn.
+struct Figure<'a> {
+    /// The figure's title.
+    title: &'a str,
+    /// The x axis' label.
+    x_label: &'a str,
+    /// The y axis' label.
+    y_label: &'a str,
+    /// A logarithmic x axis.
+    log_x: bool,
+    /// The values cannot be negative (see [`draw_panels`]).
+    nonneg: bool,
+    /// Where the legend goes (where the curves usually leave room).
+    legend: SeriesLabelPosition,
 }
 
 /// Draws panels of curves with their bands into a PNG. `nonneg`: the values cannot be negative
 /// (errors), so the y axis and the bands start at 0, or, in a panel where a curve diverges
-/// ([`wide_range`]), the y axis is logarithmic and says so in the panel's title.
-fn draw_panels(
-    path: &Path,
-    title: &str,
-    x_label: &str,
-    y_label: &str,
-    log_x: bool,
-    nonneg: bool,
-    panels: &[(String, Vec<Curve>)],
-) -> Result<()> {
+/// ([`wide_range`]), the y axis is logarithmic and says so in the panel's title. A logarithmic
+/// x axis has its ticks at the curves' x values ([`readable_ticks`]). The legend names the
+/// paper's hollow markers and the triangles of diverged medians when a panel has them.
+fn draw_panels(path: &Path, fig: &Figure, panels: &[(String, Vec<Curve>)]) -> Result<()> {
+    let Figure {
+        title,
+        x_label,
+        y_label,
+        log_x,
+        nonneg,
+        ref legend,
+    } = *fig;
     init_font();
     let (rows, cols) = panel_grid(panels.len());
     let size = (560 * cols as u32, 80 + 400 * rows as u32);
@@ -102,18 +185,20 @@ fn draw_panels(
     let err = |e: &dyn std::fmt::Display| anyhow!("plotting {}: {e}", path.display());
     root.fill(&WHITE).map_err(|e| err(&e))?;
     let root = root
-        .titled(title, ("sans-serif", 26).into_font())
+        .titled(title, ("sans-serif", title_size(title, size.0)).into_font())
         .map_err(|e| err(&e))?;
     let areas = root.split_evenly((rows, cols));
     for ((name, curves), area) in panels.iter().zip(areas) {
-        let xs = curves.iter().flat_map(|c| c.x.iter().copied());
-        let (mut x0, mut x1) = xs.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
-            (a.min(x), b.max(x))
-        });
-        let mut y1 = curves
+        let xs: Vec<f64> = curves
             .iter()
-            .flat_map(|c| c.mean.iter().zip(&c.band).map(|(m, s)| m + s))
-            .fold(0.0f64, f64::max);
+            .flat_map(|c| c.x.iter().copied().chain(c.paper.iter().map(|p| p.0)))
+            .collect();
+        let (mut x0, mut x1) = xs
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {
+                (a.min(x), b.max(x))
+            });
+        let mut y1 = finite_values(curves).fold(0.0f64, f64::max);
         if !x0.is_finite() {
             (x0, x1) = (1.0, 2.0);
         }
@@ -123,28 +208,32 @@ fn draw_panels(
         let mut y0 = if nonneg {
             0.0
         } else {
-            curves
-                .iter()
-                .flat_map(|c| c.mean.iter().zip(&c.band).map(|(m, s)| m - s))
-                .fold(0.0f64, f64::min)
+            finite_values(curves).fold(0.0f64, f64::min)
         };
         if !(y1.is_finite() && y1 > 0.0) {
             y1 = 1.0;
         }
-        if !y0.is_finite() {
-            y0 = 0.0;
-        }
         // An error curve that diverges (a one-step NN rolled out open loop can reach 1e9) would
         // flatten every other curve of a linear panel to zero: such panels get a log y axis.
+        // `cap`: where a diverged (+inf) median or band edge is drawn, above every finite value.
         let log_y = nonneg && wide_range(curves, y1);
-        let (lo, caption) = if log_y {
+        let (lo, cap, caption) = if log_y {
             let floor = smallest_positive(curves).unwrap_or(y1 * 1e-6) * 0.8;
-            (y0, y1) = (floor, y1 * 1.5);
-            (floor, format!("{name} (log scale)"))
+            let cap = y1 * 1.25;
+            (y0, y1) = (floor, y1 * 1.6);
+            (floor, cap, format!("{name} (log scale)"))
         } else {
-            (y1, y0) = (y1 * 1.08, y0 * 1.08);
-            (if nonneg { 0.0 } else { f64::NEG_INFINITY }, name.clone())
+            let cap = y1 * 1.05;
+            (y1, y0) = (y1 * 1.1, y0 * 1.08);
+            (
+                if nonneg { 0.0 } else { f64::NEG_INFINITY },
+                cap,
+                name.clone(),
+            )
         };
+        let at = |v: f64| if v == f64::INFINITY { cap } else { v.max(lo) };
+        let has_paper = curves.iter().any(|c| !c.paper.is_empty());
+        let has_diverged = curves.iter().any(|c| c.center.contains(&f64::INFINITY));
         let mut builder = ChartBuilder::on(&area);
         builder
             .caption(caption, ("sans-serif", 20).into_font())
@@ -165,41 +254,71 @@ fn draw_panels(
                 for c in curves {
                     let band: Vec<(f64, f64)> =
                         c.x.iter()
-                            .zip(c.mean.iter().zip(&c.band))
-                            .map(|(&x, (&m, &s))| (x, (m + s).max(lo)))
-                            .chain(
-                                c.x.iter()
-                                    .zip(c.mean.iter().zip(&c.band))
-                                    .rev()
-                                    .map(|(&x, (&m, &s))| (x, (m - s).max(lo))),
-                            )
+                            .zip(&c.hi)
+                            .map(|(&x, &h)| (x, at(h)))
+                            .chain(c.x.iter().zip(&c.lo).rev().map(|(&x, &l)| (x, at(l))))
+                            .filter(|p| p.1.is_finite())
                             .collect();
                     $chart
                         .draw_series(std::iter::once(Polygon::new(band, c.color.mix(0.2))))
                         .map_err(|e| err(&e))?;
                     let color = c.color;
-                    $chart
-                        .draw_series(LineSeries::new(
-                            c.x.iter().copied().zip(c.mean.iter().map(|&m| m.max(lo))),
-                            color.stroke_width(2),
-                        ))
-                        .map_err(|e| err(&e))?
-                        .label(c.label.clone())
-                        .legend(move |(x, y)| {
-                            PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
-                        });
+                    for (k, run) in finite_runs(&c.x, &c.center).into_iter().enumerate() {
+                        let line = $chart
+                            .draw_series(LineSeries::new(
+                                run.into_iter().map(|(x, y)| (x, y.max(lo))),
+                                color.stroke_width(2),
+                            ))
+                            .map_err(|e| err(&e))?;
+                        if k == 0 {
+                            line.label(c.label.clone()).legend(move |(x, y)| {
+                                PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+                            });
+                        }
+                    }
                     if c.x.len() < 20 {
                         $chart
                             .draw_series(
                                 c.x.iter()
-                                    .zip(&c.mean)
+                                    .zip(&c.center)
+                                    .filter(|p| p.1.is_finite())
                                     .map(|(&x, &m)| Circle::new((x, m.max(lo)), 3, color.filled())),
                             )
                             .map_err(|e| err(&e))?;
                     }
+                    $chart
+                        .draw_series(
+                            c.x.iter()
+                                .zip(&c.center)
+                                .filter(|p| *p.1 == f64::INFINITY)
+                                .map(|(&x, _)| TriangleMarker::new((x, cap), 6, color.filled())),
+                        )
+                        .map_err(|e| err(&e))?;
+                    $chart
+                        .draw_series(
+                            c.paper
+                                .iter()
+                                .map(|&(x, y)| Circle::new((x, y), 6, color.stroke_width(2))),
+                        )
+                        .map_err(|e| err(&e))?;
+                }
+                if has_paper {
+                    $chart
+                        .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())
+                        .map_err(|e| err(&e))?
+                        .label("paper (Table 1)")
+                        .legend(|(x, y)| Circle::new((x + 10, y), 5, BLACK.stroke_width(2)));
+                }
+                if has_diverged {
+                    $chart
+                        .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())
+                        .map_err(|e| err(&e))?
+                        .label("median diverged")
+                        .legend(|(x, y)| TriangleMarker::new((x + 10, y), 6, BLACK.filled()));
                 }
                 $chart
                     .configure_series_labels()
+                    .position(legend.clone())
                     .background_style(WHITE.mix(0.8))
                     .border_style(BLACK)
                     .label_font(("sans-serif", 13))
@@ -207,17 +326,18 @@ fn draw_panels(
                     .map_err(|e| err(&e))?;
             }};
         }
-        let xr = if log_x { x0 * 0.9..x1 * 1.1 } else { x0..x1 };
+        let xr = if log_x { x0 * 0.85..x1 * 1.15 } else { x0..x1 };
+        let ticks = readable_ticks(&xs);
         match (log_x, log_y) {
             (true, true) => {
                 let mut chart = builder
-                    .build_cartesian_2d(xr.log_scale(), (y0..y1).log_scale())
+                    .build_cartesian_2d(xr.log_scale().with_key_points(ticks), (y0..y1).log_scale())
                     .map_err(|e| err(&e))?;
                 body!(chart);
             }
             (true, false) => {
                 let mut chart = builder
-                    .build_cartesian_2d(xr.log_scale(), y0..y1)
+                    .build_cartesian_2d(xr.log_scale().with_key_points(ticks), y0..y1)
                     .map_err(|e| err(&e))?;
                 body!(chart);
             }
@@ -239,8 +359,35 @@ fn draw_panels(
     Ok(())
 }
 
-/// Figure 2: MPE vs number of training samples, one panel per task, one curve per model (mean
-/// over seeds, std band).
+/// A curve of seed statistics: the median as the line, the 25% to 75% quantiles as the band.
+fn quantile_curve(label: String, color: RGBColor, points: &[(f64, SeedStats)]) -> Curve {
+    Curve {
+        label,
+        color,
+        x: points.iter().map(|p| p.0).collect(),
+        center: points.iter().map(|p| p.1.median).collect(),
+        lo: points.iter().map(|p| p.1.q25).collect(),
+        hi: points.iter().map(|p| p.1.q75).collect(),
+        paper: Vec::new(),
+    }
+}
+
+/// The paper's Table 1 values of a task and model at the given sample sizes.
+fn paper_points(task: &str, model: &str, samples: &[usize]) -> Vec<(f64, f64)> {
+    let Some(k) = PAPER_MODELS.iter().position(|m| *m == model) else {
+        return Vec::new();
+    };
+    PAPER_TABLE1
+        .iter()
+        .filter(|r| r.2 == Some(task) && samples.contains(&r.0))
+        .map(|r| (r.0 as f64, r.3[k].0))
+        .collect()
+}
+
+/// Figure 2: MPE vs number of training samples, one panel per task, one curve per model (the
+/// median over seeds with the 25% to 75% band; a diverged seed ranks above every other, see
+/// [`crate::stats`]), and the paper's Table 1 values as hollow markers of the model's colour.
+/// A model's legend says how many of its runs diverged.
 pub fn fig2(c: &Collection, path: &Path) -> Result<()> {
     let samples = c.samples();
     let panels: Vec<(String, Vec<Curve>)> = c
@@ -252,16 +399,20 @@ pub fn fig2(c: &Collection, path: &Path) -> Result<()> {
                 .iter()
                 .enumerate()
                 .filter_map(|(k, m)| {
-                    let pts: Vec<(f64, f64, f64)> = samples
+                    let pts: Vec<(f64, SeedStats)> = samples
                         .iter()
-                        .filter_map(|&n| c.mpe(&task, m, n).map(|(mu, s, _)| (n as f64, mu, s)))
+                        .filter_map(|&n| c.mpe(&task, m, n).map(|s| (n as f64, s)))
                         .collect();
+                    let (runs, diverged) = pts
+                        .iter()
+                        .fold((0, 0), |(r, d), p| (r + p.1.n, d + p.1.diverged));
+                    let label = match diverged {
+                        0 => m.clone(),
+                        d => format!("{m} ({d} of {runs} runs diverged)"),
+                    };
                     (!pts.is_empty()).then(|| Curve {
-                        label: m.clone(),
-                        color: model_color(m, k),
-                        x: pts.iter().map(|p| p.0).collect(),
-                        mean: pts.iter().map(|p| p.1).collect(),
-                        band: pts.iter().map(|p| p.2).collect(),
+                        paper: paper_points(&task, m, &samples),
+                        ..quantile_curve(label, model_color(m, k), &pts)
                     })
                 })
                 .collect();
@@ -270,17 +421,23 @@ pub fn fig2(c: &Collection, path: &Path) -> Result<()> {
         .collect();
     draw_panels(
         path,
-        "Fig. 2: MPE vs training samples (mean ± std over seeds)",
-        "training samples (transitions)",
-        "MPE",
-        true,
-        true,
+        &Figure {
+            title: "Fig. 2: MPE vs training samples (median, 25-75% over seeds)",
+            x_label: "training samples (transitions)",
+            y_label: "MPE",
+            log_x: true,
+            nonneg: true,
+            legend: SeriesLabelPosition::UpperRight,
+        },
         &panels,
     )
 }
 
 /// Figure 4: cumulative prediction error (MPE over the first h steps) vs horizon h, models
-/// trained on `samples` transitions; one panel per task.
+/// trained on `samples` transitions; one panel per task; the median over seeds with the 25% to
+/// 75% band. A run's error up to h counts as diverged by Table 1's rule
+/// ([`crate::stats::diverged`]: not finite, or over 1000 x the run's no-change MPE) and ranks
+/// above every other.
 pub fn fig4(c: &Collection, samples: usize, path: &Path) -> Result<()> {
     let panels: Vec<(String, Vec<Curve>)> = c
         .tasks()
@@ -291,22 +448,18 @@ pub fn fig4(c: &Collection, samples: usize, path: &Path) -> Result<()> {
                 .iter()
                 .enumerate()
                 .filter_map(|(k, m)| {
-                    let g = c.groups.get(&(task.clone(), m.clone(), samples))?;
+                    let g = c.group(&task, m, samples)?;
                     let h = g.iter().map(|s| s.eval.mpe_up_to.len()).min()?;
-                    let (mut mean, mut std) = (Vec::with_capacity(h), Vec::with_capacity(h));
-                    for i in 0..h {
-                        let xs: Vec<f64> = g.iter().map(|s| s.eval.mpe_up_to[i]).collect();
-                        let (mu, s) = mean_std(&xs);
-                        mean.push(mu);
-                        std.push(s);
-                    }
-                    Some(Curve {
-                        label: m.clone(),
-                        color: model_color(m, k),
-                        x: (1..=h).map(|i| i as f64).collect(),
-                        mean,
-                        band: std,
-                    })
+                    let pts: Vec<(f64, SeedStats)> = (0..h)
+                        .map(|i| {
+                            let s = SeedStats::new(g.iter().map(|s| {
+                                let v = s.eval.mpe_up_to[i];
+                                (v, diverged(v, s.no_change_mpe))
+                            }));
+                            ((i + 1) as f64, s)
+                        })
+                        .collect();
+                    Some(quantile_curve(m.clone(), model_color(m, k), &pts))
                 })
                 .collect();
             (task, curves)
@@ -314,11 +467,14 @@ pub fn fig4(c: &Collection, samples: usize, path: &Path) -> Result<()> {
         .collect();
     draw_panels(
         path,
-        &format!("Fig. 4: prediction error vs horizon ({samples} training samples)"),
-        "horizon (steps)",
-        "MPE up to horizon",
-        false,
-        true,
+        &Figure {
+            title: &format!("Fig. 4: error vs horizon ({samples} samples; median, 25-75%)"),
+            x_label: "horizon (steps)",
+            y_label: "MPE up to horizon",
+            log_x: false,
+            nonneg: true,
+            legend: SeriesLabelPosition::UpperLeft,
+        },
         &panels,
     )
 }
@@ -354,20 +510,22 @@ pub fn fig8(c: &Collection, path: &Path) -> Result<()> {
                 .filter_map(|(k, ((_, algo), g))| {
                     let n = g.iter().map(|s| s.evals.len()).min()?;
                     let first = g.first()?;
-                    let (mut x, mut mean, mut band) = (Vec::new(), Vec::new(), Vec::new());
+                    let (mut x, mut mean, mut se) = (Vec::new(), Vec::new(), Vec::new());
                     for i in 0..n {
                         let xs: Vec<f64> = g.iter().map(|s| s.evals[i].mean()).collect();
                         let (m, s) = mean_std(&xs);
                         x.push(first.evals[i].step as f64);
                         mean.push(m);
-                        band.push(standard_error(s, xs.len()));
+                        se.push(standard_error(s, xs.len()));
                     }
                     (n > 0).then(|| Curve {
                         label: format!("{algo} (n={})", g.len()),
                         color: algorithm_color(algo, k),
                         x,
-                        mean,
-                        band,
+                        lo: mean.iter().zip(&se).map(|(m, s)| m - s).collect(),
+                        hi: mean.iter().zip(&se).map(|(m, s)| m + s).collect(),
+                        center: mean,
+                        paper: Vec::new(),
                     })
                 })
                 .collect();
@@ -376,11 +534,14 @@ pub fn fig8(c: &Collection, path: &Path) -> Result<()> {
         .collect();
     draw_panels(
         path,
-        "Fig. 8: eval return (mean ± standard error over seeds)",
-        "environment steps",
-        "evaluation return",
-        false,
-        false,
+        &Figure {
+            title: "Fig. 8: eval return (mean ± standard error over seeds)",
+            x_label: "environment steps",
+            y_label: "evaluation return",
+            log_x: false,
+            nonneg: false,
+            legend: SeriesLabelPosition::LowerRight,
+        },
         &panels,
     )
 }
@@ -440,13 +601,16 @@ pub fn phase_space(
 mod tests {
     use super::*;
 
-    fn curve(mean: &[f64], band: &[f64]) -> Curve {
+    /// A curve with a band of `half` around `center`.
+    fn curve(center: &[f64], half: &[f64]) -> Curve {
         Curve {
             label: String::new(),
             color: BLACK,
-            x: (0..mean.len()).map(|i| i as f64).collect(),
-            mean: mean.to_vec(),
-            band: band.to_vec(),
+            x: (0..center.len()).map(|i| i as f64).collect(),
+            center: center.to_vec(),
+            lo: center.iter().zip(half).map(|(m, s)| m - s).collect(),
+            hi: center.iter().zip(half).map(|(m, s)| m + s).collect(),
+            paper: Vec::new(),
         }
     }
 
@@ -462,9 +626,50 @@ mod tests {
             curve(&[0.2, 1e9], &[0.0, 2e9]),
         ];
         assert!(wide_range(&wild, 3e9));
-        // the floor is the smallest positive mean or lower band edge (0.1 - 0.05)
+        // the floor is the smallest positive finite value (0.1 - 0.05)
         assert_eq!(smallest_positive(&wild), Some(0.05));
-        assert_eq!(smallest_positive(&[curve(&[0.0], &[1.0])]), None);
+        assert_eq!(smallest_positive(&[curve(&[0.0], &[1.0])]), Some(1.0));
+        // A diverged (+inf) median or band edge is not a value of the axis range.
+        let diverged = [curve(&[0.1, f64::INFINITY], &[0.25, 0.0])];
+        assert_eq!(finite_values(&diverged).fold(0.0, f64::max), 0.35);
+        let mut paper = curve(&[0.1], &[0.0]);
+        paper.paper = vec![(0.0, 0.02)];
+        assert_eq!(smallest_positive(&[paper]), Some(0.02));
+    }
+
+    #[test]
+    fn lines_break_at_diverged_points() {
+        let inf = f64::INFINITY;
+        let x = [1.0, 2.0, 3.0, 4.0, 5.0];
+        assert_eq!(
+            finite_runs(&x, &[0.1, 0.2, inf, 0.4, 0.5]),
+            vec![vec![(1.0, 0.1), (2.0, 0.2)], vec![(4.0, 0.4), (5.0, 0.5)]]
+        );
+        assert!(finite_runs(&x[..1], &[inf]).is_empty());
+    }
+
+    #[test]
+    fn log_ticks_are_the_sample_sizes_without_overlaps() {
+        assert_eq!(
+            readable_ticks(&[3000.0, 200.0, 500.0, 200.0]),
+            vec![200.0, 500.0, 3000.0]
+        );
+        let fig2 = [100.0, 200.0, 500.0, 1000.0, 2000.0, 3000.0];
+        assert_eq!(readable_ticks(&fig2), fig2);
+        // 600..1000 over 100..3000 (1.48 decades): steps under 0.123 decades are dropped.
+        assert_eq!(
+            readable_ticks(&[100.0, 600.0, 700.0, 800.0, 900.0, 1000.0, 3000.0]),
+            vec![100.0, 600.0, 800.0, 3000.0]
+        );
+        assert_eq!(readable_ticks(&[]), Vec::<f64>::new());
+    }
+
+    #[test]
+    fn titles_fit_their_figure() {
+        assert_eq!(title_size("Fig. 2", 1120), 26.0);
+        let long = "Fig. 2: MPE vs training samples (median, 25-75% over seeds)";
+        let size = title_size(long, 560);
+        assert!(size < 26.0 && size * 0.62 * long.len() as f64 <= 560.0 + 1e-9);
     }
 
     #[test]
@@ -474,5 +679,14 @@ mod tests {
         assert_eq!(tick(&1e12), "1e12");
         assert_eq!(tick(&0.0001), "1e-4");
         assert_eq!(tick(&0.0), "0");
+    }
+
+    #[test]
+    fn the_paper_points_are_table_1s_at_the_sizes_run() {
+        assert_eq!(
+            paper_points("cartpole-swingup", "dynode-euler", &[200, 1000, 3000]),
+            vec![(200.0, 0.309), (3000.0, 0.253)]
+        );
+        assert!(paper_points("cartpole-swingup", "dynode-dopri5", &[200]).is_empty());
     }
 }

@@ -1,7 +1,9 @@
-//! Reports: a [`Collection`] of finished runs ([`crate::results::collect`]) aggregated (mean ±
-//! std over seeds, [`crate::stats`]) into, for model runs, Table 1 (markdown, next to the
-//! paper's values, [`crate::paper`]), a CSV of every run and the Figure 2 / Figure 4 plots; for
-//! agent runs, a table and CSV of evaluation returns and Figure 8 ([`crate::plot`] draws them).
+//! Reports: a [`Collection`] of finished runs ([`crate::results::collect`]) aggregated over seeds
+//! ([`crate::stats`]: median and quartiles with diverged seeds shown as such, mean ± std of the
+//! others, paired comparisons of each model with the NN) into, for model runs, Table 1
+//! (markdown, next to the paper's values, [`crate::paper`]), a CSV of every run and the
+//! Figure 2 / Figure 4 plots; for agent runs, a table and CSV of evaluation returns and
+//! Figure 8 ([`crate::plot`] draws them).
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -14,15 +16,100 @@ use crate::output::Output;
 use crate::paper::{PAPER_MODELS, PAPER_TABLE1, PaperRow};
 use crate::results::Collection;
 use crate::rundir::write_atomic;
-use crate::stats::mean_std;
+use crate::stats::{DIVERGED_RATIO, Paired, SeedStats, mean_std};
 
-/// A Table 1 row being built: label, our task (if available), the paper's values (if any).
+/// A Table 1 row: label, our task (if we have one), the paper's values (if any).
 type TableRow = (String, Option<String>, Option<[(f64, f64); 3]>);
 
-fn cell(v: Option<(f64, f64, usize)>) -> String {
-    match v {
-        Some((m, s, n)) => format!("{m:.3} ± {s:.3} (n={n})"),
-        None => "—".into(),
+/// The model every other one is compared with, seed by seed.
+const BASELINE: &str = "nn";
+
+/// An error for a table: `div.` for a diverged (+∞) value, 3 decimals like the paper's, 3
+/// significant digits below 0.01 (mountain car's errors), exponent notation from 1e4 on.
+pub fn fmt_mpe(v: f64) -> String {
+    if v == f64::INFINITY {
+        "div.".into()
+    } else if v.is_nan() {
+        "—".into()
+    } else if v.abs() >= 1e4 {
+        format!("{v:.2e}")
+    } else if v == 0.0 || v.abs() >= 0.01 {
+        format!("{v:.3}")
+    } else {
+        let digits = (2 - v.abs().log10().floor() as i32).max(0) as usize;
+        format!("{v:.digits$}")
+    }
+}
+
+/// A ratio for a table: 2 decimals, 2 significant digits below 0.1, `∞` and `0` where one
+/// side diverged.
+fn fmt_ratio(v: f64) -> String {
+    if v == f64::INFINITY {
+        "∞".into()
+    } else if v.is_nan() {
+        "—".into()
+    } else if v == 0.0 {
+        "0".into()
+    } else if v >= 1e4 {
+        format!("{v:.1e}")
+    } else if v < 0.1 {
+        let digits = (1 - v.log10().floor() as i32).max(0) as usize;
+        format!("{v:.digits$}")
+    } else {
+        format!("{v:.2}")
+    }
+}
+
+/// A p-value: up to 4 decimals, trailing zeros dropped (0.0625, 0.375, 1).
+fn fmt_p(p: f64) -> String {
+    let s = format!("{p:.4}");
+    s.trim_end_matches('0').trim_end_matches('.').to_string()
+}
+
+/// `(n=5)`, or `(n=5; 2 diverged)`.
+fn seeds_note(s: &SeedStats) -> String {
+    match s.diverged {
+        0 => format!("(n={})", s.n),
+        d => format!("(n={}; {d} diverged)", s.n),
+    }
+}
+
+/// Table 1's main cell: median [25%, 75%] over seeds (the value alone for one seed, `div.`
+/// alone when the lower quartile diverged too).
+fn median_cell(s: &SeedStats) -> String {
+    if s.n == 1 || s.q25 == f64::INFINITY {
+        return format!("{} {}", fmt_mpe(s.median), seeds_note(s));
+    }
+    format!(
+        "{} [{}, {}] {}",
+        fmt_mpe(s.median),
+        fmt_mpe(s.q25),
+        fmt_mpe(s.q75),
+        seeds_note(s)
+    )
+}
+
+/// The detailed cell: mean ± std of the seeds that did not diverge, [min, max] of all (the
+/// value alone for one seed).
+fn mean_cell(s: &SeedStats) -> String {
+    let range = format!("[{}, {}]", fmt_mpe(s.min), fmt_mpe(s.max));
+    match s.diverged {
+        0 if s.n == 1 => format!("{} (n=1)", fmt_mpe(s.mean)),
+        0 => format!(
+            "{} ± {} {range} (n={})",
+            fmt_mpe(s.mean),
+            fmt_mpe(s.std),
+            s.n
+        ),
+        d if d == s.n => format!("all {d} diverged"),
+        d if d + 1 == s.n => format!("{} {range} (n=1 of {}; {d} diverged)", fmt_mpe(s.mean), s.n),
+        d => format!(
+            "{} ± {} {range} (n={} of {}; {d} diverged)",
+            fmt_mpe(s.mean),
+            fmt_mpe(s.std),
+            s.n - d,
+            s.n
+        ),
     }
 }
 
@@ -50,55 +137,119 @@ pub fn eval_protocol(c: &Collection) -> String {
     }
 }
 
-/// Table 1 as markdown: our MPE mean ± std over seeds next to the paper's, for every sample
-/// size present (the paper's rows of tasks we cannot run are shown as not available).
+/// The rows of Table 1 at one sample size: the paper's (of tasks we may not have), then our
+/// other tasks.
+fn table_rows(c: &Collection, samples: usize) -> Vec<TableRow> {
+    let paper_rows: Vec<&PaperRow> = PAPER_TABLE1.iter().filter(|r| r.0 == samples).collect();
+    let mut rows: Vec<TableRow> = paper_rows
+        .iter()
+        .map(|r| (r.1.to_string(), r.2.map(String::from), Some(r.3)))
+        .collect();
+    for t in c.tasks() {
+        if !paper_rows.iter().any(|r| r.2 == Some(t.as_str())) {
+            rows.push((t.clone(), Some(t), None));
+        }
+    }
+    rows
+}
+
+/// A row of Table 1 with runs of ours.
+struct OurRow {
+    samples: usize,
+    /// The paper's name of the task, or ours.
+    label: String,
+    task: String,
+    /// The paper's values, if it has the row.
+    paper: Option<[(f64, f64); 3]>,
+}
+
+/// The rows of Table 1 with runs of ours, in its order.
+fn our_rows(c: &Collection) -> Vec<OurRow> {
+    let mut out = Vec::new();
+    for samples in c.samples() {
+        for (label, task, paper) in table_rows(c, samples) {
+            if let Some(task) = task
+                && c.models()
+                    .iter()
+                    .any(|m| c.group(&task, m, samples).is_some())
+            {
+                out.push(OurRow {
+                    samples,
+                    label,
+                    task,
+                    paper,
+                });
+            }
+        }
+    }
+    out
+}
+
+/// A table with a line per row of ours ([`our_rows`]): samples, task, then `columns`, whose
+/// cells `cells` gives.
+fn rows_table(
+    c: &Collection,
+    columns: Vec<String>,
+    cells: impl Fn(&OurRow) -> Vec<String>,
+) -> String {
+    let mut all = vec!["samples".to_string(), "task".to_string()];
+    all.extend(columns);
+    let mut md = header(&all);
+    for r in our_rows(c) {
+        let _ = writeln!(
+            md,
+            "| {} | {} | {} |",
+            r.samples,
+            r.label,
+            cells(&r).join(" | ")
+        );
+    }
+    md
+}
+
+/// A markdown table's header and rule lines.
+fn header(columns: &[String]) -> String {
+    format!(
+        "| {} |\n|{}\n",
+        columns.join(" | "),
+        "---|".repeat(columns.len())
+    )
+}
+
+/// Table 1 as markdown: our MPE (median [25%, 75%] over seeds, diverged seeds counted) next to
+/// the paper's mean ± std for every sample size present (the paper's rows of tasks we cannot
+/// run are shown as not available), then the details: mean ± std of the seeds that did not
+/// diverge ([`table1_details`]), the paired comparison with the NN ([`paired_markdown`]) and
+/// the MPE relative to "no change" with the normalised MPE ([`relative_markdown`]).
 pub fn table1_markdown(c: &Collection) -> String {
     let models = c.models();
     let mut md = String::new();
     let _ = writeln!(
         md,
-        "MPE (mean absolute open-loop prediction error {}), mean ± std over seeds (n = number \
-         of seeds). Paper values from Martinez Alvarez et al., Table 1 (200 steps, 10 \
-         sequences).\n",
+        "MPE (mean absolute open-loop prediction error {}). Ours: median [25%, 75% quantiles] \
+         over seeds (n = seeds; a diverged seed, MPE not finite or above {DIVERGED_RATIO} x the \
+         \"no change\" MPE, ranks above every other and reads `div.`). Paper: mean ± std over 5 \
+         seeds, Martinez Alvarez et al., Table 1 (200 steps, 10 sequences).\n",
         eval_protocol(c)
     );
-    let mut header = String::from("| samples | task |");
-    let mut rule = String::from("|---|---|");
+    let mut columns = vec!["samples".to_string(), "task".to_string()];
     for m in &models {
-        let paper = PAPER_MODELS.contains(&m.as_str());
-        let _ = write!(header, " {m} (ours) |");
-        rule.push_str("---|");
-        if paper {
-            let _ = write!(header, " {m} (paper) |");
-            rule.push_str("---|");
+        columns.push(format!("{m} (ours)"));
+        if PAPER_MODELS.contains(&m.as_str()) {
+            columns.push(format!("{m} (paper)"));
         }
     }
-    let _ = writeln!(md, "{header}\n{rule}");
+    md.push_str(&header(&columns));
     for samples in c.samples() {
-        let paper_rows: Vec<&PaperRow> = PAPER_TABLE1.iter().filter(|r| r.0 == samples).collect();
-        // (row label, our task name if available, the paper's values if any)
-        let mut tasks: Vec<TableRow> = Vec::new();
-        if paper_rows.is_empty() {
-            for t in c.tasks() {
-                tasks.push((t.clone(), Some(t), None));
-            }
-        } else {
-            for r in &paper_rows {
-                tasks.push((r.1.to_string(), r.2.map(String::from), Some(r.3)));
-            }
-            for t in c.tasks() {
-                if !paper_rows.iter().any(|r| r.2 == Some(t.as_str())) {
-                    tasks.push((t.clone(), Some(t), None));
-                }
-            }
-        }
-        for (label, ours, paper) in tasks {
+        for (label, ours, paper) in table_rows(c, samples) {
             let mut row = format!("| {samples} | {label} |");
             for m in &models {
                 let ours_cell = match &ours {
                     None => "—".to_string(),
                     Some(t) if c.unavailable.contains_key(t) => "n/a".to_string(),
-                    Some(t) => cell(c.mpe(t, m, samples)),
+                    Some(t) => c
+                        .mpe(t, m, samples)
+                        .map_or_else(|| "—".into(), |s| median_cell(&s)),
                 };
                 let _ = write!(row, " {ours_cell} |");
                 if let Some(k) = PAPER_MODELS.iter().position(|p| p == m) {
@@ -117,20 +268,209 @@ pub fn table1_markdown(c: &Collection) -> String {
             let _ = writeln!(md, "- {t}: {why}");
         }
     }
+    if !c.groups.is_empty() {
+        md.push_str(&table1_details(c));
+        md.push_str(&paired_markdown(c));
+        md.push_str(&relative_markdown(c));
+    }
+    md
+}
+
+/// Table 1 in detail: per cell the mean ± std of the seeds that did not diverge and [min, max]
+/// over all seeds, with the number that diverged.
+pub fn table1_details(c: &Collection) -> String {
+    let models = c.models();
+    let mut md = String::from(
+        "\n## MPE: mean ± std of the seeds that did not diverge, [min, max] of all seeds\n\n",
+    );
+    md.push_str(&rows_table(c, models.clone(), |r| {
+        models
+            .iter()
+            .map(|m| {
+                c.mpe(&r.task, m, r.samples)
+                    .map_or_else(|| "—".into(), |s| mean_cell(&s))
+            })
+            .collect()
+    }));
+    md
+}
+
+/// One model against the NN on the seeds both ran (their data is the same per seed).
+fn paired(c: &Collection, task: &str, model: &str, samples: usize) -> Option<Paired> {
+    let ours = c.group(task, model, samples)?;
+    let nn = c.group(task, BASELINE, samples)?;
+    let (a, b): (Vec<f64>, Vec<f64>) = ours
+        .iter()
+        .filter_map(|r| {
+            let n = nn.iter().find(|n| n.seed == r.seed)?;
+            Some((r.ranked_mpe(), n.ranked_mpe()))
+        })
+        .unzip();
+    (!a.is_empty()).then(|| Paired::new(&a, &b))
+}
+
+/// Whether a ratio (model / NN) says the model is better (`Some(true)`), worse, or neither.
+fn better(ratio: f64) -> Option<bool> {
+    if ratio < 1.0 {
+        Some(true)
+    } else if ratio > 1.0 {
+        Some(false)
+    } else {
+        None
+    }
+}
+
+/// The paired comparison of every other model with the NN per (task, samples) cell: wins out
+/// of the seeds, the exact sign test, the median MPE ratio with its bootstrap interval, the
+/// paper's ratio of means and whether the directions agree; then a count per sample size.
+pub fn paired_markdown(c: &Collection) -> String {
+    let models: Vec<String> = c.models().into_iter().filter(|m| m != BASELINE).collect();
+    if models.is_empty() || !c.models().iter().any(|m| m == BASELINE) {
+        return String::new();
+    }
+    let mut md = format!(
+        "\n## Each model against the NN, paired by seed (same data per seed)\n\n\
+         wins: seeds where the model's MPE is lower than the NN's (a seed where only the NN \
+         diverged is a win; both diverged: a tie, left out of the test). p: exact two-sided \
+         sign test (n seeds give at best p = 2/2^n: 0.0625 for 5). ratio: median over seeds of model MPE \
+         / NN MPE, [95% percentile bootstrap interval, {} resamples, fixed seed]; below 1 the \
+         model is better. paper: the paper's ratio of means.\n\n",
+        crate::stats::BOOTSTRAP_RESAMPLES
+    );
+    md.push_str(&header(
+        &[
+            "samples",
+            "task",
+            "model",
+            "wins",
+            "sign test p",
+            "MPE ratio vs nn",
+            "paper ratio",
+            "same direction as the paper",
+        ]
+        .map(String::from),
+    ));
+    // Per sample size: (cells with a paper value, the paper's model better, ours, agree).
+    let mut tally: BTreeMap<usize, [usize; 4]> = BTreeMap::new();
+    for OurRow {
+        samples,
+        label,
+        task,
+        paper,
+    } in our_rows(c)
+    {
+        for m in &models {
+            let Some(p) = paired(c, &task, m, samples) else {
+                continue;
+            };
+            let paper_ratio = PAPER_MODELS
+                .iter()
+                .position(|pm| pm == m)
+                .zip(paper)
+                .map(|(k, v)| v[k].0 / v[0].0);
+            let agree = paper_ratio.map(|r| {
+                let (theirs, ours) = (better(r), better(p.ratio));
+                if let (Some(t), Some(o)) = (theirs, ours) {
+                    let e = tally.entry(samples).or_default();
+                    e[0] += 1;
+                    e[1] += usize::from(t);
+                    e[2] += usize::from(o);
+                    e[3] += usize::from(t == o);
+                }
+                match (theirs, ours) {
+                    (Some(t), Some(o)) if t == o => "yes",
+                    (Some(_), Some(_)) => "no",
+                    _ => "—",
+                }
+            });
+            let ties = match p.ties {
+                0 => String::new(),
+                t => format!(" ({t} tied)"),
+            };
+            let interval = if p.n > 1 {
+                format!(
+                    " [{}, {}]",
+                    fmt_ratio(p.ratio_ci.0),
+                    fmt_ratio(p.ratio_ci.1)
+                )
+            } else {
+                String::new()
+            };
+            let _ = writeln!(
+                md,
+                "| {samples} | {label} | {m} | {}/{}{ties} | {} | {}{interval} | {} | {} |",
+                p.wins,
+                p.n,
+                fmt_p(p.p),
+                fmt_ratio(p.ratio),
+                paper_ratio.map_or_else(|| "—".into(), fmt_ratio),
+                agree.unwrap_or("—"),
+            );
+        }
+    }
+    if !tally.is_empty() {
+        let _ = writeln!(md);
+    }
+    for (samples, [n, paper, ours, agree]) in tally {
+        let _ = writeln!(
+            md,
+            "- {samples} samples: the paper has the model ahead of the NN in {paper} of {n} \
+             cells, we (median ratio) in {ours}; the directions agree in {agree} of {n}."
+        );
+    }
+    md
+}
+
+/// The MPE relative to the "no change" prediction's and the normalised MPE (each dimension's
+/// error over its std), medians over seeds.
+pub fn relative_markdown(c: &Collection) -> String {
+    let models = c.models();
+    let mut md = String::from(
+        "\n## MPE relative to \"no change\", and normalised MPE (medians over seeds)\n\n\
+         no change: the MPE of predicting that the first observation stays (the same \
+         sequences). / no change: the model's MPE over it (below 1: better than predicting \
+         nothing moves). normalised: each dimension's error divided by its std over the \
+         evaluation set, averaged over dimensions. A diverged seed ranks last (`div.`).\n\n",
+    );
+    let mut columns = vec!["no-change MPE".to_string()];
+    for m in &models {
+        columns.push(format!("{m} / no change"));
+        columns.push(format!("{m} normalised"));
+    }
+    md.push_str(&rows_table(c, columns, |r| {
+        let no_change: Vec<f64> = models
+            .iter()
+            .filter_map(|m| c.group(&r.task, m, r.samples))
+            .flatten()
+            .map(|r| r.no_change_mpe)
+            .collect();
+        let mut cells = vec![fmt_mpe(crate::stats::median(&no_change))];
+        for m in &models {
+            let med = |f: fn(&crate::results::RunSummary) -> f64| {
+                c.stats(&r.task, m, r.samples, f)
+                    .map_or_else(|| "—".into(), |s| fmt_mpe(s.median))
+            };
+            cells.push(med(|r| r.mpe_over_no_change()));
+            cells.push(med(|r| r.eval.normalized_mpe));
+        }
+        cells
+    }));
     md
 }
 
 /// Every finished run as CSV: task, model, samples, seed, mpe, normalized_mpe, no_change_mpe,
-/// iterations, final_loss, train_seconds.
+/// mpe_over_no_change (mpe / no_change_mpe), diverged ([`crate::stats::diverged`]: `true` or
+/// `false`), iterations, final_loss, train_seconds.
 pub fn runs_csv(c: &Collection) -> String {
     let mut s = String::from(
-        "task,model,samples,seed,mpe,normalized_mpe,no_change_mpe,iterations,final_loss,train_seconds\n",
+        "task,model,samples,seed,mpe,normalized_mpe,no_change_mpe,mpe_over_no_change,diverged,\
+         iterations,final_loss,train_seconds\n",
     );
     for g in c.groups.values() {
         for r in g {
             let _ = writeln!(
                 s,
-                "{},{},{},{},{},{},{},{},{},{:.3}",
+                "{},{},{},{},{},{},{},{},{},{},{},{:.3}",
                 r.task,
                 r.model,
                 r.samples,
@@ -138,6 +478,8 @@ pub fn runs_csv(c: &Collection) -> String {
                 r.eval.mpe,
                 r.eval.normalized_mpe,
                 r.no_change_mpe,
+                r.mpe_over_no_change(),
+                r.diverged(),
                 r.iterations,
                 r.final_loss,
                 r.timing.train_seconds
@@ -369,6 +711,136 @@ pub fn write_report(c: &Collection, out: &Path, fig4_samples: usize) -> Result<R
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::results::{RunSummary, Timing};
+    use dynode_dynamics::EvalReport;
+
+    /// A finished run's summary with MPE `mpe` (its curves constant at it) and a no-change MPE
+    /// of 0.9.
+    fn run(model: &str, samples: usize, seed: u64, mpe: f64) -> RunSummary {
+        RunSummary {
+            task: "reacher-easy".into(),
+            model: model.into(),
+            samples,
+            seed,
+            iterations: 10,
+            final_loss: 0.1,
+            num_parameters: 4,
+            no_change_mpe: 0.9,
+            eval: EvalReport {
+                mpe,
+                normalized_mpe: mpe * 2.0,
+                per_step: vec![mpe; 3],
+                mpe_up_to: vec![mpe; 3],
+                per_dim: vec![mpe],
+                per_sequence: vec![mpe],
+            },
+            timing: Timing {
+                train_seconds: 1.0,
+                eval_seconds: 1.0,
+            },
+            spec_hash: String::new(),
+        }
+    }
+
+    /// Five seeds of the NN, one with a NaN MPE (a summary's `null`) and one at 7e8 (more than
+    /// 1000 x no change): both read as diverged, the medians and means of the others finite.
+    fn diverging() -> Collection {
+        let mut c = Collection::default();
+        let nn = [0.30, 0.35, f64::NAN, 7e8, 0.40];
+        let euler = [0.20, 0.25, 0.30, 0.22, 0.50];
+        for samples in [200, 500] {
+            for (model, mpes) in [("nn", nn), ("dynode-euler", euler)] {
+                let g = (0..5).map(|s| run(model, samples, s, mpes[s as usize]));
+                c.groups
+                    .insert(("reacher-easy".into(), model.into(), samples), g.collect());
+            }
+        }
+        c
+    }
+
+    #[test]
+    fn numbers_are_formatted_for_reading() {
+        assert_eq!(fmt_mpe(0.0833), "0.083");
+        assert_eq!(fmt_mpe(0.00412), "0.00412");
+        assert_eq!(fmt_mpe(0.000456), "0.000456");
+        assert_eq!(fmt_mpe(5666.0121), "5666.012");
+        assert_eq!(fmt_mpe(7.68e8), "7.68e8");
+        assert_eq!(fmt_mpe(f64::INFINITY), "div.");
+        assert_eq!(fmt_ratio(0.6667), "0.67");
+        assert_eq!(fmt_ratio(f64::INFINITY), "∞");
+        assert_eq!(fmt_ratio(0.0029), "0.0029");
+        assert_eq!(fmt_ratio(0.012), "0.012");
+        assert_eq!(fmt_ratio(0.0), "0");
+        assert_eq!(
+            [0.0625, 0.375, 1.0, 0.25].map(fmt_p),
+            ["0.0625", "0.375", "1", "0.25"]
+        );
+        // A cell whose median and lower quartile diverged is `div.`; one seed left: no std.
+        let s = SeedStats::new([(f64::NAN, true), (0.35, false), (1e12, true)]);
+        assert_eq!(median_cell(&s), "div. (n=3; 2 diverged)");
+        assert_eq!(mean_cell(&s), "0.350 [0.350, div.] (n=1 of 3; 2 diverged)");
+    }
+
+    fn lines_starting<'a>(text: &'a str, prefix: &str) -> Vec<&'a str> {
+        text.lines().filter(|l| l.starts_with(prefix)).collect()
+    }
+
+    #[test]
+    fn a_diverged_seed_is_shown_as_diverged_and_the_rest_stays_finite() {
+        let c = diverging();
+        let md = table1_markdown(&c);
+        let rows = lines_starting(&md, "| 200 | Reacher-Easy |");
+        // Main table: NN median of 0.30, 0.35, 0.40, div., div.; the paper's value next to it.
+        assert!(
+            rows[0].starts_with(
+                "| 200 | Reacher-Easy | 0.400 [0.350, div.] (n=5; 2 diverged) | 0.301 ± 0.014 \
+                 | 0.250 [0.220, 0.300] (n=5) | 0.236 ± 0.014 |"
+            ),
+            "{md}"
+        );
+        // Details: mean ± std of the three that did not diverge.
+        assert_eq!(
+            rows[1],
+            "| 200 | Reacher-Easy | 0.350 ± 0.050 [0.300, div.] (n=3 of 5; 2 diverged) \
+             | 0.294 ± 0.121 [0.200, 0.500] (n=5) |",
+            "{md}"
+        );
+        // Paired: DyNODE wins on seeds 0, 1 and both diverged NN seeds, loses on seed 4.
+        assert_eq!(
+            rows[2],
+            "| 200 | Reacher-Easy | dynode-euler | 4/5 | 0.375 | 0.67 [0, 1.25] | 0.78 | yes |",
+            "{md}"
+        );
+        assert!(
+            md.contains("- 200 samples: the paper has the model ahead of the NN in 1 of 1 cells"),
+            "{md}"
+        );
+        // Relative to no change (0.9) and normalised (2 x MPE), medians.
+        assert_eq!(
+            rows[3], "| 200 | Reacher-Easy | 0.900 | 0.444 | 0.800 | 0.278 | 0.500 |",
+            "{md}"
+        );
+        for bad in ["NaN", "inf", "e8"] {
+            assert!(!md.contains(bad), "{bad} in:\n{md}");
+        }
+        let csv = runs_csv(&c);
+        let nn = lines_starting(&csv, "reacher-easy,nn,200,");
+        assert!(
+            nn[0].starts_with("reacher-easy,nn,200,0,0.3,0.6,0.9,0.3333333333333333,false,10,")
+        );
+        assert!(nn[2].contains(",NaN,0.9,NaN,true,"), "{csv}");
+        assert!(nn[3].contains(",true,"), "{csv}");
+        // The figures draw with the diverged seeds (log axes, +inf quantiles at the top).
+        let dir = std::env::temp_dir().join(format!("dynode-report-div-{}", std::process::id()));
+        let files = write_report(&c, &dir, 1000).unwrap();
+        assert_eq!(files.plots.len(), 2);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn reports_are_bit_identical_run_to_run() {
+        assert_eq!(table1_markdown(&diverging()), table1_markdown(&diverging()));
+    }
 
     #[test]
     fn unavailable_tasks_read_na_with_the_reason() {

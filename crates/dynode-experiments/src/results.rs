@@ -21,7 +21,7 @@ use crate::paper::{PAPER_MODELS, PAPER_TABLE1};
 use crate::rundir::{
     MetricsCsv, RunKind, SUMMARY_REMEDY, SummaryFile, check_summary_in, files, summary_kind,
 };
-use crate::stats::mean_std;
+use crate::stats::{SeedStats, diverged};
 
 /// Wall-clock timings of a model run (not part of its reproducible results).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -62,6 +62,29 @@ pub struct RunSummary {
     /// [`crate::rundir::RunDir::spec_hash`] of the run (empty in summaries of older versions).
     #[serde(default)]
     pub spec_hash: String,
+}
+
+impl RunSummary {
+    /// Whether the model diverged open loop: its MPE is not finite or more than
+    /// [`crate::stats::DIVERGED_RATIO`] times the "no change" MPE ([`crate::stats::diverged`]).
+    pub fn diverged(&self) -> bool {
+        diverged(self.eval.mpe, self.no_change_mpe)
+    }
+
+    /// The MPE relative to the "no change" prediction's: below 1 the model beats predicting
+    /// that nothing moves.
+    pub fn mpe_over_no_change(&self) -> f64 {
+        self.eval.mpe / self.no_change_mpe
+    }
+
+    /// The MPE for ranking: +∞ when the run [`diverged`](RunSummary::diverged).
+    pub fn ranked_mpe(&self) -> f64 {
+        if self.diverged() {
+            f64::INFINITY
+        } else {
+            self.eval.mpe
+        }
+    }
 }
 
 impl SummaryFile for RunSummary {
@@ -290,14 +313,30 @@ impl Collection {
         s
     }
 
-    /// MPE mean and std over seeds of a group, with the number of seeds.
-    pub fn mpe(&self, task: &str, model: &str, samples: usize) -> Option<(f64, f64, usize)> {
-        let g = self
-            .groups
-            .get(&(task.to_string(), model.to_string(), samples))?;
-        let xs: Vec<f64> = g.iter().map(|s| s.eval.mpe).collect();
-        let (m, s) = mean_std(&xs);
-        Some((m, s, xs.len()))
+    /// The runs of one (task, model, samples) cell, sorted by seed.
+    pub fn group(&self, task: &str, model: &str, samples: usize) -> Option<&[RunSummary]> {
+        self.groups
+            .get(&(task.to_string(), model.to_string(), samples))
+            .map(Vec::as_slice)
+    }
+
+    /// The MPE over the seeds of a cell ([`SeedStats`]: median, quartiles, diverged seeds,
+    /// mean ± std of the others).
+    pub fn mpe(&self, task: &str, model: &str, samples: usize) -> Option<SeedStats> {
+        self.stats(task, model, samples, |r| r.eval.mpe)
+    }
+
+    /// The statistics over the seeds of a cell of one of each run's numbers (`value`); a
+    /// diverged run ([`RunSummary::diverged`]) counts as diverged whatever the number.
+    pub fn stats(
+        &self,
+        task: &str,
+        model: &str,
+        samples: usize,
+        value: impl Fn(&RunSummary) -> f64,
+    ) -> Option<SeedStats> {
+        let g = self.group(task, model, samples)?;
+        Some(SeedStats::new(g.iter().map(|r| (value(r), r.diverged()))))
     }
 }
 
