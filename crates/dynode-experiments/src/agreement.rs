@@ -4,13 +4,14 @@
 //! the paper's for every model, summarised as the share of agreeing cells and the geometric
 //! mean and spread of the ratios.
 //!
-//! Ours is the median over seeds (a diverged seed, whose MPE is infinite or NaN, counts as
-//! infinitely bad and cannot drag a mean); the paper's is its mean over seeds.
+//! Ours is the median over seeds, a diverged seed ([`crate::stats::diverged`]) ranked as
+//! infinitely bad, so it cannot drag a mean; the paper's is its mean over seeds.
 
 use std::fmt::Write as _;
 
 use crate::paper::{PAPER_MODELS, PAPER_TABLE1};
 use crate::results::Collection;
+use crate::stats::{diverged, median};
 
 /// One (task, samples, DyNODE variant) comparison with the NN.
 #[derive(Clone, Debug, PartialEq)]
@@ -72,36 +73,23 @@ pub struct RatioSummary {
     pub left_out: usize,
 }
 
-/// The median of `xs`, NaN counted as +infinity (a diverged run); `None` for no values.
-fn median(xs: &[f64]) -> Option<f64> {
-    let mut v: Vec<f64> = xs
-        .iter()
-        .map(|&x| if x.is_nan() { f64::INFINITY } else { x })
-        .collect();
-    if v.is_empty() {
-        return None;
-    }
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    Some(if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        let (a, b) = (v[n / 2 - 1], v[n / 2]);
-        if a.is_infinite() || b.is_infinite() {
-            a.max(b)
-        } else {
-            (a + b) / 2.0
-        }
-    })
-}
-
 impl Agreement {
     /// The agreement of the model runs in `c` (model names `nn`, `dynode-euler`, `dynode-rk4`).
     pub fn of(c: &Collection) -> Agreement {
         let ours = |task: &str, model: &str, samples: usize| {
             let key = (task.to_string(), model.to_string(), samples);
-            let mpes: Vec<f64> = c.groups.get(&key)?.iter().map(|s| s.eval.mpe).collect();
-            median(&mpes)
+            let runs = c.groups.get(&key).filter(|r| !r.is_empty())?;
+            let mpes: Vec<f64> = runs
+                .iter()
+                .map(|s| {
+                    if diverged(s.eval.mpe, s.no_change_mpe) {
+                        f64::INFINITY
+                    } else {
+                        s.eval.mpe
+                    }
+                })
+                .collect();
+            Some(median(&mpes))
         };
         let mut a = Agreement::default();
         for (samples, _, task, paper) in PAPER_TABLE1 {
@@ -170,7 +158,7 @@ impl Agreement {
     pub fn markdown(&self) -> String {
         let mut md = String::from(
             "## Agreement with the paper\n\nOurs: the median MPE over seeds (a diverged seed \
-             counts as infinitely bad); the paper's: its mean. Ordering: does the DyNODE \
+             ranks as infinitely bad); the paper's: its mean. Ordering: does the DyNODE \
              variant beat the NN in the cell, as in the paper? Ratio: our MPE / the paper's.\n\n\
              | model | ordering agrees | ratio ours / paper: geometric mean [min, max] |\n\
              |---|---|---|\n",
@@ -222,15 +210,6 @@ impl Agreement {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn medians_count_diverged_seeds_as_infinitely_bad() {
-        assert_eq!(median(&[3.0, 1.0, 2.0]), Some(2.0));
-        assert_eq!(median(&[4.0, 1.0, 2.0, 3.0]), Some(2.5));
-        assert_eq!(median(&[f64::NAN, 1.0, 2.0]), Some(2.0));
-        assert_eq!(median(&[f64::NAN, f64::NAN, 2.0]), Some(f64::INFINITY));
-        assert_eq!(median(&[]), None);
-    }
 
     #[test]
     fn ratio_summary_is_a_geometric_mean_of_the_finite_ratios() {

@@ -654,6 +654,11 @@ pub fn write_report(c: &Collection, out: &Path, fig4_samples: usize) -> Result<R
     if !c.groups.is_empty() || (c.agents.is_empty() && !c.unavailable.is_empty()) {
         let mut md = String::from("# Table 1: model accuracy (MPE)\n\n");
         md.push_str(&table1_markdown(c));
+        let agreement = crate::agreement::Agreement::of(c);
+        if !agreement.ratios.is_empty() {
+            md.push('\n');
+            md.push_str(&agreement.markdown());
+        }
         md.push_str(&unfinished());
         let table = out.join("table1.md");
         write_noted(&mut files, &table, md.as_bytes())?;
