@@ -198,8 +198,10 @@ pub struct Fig3Summary {
     pub data_transitions: usize,
     /// Mean return of the held-out episodes.
     pub eval_mean_return: f64,
-    /// Open-loop horizon (the shortest held-out episode).
-    pub horizon: usize,
+    /// Steps predicted open loop (the shortest held-out episode); `horizon` in files of
+    /// earlier versions.
+    #[serde(alias = "horizon")]
+    pub steps: usize,
     /// MPE of predicting "no change" (a reference point).
     pub no_change_mpe: f64,
     /// Each model's result.
@@ -274,7 +276,7 @@ fn points(flat: &[f64]) -> Vec<(f64, f64)> {
     flat.chunks(2).map(|o| (o[0], o[1])).collect()
 }
 
-/// Sequence 0 of an eval-set-shaped prediction (`horizon x [sequences, 2]`), from its start.
+/// Sequence 0 of an eval-set-shaped prediction (`steps x [sequences, 2]`), from its start.
 fn sequence0(set: &EvalSet, flat: &[f64]) -> Vec<(f64, f64)> {
     let o = set.obs_dim;
     std::iter::once((set.start[0], set.start[1]))
@@ -309,12 +311,12 @@ pub fn reproduce(config: &Fig3Config, out: &Path, progress: bool) -> Result<Fig3
     let trainer = crate::agent::load_trainer(&dir)?;
     let held_out = policy_rollouts(&trainer, &config.eval).context("collecting held-out data")?;
     let (od, ad) = (2, 1);
-    let horizon = held_out.iter().map(|r| r.rewards.len()).min().unwrap_or(0);
-    if horizon == 0 {
+    let steps = held_out.iter().map(|r| r.rewards.len()).min().unwrap_or(0);
+    if steps == 0 {
         bail!("the held-out policy episodes are empty");
     }
     let set =
-        EvalSet::from_rollouts(&held_out, od, ad, horizon).context("building the held-out set")?;
+        EvalSet::from_rollouts(&held_out, od, ad, steps).context("building the held-out set")?;
     let dt = crate::tasks::make(TASK)?.control_timestep();
     // Each seed's training data: the config's episodes, seeded per model seed.
     let mut datasets = Vec::with_capacity(config.seeds.len());
@@ -387,7 +389,7 @@ pub fn reproduce(config: &Fig3Config, out: &Path, progress: bool) -> Result<Fig3
         data_random: config.data.random,
         data_transitions: data.transitions(),
         eval_mean_return: mean_return(&held_out),
-        horizon,
+        steps,
         no_change_mpe: score(&set, &constant_prediction(&set)).mpe,
         models,
     };
@@ -442,7 +444,7 @@ fn markdown(s: &Fig3Summary) -> String {
         },
         s.data_mean_return,
         s.eval_mean_return,
-        s.horizon
+        s.steps
     );
     for m in &s.models {
         let per_seed: Vec<String> = m.mpe_per_seed.iter().map(|v| format!("{v:.4}")).collect();
