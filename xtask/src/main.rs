@@ -17,6 +17,10 @@
 //!   (`crates/dynode-experiments/tests/processes.rs`) with N SIGKILLs per run kind instead of
 //!   CI's 5: real `dynode train-model` / `train-agent` processes killed at random points and
 //!   resumed must end byte-identical to uninterrupted runs.
+//! - `slurm-test`: Figure 8 through a real single-node Slurm on localhost
+//!   (`xtask/slurm/slurm-test.sh`; installs slurm-wlm and munge, or says SKIPPED loudly where
+//!   it cannot): the tiny profile's report from `reproduce fig8 --slurm` must equal a local
+//!   run's byte for byte, and a resubmission must rerun only a deleted run.
 //! - `reproduce ARGS...`: `cargo run --release -p dynode-experiments --features mujoco --
 //!   reproduce ARGS...` (e.g. `cargo xtask reproduce table1 --quick --out results/quick`).
 
@@ -68,6 +72,8 @@ enum Command {
         #[arg(long, default_value_t = 0)]
         seed: u64,
     },
+    /// Figure 8 through a real single-node Slurm on localhost (xtask/slurm/slurm-test.sh).
+    SlurmTest,
     /// Reproduce a table or figure: `dynode reproduce ARGS...` built in release mode, with the
     /// MuJoCo tasks.
     Reproduce {
@@ -86,6 +92,7 @@ fn main() -> Result<()> {
         Command::Test { args } => test(&args),
         Command::Faults { kills, seed } => faults(kills, seed),
         Command::Reproduce { args } => reproduce(&args),
+        Command::SlurmTest => slurm_test(),
     }
 }
 
@@ -150,6 +157,51 @@ fn test(args: &[String]) -> Result<()> {
         ode_alone.success(),
         "cargo test -p dynode-ode (no features) failed ({ode_alone})"
     );
+    Ok(())
+}
+
+/// Builds `dynode` (the profile and features the tests build) and runs
+/// `xtask/slurm/slurm-test.sh` with it.
+fn slurm_test() -> Result<()> {
+    let root = workspace_root();
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let mut build = std::process::Command::new(cargo);
+    // Without the package variables `cargo run` set for this process: build scripts (ring's,
+    // rerun's) rerun when they change, which would rebuild them here and again in the next
+    // plain build.
+    for (key, _) in std::env::vars_os() {
+        let cargo_set = key.to_str().is_some_and(|k| {
+            ["CARGO_PKG_", "CARGO_BIN_", "CARGO_MANIFEST_"]
+                .iter()
+                .any(|p| k.starts_with(p))
+                || ["CARGO_CRATE_NAME", "CARGO_PRIMARY_PACKAGE"].contains(&k)
+        });
+        if cargo_set {
+            build.env_remove(key);
+        }
+    }
+    let build = build
+        .current_dir(&root)
+        .args([
+            "build",
+            "-p",
+            "dynode-experiments",
+            "--features",
+            "mujoco",
+            "--bin",
+            "dynode",
+        ])
+        .status()?;
+    anyhow::ensure!(build.success(), "building dynode failed ({build})");
+    let target = std::env::var_os("CARGO_TARGET_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| root.join("target"));
+    let status = std::process::Command::new("bash")
+        .arg(root.join("xtask/slurm/slurm-test.sh"))
+        .arg(target.join("debug/dynode"))
+        .current_dir(&root)
+        .status()?;
+    anyhow::ensure!(status.success(), "the Slurm test failed ({status})");
     Ok(())
 }
 

@@ -164,6 +164,10 @@ struct TrainAgentArgs {
     /// Run only the run with this index (0-based; used by the Slurm script).
     #[arg(long)]
     index: Option<usize>,
+    /// Print the indices of the runs without a summary yet, comma-separated, and run nothing
+    /// (what the Slurm script's submit step submits).
+    #[arg(long, conflicts_with_all = ["slurm", "index"])]
+    pending: bool,
     /// Stop every run at the first multiple of output.log_every env steps at or after this
     /// many (with a checkpoint), as if interrupted.
     #[arg(long)]
@@ -189,6 +193,10 @@ struct SweepArgs {
     /// Run only the run with this index (0-based; used by the Slurm script).
     #[arg(long)]
     index: Option<usize>,
+    /// Print the indices of the runs without a summary yet, comma-separated, and run nothing
+    /// (what the Slurm script's submit step submits).
+    #[arg(long, conflicts_with_all = ["slurm", "index"])]
+    pending: bool,
     /// Stop every run after this many iterations (with a checkpoint), as if interrupted.
     #[arg(long)]
     stop_after: Option<u64>,
@@ -230,6 +238,11 @@ struct ReproduceArgs {
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
+    /// Write a Slurm script to this file instead of running: `bash FILE` submits the runs
+    /// without a summary yet as a job array (one run per task) and an aggregation job
+    /// (afterok) that writes the report; run it again after a failure.
+    #[arg(long)]
+    slurm: Option<PathBuf>,
 }
 
 impl From<ReproduceArgs> for Settings {
@@ -241,6 +254,7 @@ impl From<ReproduceArgs> for Settings {
             jobs: a.jobs,
             config: a.config,
             quiet: a.quiet,
+            slurm: a.slurm,
         }
     }
 }
@@ -509,6 +523,7 @@ fn sweep_cmd(a: SweepArgs, out: &mut Output) -> Result<()> {
         command: SlurmCommand::Sweep,
         slurm: a.slurm.as_deref(),
         index: a.index,
+        pending: a.pending,
     };
     let Some(specs) = selection.select(&config.name, &a.config, &a.out, config.runs(), out)? else {
         return Ok(());
@@ -525,11 +540,14 @@ fn train_agent(a: TrainAgentArgs, out: &mut Output) -> Result<()> {
         command: SlurmCommand::TrainAgent,
         slurm: a.slurm.as_deref(),
         index: a.index,
+        pending: a.pending,
     };
     let Some(specs) = selection.select(&config.name, &a.config, &a.out, config.runs(), out)? else {
         return Ok(());
     };
-    for t in &config.tasks {
+    // Only the tasks of the runs selected: a Slurm array task runs one run.
+    let tasks: std::collections::BTreeSet<&str> = specs.iter().map(|s| s.task.as_str()).collect();
+    for t in tasks {
         crate::tasks::check_available(t)?;
     }
     let whole = a.index.is_none();

@@ -126,7 +126,7 @@ pub fn held_out_set(env: &mut dyn Env, task: &str, eval: &EvalConfig) -> Result<
     let windows = match eval.windows {
         EvalWindows::FreshResets => episodes,
         EvalWindows::Offsets { .. } => {
-            let mut rng = ChaCha8Rng::seed_from_u64(eval_seed(task, eval.seed) ^ 0x0ff5_e7);
+            let mut rng = ChaCha8Rng::seed_from_u64(eval_seed(task, eval.seed) ^ 0x000f_f5e7);
             episodes
                 .iter()
                 .map(|t| window(t, rng.random_range(0..=t.len() - eval.steps), eval.steps))

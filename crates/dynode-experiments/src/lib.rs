@@ -14,7 +14,7 @@
 //! | `dynode sweep CONFIG --out DIR` | every run of an experiment config, on a worker pool (`--jobs`), or a Slurm job-array script (`--slurm FILE`) |
 //! | `dynode train-agent --config FILE --out DIR` | every (task, algorithm, seed) agent run of an agent config (SAC, MVE-SAC, DyNODE-SAC), each in its own directory, or a Slurm job-array script (`--slurm FILE`) |
 //! | `dynode report RUN_DIRS... --out DIR` | Table 1 (markdown, next to the paper's values), `runs.csv`, Figure 2 and 4 PNGs; for agent runs `agents.md`, `agents.csv`, Figure 8 |
-//! | `dynode reproduce table1\|fig2\|fig3\|fig4\|fig8 [--quick] --out DIR` | runs + report of a shipped config; everything goes under `DIR` |
+//! | `dynode reproduce table1\|fig2\|fig3\|fig4\|fig8 [--quick] --out DIR` | runs + report of a shipped config; everything goes under `DIR`; `--slurm FILE`: a Slurm script (job array + aggregation afterok) instead |
 //! | `dynode tasks` | the tasks (the MuJoCo ones with the `mujoco` feature) |
 //!
 //! ## Features

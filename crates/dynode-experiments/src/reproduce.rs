@@ -63,6 +63,8 @@ pub struct Settings {
     pub config: Option<PathBuf>,
     /// No progress output.
     pub quiet: bool,
+    /// `--slurm FILE`: write a Slurm script (job array + aggregation) instead of running.
+    pub slurm: Option<PathBuf>,
 }
 
 /// A shipped config: its path for messages and its text, embedded at build time.
@@ -228,6 +230,9 @@ pub fn reproduce(settings: &Settings, out: &mut Output) -> Result<()> {
         label,
         jobs: settings.jobs.unwrap_or_else(sweep::default_jobs),
     };
+    if let Some(file) = &settings.slurm {
+        return write_slurm(settings, &text, &path, file, out);
+    }
     let runs = match settings.target {
         Target::Table1 | Target::Fig2 | Target::Fig4 => {
             let config = ModelAccuracyConfig::from_ron(&text, &path)?;
@@ -262,6 +267,57 @@ pub fn reproduce(settings: &Settings, out: &mut Output) -> Result<()> {
     write_atomic(&root.join("timing.txt"), timing.as_bytes())?;
     out.write(format_args!("{timing}"));
     Ok(())
+}
+
+/// `reproduce --slurm FILE`: writes the reproduction's `config.ron` under `out` and a Slurm
+/// script whose array tasks run its runs from that file (`dynode sweep` or `train-agent
+/// --index I`) and whose aggregation job (afterok) is `dynode reproduce` on the same config
+/// and `--out`: every run is then finished and skipped, and the report is the one a local
+/// `reproduce` writes.
+fn write_slurm(
+    settings: &Settings,
+    text: &str,
+    path: &Path,
+    file: &Path,
+    out: &mut Output,
+) -> Result<()> {
+    let root = &settings.out;
+    let (command, name, runs, config_text) = match settings.target {
+        Target::Table1 | Target::Fig2 | Target::Fig4 => {
+            let config = ModelAccuracyConfig::from_ron(text, path)?;
+            let runs = config.runs().len();
+            (
+                sweep::SlurmCommand::Sweep,
+                config.name.clone(),
+                runs,
+                to_ron(&config),
+            )
+        }
+        Target::Fig8 => {
+            let config = AgentConfig::from_ron(text, path)?;
+            crate::config::validate_name(&config.name, path)?;
+            let runs = config.runs().len();
+            (
+                sweep::SlurmCommand::TrainAgent,
+                config.name.clone(),
+                runs,
+                to_ron(&config),
+            )
+        }
+        Target::Fig3 => anyhow::bail!(
+            "--slurm: fig3 is one pipeline, not a sweep of runs; run `dynode reproduce fig3` on              one node"
+        ),
+    };
+    write_reproduction_config(root, &config_text)?;
+    let job = sweep::SlurmJob {
+        command,
+        aggregate: sweep::Aggregate::Reproduce(settings.target.name()),
+        name: &name,
+        config: &root.join("config.ron"),
+        out: root,
+        runs,
+    };
+    sweep::write_slurm(&job, file, out)
 }
 
 #[cfg(test)]

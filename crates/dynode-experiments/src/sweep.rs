@@ -248,8 +248,8 @@ pub fn finish_sweep<J: Job>(results: &[SweepResult<J>]) -> Result<()> {
     }
 }
 
-/// Which runs of a config a command runs here: `--slurm FILE` (none: a job-array script) or
-/// `--index I` (only run `I`), else all.
+/// Which runs of a config a command runs here: `--slurm FILE` (none: a job-array script),
+/// `--pending` (none: their indices are printed) or `--index I` (only run `I`), else all.
 #[derive(Clone, Copy, Debug)]
 pub struct Selection<'a> {
     /// The subcommand the Slurm script's array tasks run.
@@ -258,12 +258,15 @@ pub struct Selection<'a> {
     pub slurm: Option<&'a Path>,
     /// `--index I`.
     pub index: Option<usize>,
+    /// `--pending`: print the indices of the runs still to run (what the Slurm script submits).
+    pub pending: bool,
 }
 
 impl Selection<'_> {
     /// With `--slurm FILE`: writes the job-array script for `specs` (of the config `config`
-    /// named `name`, runs under `out`) and returns `None`; with `--index I`: only run `I`.
-    pub fn select<J>(
+    /// named `name`, runs under `out`) and returns `None`; with `--pending`: prints
+    /// [`pending_indices`] and returns `None`; with `--index I`: only run `I`.
+    pub fn select<J: Job>(
         &self,
         name: &str,
         config: &Path,
@@ -272,20 +275,19 @@ impl Selection<'_> {
         stdout: &mut Output,
     ) -> Result<Option<Vec<J>>> {
         if let Some(file) = self.slurm {
-            let exe = std::env::current_exe().unwrap_or_else(|_| PathBuf::from("dynode"));
-            let script = slurm_script(self.command, name, config, out, specs.len(), &exe)?;
-            // Slurm opens the log files before the script runs: their directory must exist.
-            let logs = out.join("slurm");
-            std::fs::create_dir_all(&logs)
-                .with_context(|| format!("creating {}", logs.display()))?;
-            write_atomic(file, script.as_bytes())?;
-            outln!(
-                stdout,
-                "wrote {} ({} array tasks); submit with `sbatch {}`",
-                file.display(),
-                specs.len(),
-                file.display()
-            );
+            let job = SlurmJob {
+                command: self.command,
+                aggregate: Aggregate::Report,
+                name,
+                config,
+                out,
+                runs: specs.len(),
+            };
+            write_slurm(&job, file, stdout)?;
+            return Ok(None);
+        }
+        if self.pending {
+            outln!(stdout, "{}", pending_indices(&specs, out));
             return Ok(None);
         }
         if let Some(i) = self.index {
@@ -302,6 +304,37 @@ impl Selection<'_> {
     }
 }
 
+/// The indices of `specs` still to run under `out`, comma-separated (Slurm's `--array` list;
+/// empty when none is): the runs whose directory holds no `summary.json` yet, of the tasks
+/// that can run here (the others are noted on stderr and left out, as `reproduce` leaves them
+/// out). An array task checks its summary again: a finished run is skipped there.
+pub fn pending_indices<J: Job>(specs: &[J], out: &Path) -> String {
+    let mut left_out = std::collections::BTreeSet::new();
+    let pending: Vec<String> = specs
+        .iter()
+        .enumerate()
+        .filter(|(_, s)| {
+            let available = crate::tasks::check_available(s.task()).is_ok();
+            if !available {
+                left_out.insert(s.task().to_string());
+            }
+            available
+        })
+        .filter(|(_, s)| {
+            !out.join(s.rel_dir())
+                .join(crate::rundir::files::SUMMARY)
+                .exists()
+        })
+        .map(|(i, _)| i.to_string())
+        .collect();
+    for t in left_out {
+        note(format_args!(
+            "note: {t} cannot run here: its runs are not submitted"
+        ));
+    }
+    pending.join(",")
+}
+
 /// The `dynode` subcommand a Slurm array task runs: model-accuracy runs (`dynode sweep`) or
 /// agent runs (`dynode train-agent`, much longer).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -312,29 +345,61 @@ pub enum SlurmCommand {
     TrainAgent,
 }
 
-/// A Slurm job-array script running each run of `config` as one array task, then a note on
-/// how to build the report. `dynode` is the path of the binary to call.
-///
-/// Everything in the shell part is shell-quoted ([`shell_quote`]). The `#SBATCH` lines are
-/// parsed by Slurm, not the shell, so what goes there is made safe instead: the job name is
-/// `name` reduced to `[A-Za-z0-9._-]`, and an output directory that Slurm's `--output` cannot
-/// hold (whitespace, quotes, backslashes, `%`, control characters) is an error.
-pub fn slurm_script(
-    command: SlurmCommand,
-    name: &str,
-    config: &Path,
-    out: &Path,
-    runs: usize,
-    dynode: &Path,
-) -> Result<String> {
-    if runs == 0 {
-        anyhow::bail!("the config has no runs: nothing to submit");
-    }
-    // Agent runs: a 100k-step DyNODE-SAC run takes ~3.4 h on one core (docs/results.md).
-    let (invocation, time) = match command {
-        SlurmCommand::Sweep => (&["sweep"][..], "02:00:00"),
-        SlurmCommand::TrainAgent => (&["train-agent", "--config"][..], "08:00:00"),
-    };
+/// What the aggregation job (run `afterok` the array) does.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Aggregate {
+    /// `dynode report OUT/runs --out OUT/report`.
+    Report,
+    /// `dynode reproduce TARGET --config CONFIG --out OUT --jobs 1`: every run is finished, so
+    /// each is skipped, and the reproduction's report is written as a local `reproduce`
+    /// writes it.
+    Reproduce(&'static str),
+}
+
+/// A Slurm submission: every run of a config as one array task, then an aggregation job.
+#[derive(Clone, Copy, Debug)]
+pub struct SlurmJob<'a> {
+    /// What the array tasks run.
+    pub command: SlurmCommand,
+    /// What the aggregation job runs.
+    pub aggregate: Aggregate,
+    /// The config's name (the job name).
+    pub name: &'a str,
+    /// The config file the array tasks read.
+    pub config: &'a Path,
+    /// The output directory.
+    pub out: &'a Path,
+    /// The number of runs.
+    pub runs: usize,
+}
+
+/// Writes `job`'s script to `file` and its aggregation script to `OUT/slurm/aggregate.sh`
+/// (creating `OUT/slurm/` for the logs), and says how to submit.
+pub fn write_slurm(job: &SlurmJob, file: &Path, stdout: &mut Output) -> Result<()> {
+    let exe = std::env::current_exe().unwrap_or_else(|_| PathBuf::from("dynode"));
+    let script = slurm_script(job, &exe)?;
+    let aggregate = aggregate_script(job, &exe)?;
+    // Slurm opens the log files before the script runs: their directory must exist.
+    let logs = job.out.join("slurm");
+    std::fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;
+    write_atomic(&logs.join("aggregate.sh"), aggregate.as_bytes())?;
+    write_atomic(file, script.as_bytes())?;
+    outln!(
+        stdout,
+        "wrote {} ({} array tasks) and {}; submit with `bash {}` (the missing runs as a job \
+         array, then the aggregation afterok; run it again after a failure)",
+        file.display(),
+        job.runs,
+        logs.join("aggregate.sh").display(),
+        file.display()
+    );
+    Ok(())
+}
+
+/// `job`'s paths as UTF-8 absolute paths (config, out, dynode), refusing an output directory
+/// that Slurm's `#SBATCH --output` cannot hold (whitespace, quotes, backslashes, `%`, control
+/// characters), and its name reduced to `[A-Za-z0-9._-]` for `--job-name`.
+fn slurm_paths(job: &SlurmJob, dynode: &Path) -> Result<[String; 4]> {
     let abs = |p: &Path| std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf());
     let utf8 = |flag: &str, p: &Path| {
         p.to_str()
@@ -342,8 +407,8 @@ pub fn slurm_script(
             .with_context(|| format!("{flag} {}: not valid UTF-8", p.display()))
     };
     let (config, out, dynode) = (
-        utf8("the config path", &abs(config))?,
-        utf8("--out", &abs(out))?,
+        utf8("the config path", &abs(job.config))?,
+        utf8("--out", &abs(job.out))?,
         utf8("the dynode binary's path", &abs(dynode))?,
     );
     if let Some(c) = out
@@ -357,7 +422,8 @@ pub fn slurm_script(
             shell_quote(&out)
         );
     }
-    let job: String = name
+    let name: String = job
+        .name
         .chars()
         .map(|c| {
             if c.is_ascii_alphanumeric() || "._-".contains(c) {
@@ -368,38 +434,123 @@ pub fn slurm_script(
         })
         .take(64)
         .collect();
+    Ok([config, out, dynode, name])
+}
+
+/// The aggregation job's command line, shell-quoted.
+fn aggregate_command(job: &SlurmJob, config: &str, out: &str, dynode: &str) -> String {
+    let q = |s: &str| shell_quote(s);
+    let words: Vec<String> = match job.aggregate {
+        Aggregate::Report => vec![
+            q(dynode),
+            "report".into(),
+            q(&format!("{out}/runs")),
+            "--out".into(),
+            q(&format!("{out}/report")),
+        ],
+        Aggregate::Reproduce(target) => vec![
+            q(dynode),
+            "reproduce".into(),
+            q(target),
+            "--config".into(),
+            q(config),
+            "--out".into(),
+            q(out),
+            "--jobs".into(),
+            "1".into(),
+            "--quiet".into(),
+        ],
+    };
+    words.join(" ")
+}
+
+/// The Slurm script of `job`, in two roles. Under Slurm, as an array task (`sbatch FILE` runs
+/// every run, `SLURM_ARRAY_TASK_ID` set), it runs that run. Run with `bash FILE` (the submit
+/// step), it asks `dynode ... --pending` which runs have no summary yet, submits itself as a
+/// job array of those (`sbatch --array=LIST`), then `OUT/slurm/aggregate.sh` with
+/// `--dependency=afterok:<array job>` (alone when nothing is pending). `dynode` is the path of
+/// the binary to call.
+///
+/// Everything in the shell part is shell-quoted ([`shell_quote`]). The `#SBATCH` lines are
+/// parsed by Slurm, not the shell, so what goes there is made safe instead: the job name is
+/// the config's name reduced to `[A-Za-z0-9._-]`, and an output directory that Slurm's
+/// `--output` cannot hold is an error.
+pub fn slurm_script(job: &SlurmJob, dynode: &Path) -> Result<String> {
+    if job.runs == 0 {
+        anyhow::bail!("the config has no runs: nothing to submit");
+    }
+    // Agent runs: a 100k-step DyNODE-SAC run takes ~3.4 h on one core (docs/results.md).
+    let (invocation, time) = match job.command {
+        SlurmCommand::Sweep => (&["sweep"][..], "02:00:00"),
+        SlurmCommand::TrainAgent => (&["train-agent", "--config"][..], "08:00:00"),
+    };
+    let [config, out, dynode, name] = slurm_paths(job, dynode)?;
     let q = |s: &str| shell_quote(s);
     let slurm_dir = format!("{out}/slurm");
-    let mut exec: Vec<String> = vec![q(&dynode)];
-    exec.extend(invocation.iter().map(|s| s.to_string()));
-    exec.extend([q(&config), "--out".into(), q(&out)]);
+    let mut run: Vec<String> = vec![q(&dynode)];
+    run.extend(invocation.iter().map(|s| s.to_string()));
+    run.extend([q(&config), "--out".into(), q(&out)]);
+    let run = run.join(" ");
     Ok(format!(
         "#!/bin/bash\n\
-         # Slurm job array for the dynode sweep {name}: one array task per run ({runs} runs).\n\
-         # Submit with `sbatch THIS_FILE`; when all tasks are done, aggregate with\n\
-         #   {report}\n\
-         #SBATCH --job-name=dynode-{job}\n\
+         # Slurm job array for the dynode sweep {quoted}: one array task per run ({runs} runs).\n\
+         # Submit with `bash THIS_FILE`: it submits the runs that have no summary yet as a job\n\
+         # array of this file, then the aggregation job {aggregate_sh}\n\
+         # (--dependency=afterok), which runs\n\
+         #   {aggregate}\n\
+         # Run it again after a failure: only the missing runs are submitted.\n\
+         #SBATCH --job-name=dynode-{name}\n\
          #SBATCH --array=0-{last}\n\
          #SBATCH --cpus-per-task=1\n\
          #SBATCH --mem=2G\n\
          #SBATCH --time={time}\n\
          #SBATCH --output={out}/slurm/%A_%a.log\n\
          set -euo pipefail\n\
-         mkdir -p {slurm_dir}\n\
-         exec {exec} --index \"$SLURM_ARRAY_TASK_ID\" --jobs 1\n",
+         if [ -n \"${{SLURM_ARRAY_TASK_ID:-}}\" ]; then\n\
+         \x20 mkdir -p {slurm_dir}\n\
+         \x20 exec {run} --index \"$SLURM_ARRAY_TASK_ID\" --jobs 1\n\
+         \x20 exit\n\
+         fi\n\
+         # The submit step (`bash THIS_FILE`).\n\
+         pending=\"$({run} --pending)\"\n\
+         dependency=()\n\
+         if [ -n \"$pending\" ]; then\n\
+         \x20 array=\"$(sbatch --parsable --array=\"$pending\" {this})\"\n\
+         \x20 array=\"${{array%%;*}}\"\n\
+         \x20 echo \"submitted job array $array: runs $pending\"\n\
+         \x20 dependency=(--dependency=\"afterok:$array\")\n\
+         else\n\
+         \x20 echo \"every run has a summary: submitting only the aggregation\"\n\
+         fi\n\
+         report=\"$(sbatch --parsable \"${{dependency[@]}}\" {aggregate_sh})\"\n\
+         echo \"submitted aggregation job ${{report%%;*}}\"\n",
         // In a comment: a quoted, escaped one-line form (no newline can end the comment).
-        name = q(name),
-        report = [
-            q(&dynode),
-            "report".into(),
-            q(&format!("{out}/runs")),
-            "--out".into(),
-            q(&format!("{out}/report")),
-        ]
-        .join(" "),
-        last = runs - 1,
+        quoted = q(job.name),
+        runs = job.runs,
+        aggregate_sh = q(&format!("{slurm_dir}/aggregate.sh")),
+        aggregate = aggregate_command(job, &config, &out, &dynode),
+        last = job.runs - 1,
         slurm_dir = q(&slurm_dir),
-        exec = exec.join(" "),
+        this = "\"${BASH_SOURCE[0]}\"",
+    ))
+}
+
+/// The aggregation job's script (`OUT/slurm/aggregate.sh`): [`Aggregate`]'s command, one core,
+/// its log in `OUT/slurm/<job id>-aggregate.log`.
+pub fn aggregate_script(job: &SlurmJob, dynode: &Path) -> Result<String> {
+    let [config, out, dynode, name] = slurm_paths(job, dynode)?;
+    Ok(format!(
+        "#!/bin/bash\n\
+         # The aggregation job of the dynode sweep {quoted}, submitted afterok its job array.\n\
+         #SBATCH --job-name=dynode-{name}-aggregate\n\
+         #SBATCH --cpus-per-task=1\n\
+         #SBATCH --mem=2G\n\
+         #SBATCH --time=01:00:00\n\
+         #SBATCH --output={out}/slurm/%j-aggregate.log\n\
+         set -euo pipefail\n\
+         exec {aggregate}\n",
+        quoted = shell_quote(job.name),
+        aggregate = aggregate_command(job, &config, &out, &dynode),
     ))
 }
 
@@ -461,6 +612,24 @@ mod tests {
         text.lines().map(str::to_string).collect()
     }
 
+    /// A fresh (absent) scratch directory of this test process.
+    fn scratch(tag: &str) -> PathBuf {
+        let root = std::env::temp_dir().join(format!("dynode-{tag}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
+        root
+    }
+
+    /// Writes an executable bash script `body` to `path`.
+    fn fake_exe(path: &Path, body: &str) {
+        std::fs::write(path, format!("#!/bin/bash\n{body}\n")).unwrap();
+        let chmod = std::process::Command::new("chmod")
+            .arg("+x")
+            .arg(path)
+            .status()
+            .unwrap();
+        assert!(chmod.success());
+    }
+
     /// The `#SBATCH` lines of the block Slurm reads (comments from the top until the first
     /// other line).
     fn sbatch_block(script: &str) -> Vec<&str> {
@@ -474,20 +643,13 @@ mod tests {
 
     #[test]
     fn hostile_names_and_paths_neither_inject_nor_end_the_sbatch_block() {
-        let root = std::env::temp_dir().join(format!("dynode-slurm-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&root);
+        let root = scratch("slurm");
         // A directory name with spaces, `$(...)`, backquotes and quotes, for the binary and
         // the config.
         let odd = root.join("a b $(touch pwned1) `touch pwned2` 'q' \"d\"");
         std::fs::create_dir_all(&odd).unwrap();
         let fake = odd.join("dynode");
-        std::fs::write(&fake, "#!/bin/sh\nprintf '%s\\n' \"$@\"\n").unwrap();
-        let chmod = std::process::Command::new("chmod")
-            .arg("+x")
-            .arg(&fake)
-            .status()
-            .unwrap();
-        assert!(chmod.success());
+        fake_exe(&fake, "printf '%s\\n' \"$@\"");
         let config = odd.join("my\nconfig $(touch pwned3).ron");
         let out = root.join("out$(touch_pwned4)");
         let name = "x\n$(touch pwned5)\n#SBATCH --wrap=evil\necho injected";
@@ -495,7 +657,15 @@ mod tests {
             (SlurmCommand::Sweep, &["sweep"][..]),
             (SlurmCommand::TrainAgent, &["train-agent", "--config"][..]),
         ] {
-            let script = slurm_script(command, name, &config, &out, 7, &fake).unwrap();
+            let job = SlurmJob {
+                command,
+                aggregate: Aggregate::Report,
+                name,
+                config: &config,
+                out: &out,
+                runs: 7,
+            };
+            let script = slurm_script(&job, &fake).unwrap();
             assert_eq!(
                 sbatch_block(&script),
                 [
@@ -538,13 +708,79 @@ mod tests {
         );
         // Paths Slurm's `#SBATCH --output` cannot hold are refused, naming --out.
         for bad in ["with space", "new\nline", "per%cent", "quo\"te"] {
-            let e = slurm_script(SlurmCommand::Sweep, "n", &config, &root.join(bad), 1, &fake)
-                .unwrap_err()
-                .to_string();
+            let out = root.join(bad);
+            let job = SlurmJob {
+                command: SlurmCommand::Sweep,
+                aggregate: Aggregate::Report,
+                name: "n",
+                config: &config,
+                out: &out,
+                runs: 1,
+            };
+            let e = slurm_script(&job, &fake).unwrap_err().to_string();
             assert!(
                 e.starts_with("--out ") && e.contains("#SBATCH --output"),
                 "{e}"
             );
+        }
+        let _ = std::fs::remove_dir_all(&root);
+    }
+
+    /// `bash FILE` (no `SLURM_ARRAY_TASK_ID`) is the submit step: it submits the pending runs
+    /// (what `--pending` prints) as a job array of the script itself, then the aggregation
+    /// afterok that array; with nothing pending, only the aggregation.
+    #[test]
+    fn the_submit_step_submits_pending_runs_then_the_aggregation_afterok() {
+        let root = scratch("submit");
+        let bin = root.join("bin dir");
+        std::fs::create_dir_all(&bin).unwrap();
+        let log = root.join("sbatch.log");
+        let fake = |name: &str, body: &str| {
+            let p = bin.join(name);
+            fake_exe(&p, body);
+            p
+        };
+        let sbatch_body = format!(
+            "printf '%s|' \"$@\" >> {}; echo >> {0}; echo \"4$(wc -l < {0});cluster\"",
+            shell_quote(s(&log))
+        );
+        fake("sbatch", &sbatch_body);
+        let out = root.join("out");
+        for (pending, expected) in [
+            (
+                "1,3",
+                "--parsable|--array=1,3|./job.sh|\n--parsable|--dependency=afterok:41|",
+            ),
+            ("", "--parsable|"),
+        ] {
+            let _ = std::fs::remove_file(&log);
+            let dynode = fake("dynode", &format!("echo '{pending}'"));
+            let job = SlurmJob {
+                command: SlurmCommand::TrainAgent,
+                aggregate: Aggregate::Reproduce("fig8"),
+                name: "n",
+                config: &root.join("c.ron"),
+                out: &out,
+                runs: 4,
+            };
+            std::fs::write(root.join("job.sh"), slurm_script(&job, &dynode).unwrap()).unwrap();
+            let path = format!("{}:{}", bin.display(), std::env::var("PATH").unwrap());
+            let run = std::process::Command::new("bash")
+                .arg("./job.sh")
+                .current_dir(&root)
+                .env("PATH", path)
+                .env_remove("SLURM_ARRAY_TASK_ID")
+                .output()
+                .unwrap();
+            assert!(run.status.success(), "{run:?}");
+            let calls = std::fs::read_to_string(&log).unwrap();
+            let aggregate = format!("{}/slurm/aggregate.sh|\n", out.display());
+            assert_eq!(calls, format!("{expected}{aggregate}"));
+            let stdout = String::from_utf8(run.stdout).unwrap();
+            assert!(stdout.contains("submitted aggregation job 4"), "{stdout}");
+            let agg = aggregate_script(&job, &dynode).unwrap();
+            assert!(agg.contains("reproduce fig8 --config "), "{agg}");
+            assert!(agg.contains(" --jobs 1 --quiet\n"), "{agg}");
         }
         let _ = std::fs::remove_dir_all(&root);
     }
