@@ -19,8 +19,19 @@ struct Rule {
     forbidden_external: &'static [&'static str],
 }
 
-/// Crates that only the experiments layer may use: IO, CLI, logging and plotting.
-const APP_ONLY: &[&str] = &["rerun", "clap", "ron", "plotters", "indicatif", "anyhow"];
+/// Crates that only the experiments layer may use: IO, CLI, logging, plotting and file formats.
+const APP_ONLY: &[&str] = &[
+    "rerun",
+    "clap",
+    "ron",
+    "plotters",
+    "indicatif",
+    "anyhow",
+    "safetensors",
+    "npyz",
+    "zip",
+    "sha2",
+];
 
 const RULES: &[Rule] = &[
     Rule {

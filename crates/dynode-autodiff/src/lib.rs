@@ -61,6 +61,7 @@
 // Reading order of the core: `op` (what a node is), `tape` (recording nodes, parameters),
 // `var` (the tensor handle and the ops that record nodes), `backprop` (the backward pass),
 // `snapshot` (checkpoints); `kernels` holds the elementwise loops both passes share.
+mod arrays;
 mod backprop;
 mod error;
 mod gradcheck;
@@ -74,6 +75,7 @@ mod snapshot;
 mod tape;
 mod var;
 
+pub use arrays::{ArrayData, Arrays, Element, NamedArray};
 pub use error::{AutodiffError, Result};
 pub use gradcheck::{GradcheckConfig, GradcheckReport, gradcheck};
 pub use init::Init;

@@ -6,6 +6,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::arrays::Arrays;
 use crate::error::{AutodiffError, Result};
 use crate::scalar::Scalar;
 use crate::tape::{Param, Tape};
@@ -88,10 +89,29 @@ pub struct Adam<T: Scalar = f32> {
 pub struct AdamState<T: Scalar> {
     /// Steps taken.
     pub t: u64,
-    /// First moments, one vector per parameter.
+    /// First moments, one vector per parameter (empty while held in [`Arrays`]).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub m: Vec<Vec<T>>,
-    /// Second moments.
+    /// Second moments (empty while held in [`Arrays`]).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub v: Vec<Vec<T>>,
+}
+
+impl<T: Scalar> AdamState<T> {
+    /// Moves the moments into `arrays` as 1-D arrays `{prefix}.m.{i}` and `{prefix}.v.{i}`
+    /// (`i`: the parameter's index), leaving the step count.
+    pub fn take_arrays(&mut self, prefix: &str, arrays: &mut Arrays) -> Result<()> {
+        arrays.push_seq(&format!("{prefix}.m"), std::mem::take(&mut self.m))?;
+        arrays.push_seq(&format!("{prefix}.v"), std::mem::take(&mut self.v))
+    }
+
+    /// Takes back what [`take_arrays`](Self::take_arrays) moved out (their sizes are checked
+    /// against the parameters by [`Adam::load_state`]).
+    pub fn put_arrays(&mut self, prefix: &str, arrays: &mut Arrays) -> Result<()> {
+        self.m = arrays.take_seq(&format!("{prefix}.m"))?;
+        self.v = arrays.take_seq(&format!("{prefix}.v"))?;
+        Ok(())
+    }
 }
 
 impl<T: Scalar> Adam<T> {

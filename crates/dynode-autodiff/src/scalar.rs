@@ -39,6 +39,7 @@ pub trait Scalar:
     + Sum
     + Serialize
     + DeserializeOwned
+    + crate::arrays::Element
 {
     /// `"f32"` or `"f64"`: recorded in checkpoints so a mismatch is a clear error.
     const NAME: &'static str;

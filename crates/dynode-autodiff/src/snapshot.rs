@@ -4,6 +4,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::arrays::Arrays;
 use crate::error::{AutodiffError, Result};
 use crate::scalar::Scalar;
 use crate::tape::{Param, Tape};
@@ -39,7 +40,9 @@ pub struct ParamRecord<T: Scalar> {
     pub rows: usize,
     /// Columns.
     pub cols: usize,
-    /// Values, row-major.
+    /// Values, row-major. Empty while they are held in [`Arrays`]
+    /// ([`ParamSnapshot::take_arrays`]): checkpoint metadata omits it.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub data: Vec<T>,
 }
 
@@ -104,6 +107,29 @@ impl<T: Scalar> Tape<T> {
 }
 
 impl<T: Scalar> ParamSnapshot<T> {
+    /// Moves each parameter's values into `arrays` as `{prefix}.{name}`, shape `[rows, cols]`,
+    /// leaving the snapshot's metadata (names, shapes). An error for two parameters of one name.
+    pub fn take_arrays(&mut self, prefix: &str, arrays: &mut Arrays) -> Result<()> {
+        for rec in &mut self.params {
+            let data = std::mem::take(&mut rec.data);
+            arrays.push_values(
+                format!("{prefix}.{}", rec.name),
+                vec![rec.rows, rec.cols],
+                data,
+            )?;
+        }
+        Ok(())
+    }
+
+    /// Takes back from `arrays` what [`take_arrays`](Self::take_arrays) moved out, checking each
+    /// array's element type and shape.
+    pub fn put_arrays(&mut self, prefix: &str, arrays: &mut Arrays) -> Result<()> {
+        for rec in &mut self.params {
+            rec.data = arrays.take(&format!("{prefix}.{}", rec.name), &[rec.rows, rec.cols])?;
+        }
+        Ok(())
+    }
+
     fn check_header(&self) -> Result<()> {
         if self.format != SNAPSHOT_FORMAT {
             return Err(AutodiffError::Checkpoint(format!(

@@ -1,7 +1,7 @@
 //! A model's checkpoint: config, sizes, normalisation, parameters, optimiser and RNG state,
 //! enough to restore the model and resume its training bit for bit.
 
-use dynode_autodiff::{Adam, AdamState, ParamSnapshot, Scalar};
+use dynode_autodiff::{Adam, AdamState, Arrays, ParamSnapshot, Scalar};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
@@ -41,6 +41,28 @@ pub struct ModelCheckpoint<T: Scalar = f32> {
     pub rng: ChaCha8Rng,
     /// Training steps taken.
     pub iteration: u64,
+}
+
+impl<T: Scalar> ModelCheckpoint<T> {
+    /// Moves the parameters (`{prefix}.params.NAME`, `[rows, cols]`) and Adam's moments
+    /// (`{prefix}.adam.m.I`, `{prefix}.adam.v.I`) into `arrays`, leaving the metadata: how a
+    /// checkpoint file keeps them in a tensor format.
+    pub fn take_arrays(&mut self, prefix: &str, arrays: &mut Arrays) -> Result<()> {
+        self.params
+            .take_arrays(&format!("{prefix}.params"), arrays)?;
+        self.optimizer
+            .take_arrays(&format!("{prefix}.adam"), arrays)?;
+        Ok(())
+    }
+
+    /// Takes back what [`take_arrays`](Self::take_arrays) moved out (types and shapes checked).
+    pub fn put_arrays(&mut self, prefix: &str, arrays: &mut Arrays) -> Result<()> {
+        self.params
+            .put_arrays(&format!("{prefix}.params"), arrays)?;
+        self.optimizer
+            .put_arrays(&format!("{prefix}.adam"), arrays)?;
+        Ok(())
+    }
 }
 
 impl<T: Scalar> Core<T> {

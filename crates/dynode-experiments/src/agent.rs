@@ -9,8 +9,11 @@
 //! - `metrics.csv`: `step,metric,value` on the env-step axis: every `episode/*`, `eval/*` and
 //!   `model/*` value as recorded, and the `train/*` losses averaged over windows of
 //!   `output.log_every` env steps,
-//! - `checkpoint.json`: the trainer's full state ([`dynode_rl::Checkpoint`]) and the run's
-//!   [`Stamp`] (spec hash, metrics rows covered and their digest), written every
+//! - `checkpoint.json`: the trainer's state ([`dynode_rl::Checkpoint`]: config, counters, RNG
+//!   streams, the episode in progress, evaluations) and the run's [`Stamp`] (spec hash, metrics
+//!   rows covered and their digest), with the networks' parameters and Adam's moments (SAC's
+//!   and the model's) in `checkpoint.<sha>.safetensors` and the replay buffer in
+//!   `replay.<sha>.npz` (each recorded with its size and SHA-256), written every
 //!   `output.checkpoint_every` env steps and at the end, atomically (metrics first),
 //! - `recording.rrd`: every metric as a scalar on the `step` timeline (see [`crate::record`]),
 //! - `summary.json`: the evaluations ([`AgentSummary`], `"kind": "agent"`, with the spec
@@ -28,9 +31,11 @@ use std::path::Path;
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
-use dynode_rl::{EvalRecord, MetricsSink, Trainer};
+use dynode_autodiff::Arrays;
+use dynode_rl::{EvalRecord, MetricsSink, REPLAY_ARRAYS, Trainer};
 use serde::{Deserialize, Serialize};
 
+use crate::arrayfile::{ArrayFile, ArrayFormat};
 use crate::config::agent::AgentRunSpec;
 use crate::results::{AgentMetric, AgentSummary, AgentTiming};
 use crate::run::RunOptions;
@@ -62,6 +67,10 @@ pub struct AgentCheckpoint {
     /// What the checkpoint covers (empty in checkpoints of older versions).
     #[serde(default)]
     pub stamp: Stamp,
+    /// The array files holding the networks, optimisers and replay buffer (none in
+    /// checkpoints of older versions, which hold them inline).
+    #[serde(default)]
+    pub files: Vec<ArrayFile>,
 }
 
 /// How an agent run ended.
@@ -77,6 +86,39 @@ pub enum AgentOutcome {
 
 impl CheckpointFile for AgentCheckpoint {
     const WHAT: &'static str = "a dynode agent checkpoint";
+    /// The replay buffer's arrays go to the npz file, the networks' to the safetensors file.
+    fn take_arrays(&mut self) -> Result<Vec<(&'static str, ArrayFormat, Arrays)>> {
+        let (mut weights, mut replay) = (Vec::new(), Vec::new());
+        let replay_prefix = format!("{REPLAY_ARRAYS}.");
+        for a in self.trainer.take_arrays()?.into_vec() {
+            if a.name.starts_with(&replay_prefix) {
+                replay.push(a);
+            } else {
+                weights.push(a);
+            }
+        }
+        Ok(vec![
+            (
+                files::WEIGHTS_STEM,
+                ArrayFormat::Safetensors,
+                Arrays::from_vec(weights)?,
+            ),
+            (
+                files::REPLAY_STEM,
+                ArrayFormat::Npz,
+                Arrays::from_vec(replay)?,
+            ),
+        ])
+    }
+    fn put_arrays(&mut self, arrays: Arrays) -> Result<()> {
+        Ok(self.trainer.put_arrays(arrays)?)
+    }
+    fn array_files(&self) -> &[ArrayFile] {
+        &self.files
+    }
+    fn set_array_files(&mut self, files: Vec<ArrayFile>) {
+        self.files = files;
+    }
 }
 
 /// Collects a run's metrics: everything as recorded, except `train/*` values, averaged over
@@ -135,6 +177,7 @@ fn save(
         trainer: trainer.checkpoint(),
         train_seconds,
         stamp,
+        files: Vec::new(),
     })
 }
 
@@ -168,7 +211,7 @@ fn execute_inner(spec: &AgentRunSpec, dir: &Path, opts: &RunOptions) -> Result<A
     let env = crate::tasks::make(&spec.task)?;
     let ck_path = dir.file(files::CHECKPOINT);
     let log_every = spec.output.log_every.max(1);
-    let (mut trainer, rows, mut train_seconds) = if let Some(ck) = dir.checkpoint()? {
+    let check = |ck: &AgentCheckpoint| {
         if ck.trainer.config != spec.rl {
             bail!(
                 "{} belongs to another run (its RL config differs from this directory's \
@@ -177,7 +220,9 @@ fn execute_inner(spec: &AgentRunSpec, dir: &Path, opts: &RunOptions) -> Result<A
                 ck_path.display()
             );
         }
-        ck.stamp.check_owner(&ck_path, dir.spec_hash())?;
+        ck.stamp.check_owner(&ck_path, dir.spec_hash())
+    };
+    let (mut trainer, rows, mut train_seconds) = if let Some(ck) = dir.checkpoint(check)? {
         let trainer = Trainer::from_checkpoint(&ck.trainer, env)
             .with_context(|| format!("restoring checkpoint {}", ck_path.display()))?;
         let step = trainer.step_count();
@@ -243,7 +288,7 @@ fn execute_inner(spec: &AgentRunSpec, dir: &Path, opts: &RunOptions) -> Result<A
 /// Restores a finished (or checkpointed) agent run's trainer, e.g. to act with its policy.
 pub fn load_trainer(dir: &Path) -> Result<Trainer> {
     let ck_path = dir.join(files::CHECKPOINT);
-    let ck: AgentCheckpoint = load_checkpoint(&ck_path, "")?;
+    let ck: AgentCheckpoint = load_checkpoint(&ck_path, "", |_| Ok(()))?;
     let env = crate::tasks::make(&ck.trainer.env_name)?;
     Trainer::from_checkpoint(&ck.trainer, env)
         .with_context(|| format!("restoring checkpoint {}", ck_path.display()))

@@ -24,8 +24,9 @@
 //!
 //! ## Runs
 //! Each run (model: [`run`]; agent: [`agent`]) writes its own directory: `config.ron` (the
-//! config actually used), `metrics.csv`, `checkpoint.json` (atomic, periodic), `recording.rrd`
-//! (Rerun) and `summary.json` (with its `"kind"`, `model` or `agent`). Re-running a finished
+//! config actually used), `metrics.csv`, a checkpoint (atomic, periodic: `checkpoint.json`
+//! metadata with the weights in `checkpoint.<sha>.safetensors` and, for agents, the replay
+//! buffer in `replay.<sha>.npz`; [`arrayfile`]), `recording.rrd` (Rerun) and `summary.json` (with its `"kind"`, `model` or `agent`). Re-running a finished
 //! run skips it; an interrupted run resumes from its checkpoint bit for bit. One process at a
 //! time owns a run directory (a lock); files of another run, or truncated ones, are refused,
 //! never mixed in ([`rundir`], docs/reliability.md).
@@ -37,8 +38,10 @@
 //!   pipe is not an error).
 //! - [`config`]: RON experiment configs, strict parsing and validation, and the model run's
 //!   spec ([`config::RunSpec`]); [`config::agent`]: agent configs and the agent run's spec.
+//! - [`arrayfile`]: checkpoint array files (safetensors, npz) with their SHA-256 records.
 //! - [`rundir`]: the run directory of either kind: claiming, file names, the lock, atomic
-//!   writes, JSON/CSV load and save with the "corrupt" messages, checkpoint stamps.
+//!   writes, JSON/CSV load and save with the "corrupt" messages, checkpoint stamps, the
+//!   checkpoint's metadata and array files (written arrays first, verified before loading).
 //! - [`results`]: what runs produce, with an explicit kind: summaries, metrics rows, and the
 //!   [`results::Collection`] of finished runs read from directories.
 //! - [`run`]: the model-run loop; [`agent`]: the agent-run loop (each readable top to bottom);
@@ -51,6 +54,7 @@
 //! - [`cli`]: the command-line interface: parses arguments and dispatches.
 
 pub mod agent;
+pub mod arrayfile;
 pub mod cli;
 pub mod config;
 pub mod data;

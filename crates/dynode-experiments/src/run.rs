@@ -4,9 +4,10 @@
 //! - `config.ron`: the [`RunSpec`] actually used (written first; a directory holding a
 //!   different spec is refused, never overwritten),
 //! - `metrics.csv`: `iteration,loss,grad_norm` every `log_every` iterations,
-//! - `checkpoint.json`: the model, optimiser and RNG state, the last loss and the run's
-//!   [`Stamp`] (spec hash, metrics rows covered and their digest), written every
-//!   `checkpoint_every` iterations and at the end, atomically, after the metrics,
+//! - `checkpoint.json`: the model's config, normaliser and RNG state, the last loss and the
+//!   run's [`Stamp`] (spec hash, metrics rows covered and their digest), with the parameters
+//!   and Adam's moments in `checkpoint.<sha>.safetensors` (recorded with its size and SHA-256),
+//!   written every `checkpoint_every` iterations and at the end, atomically, after the metrics,
 //! - `recording.rrd`: the Rerun recording (see [`crate::record`]),
 //! - `summary.json`: the evaluation ([`RunSummary`], `"kind": "model"`, with the spec hash),
 //!   written last: its presence marks a finished run, which re-running skips (after checking
@@ -28,6 +29,9 @@ use dynode_dynamics::{
 };
 use serde::{Deserialize, Serialize};
 
+use dynode_autodiff::Arrays;
+
+use crate::arrayfile::{ArrayFile, ArrayFormat};
 use crate::config::{EvalConfig, RunSpec};
 use crate::data;
 use crate::results::{MetricsRow, RunSummary, Timing};
@@ -50,7 +54,14 @@ pub struct RunCheckpoint {
     /// What the checkpoint covers (empty in checkpoints of older versions).
     #[serde(default)]
     pub stamp: Stamp,
+    /// The array files holding the model's parameters and Adam's moments (none in checkpoints
+    /// of older versions, which hold them inline).
+    #[serde(default)]
+    pub files: Vec<ArrayFile>,
 }
+
+/// Prefix of the model's arrays in `checkpoint.<sha>.safetensors`.
+const MODEL_ARRAYS: &str = "model";
 
 fn nan() -> f64 {
     f64::NAN
@@ -77,6 +88,25 @@ pub enum RunOutcome {
 
 impl CheckpointFile for RunCheckpoint {
     const WHAT: &'static str = "a dynode model-run checkpoint";
+    fn take_arrays(&mut self) -> Result<Vec<(&'static str, ArrayFormat, Arrays)>> {
+        let mut arrays = Arrays::new();
+        self.model.take_arrays(MODEL_ARRAYS, &mut arrays)?;
+        Ok(vec![(
+            files::WEIGHTS_STEM,
+            ArrayFormat::Safetensors,
+            arrays,
+        )])
+    }
+    fn put_arrays(&mut self, mut arrays: Arrays) -> Result<()> {
+        self.model.put_arrays(MODEL_ARRAYS, &mut arrays)?;
+        Ok(arrays.finish()?)
+    }
+    fn array_files(&self) -> &[ArrayFile] {
+        &self.files
+    }
+    fn set_array_files(&mut self, files: Vec<ArrayFile>) {
+        self.files = files;
+    }
 }
 
 impl DirSpec for RunSpec {
@@ -110,6 +140,7 @@ fn save_checkpoint(
         train_seconds,
         last_loss,
         stamp,
+        files: Vec::new(),
     })
 }
 
@@ -171,9 +202,8 @@ fn execute_inner(spec: &RunSpec, dir: &Path, opts: &RunOptions) -> Result<RunOut
     let (od, ad) = (dataset.obs_dim(), dataset.act_dim());
 
     let ck_path = dir.file(files::CHECKPOINT);
-    let checkpoint = dir.checkpoint()?;
+    let checkpoint = dir.checkpoint(|ck| check_checkpoint(spec, &hash, ck, &ck_path, od, ad))?;
     let (mut model, mut rows, mut last_loss, mut train_seconds) = if let Some(ck) = checkpoint {
-        check_checkpoint(spec, &hash, &ck, &ck_path, od, ad)?;
         let model = load_model(&ck.model)
             .with_context(|| format!("restoring checkpoint {}", ck_path.display()))?;
         let it = model.iteration();
@@ -275,11 +305,12 @@ fn execute_inner(spec: &RunSpec, dir: &Path, opts: &RunOptions) -> Result<RunOut
 /// deleting it would not bring the model back).
 pub fn reevaluate(dir: &Path, spec: &RunSpec, eval: &EvalConfig) -> Result<(u64, EvalReport)> {
     let ck_path = dir.join(files::CHECKPOINT);
-    let ck: RunCheckpoint = load_checkpoint(&ck_path, "")?;
     let task = crate::tasks::task_info(&spec.task)?;
     let (od, ad) = (task.observation_spec.dim(), task.action_spec.dim());
     let hash = stored_spec_hash(dir)?;
-    check_checkpoint(spec, &hash, &ck, &ck_path, od, ad)?;
+    let ck: RunCheckpoint = load_checkpoint(&ck_path, "", |ck| {
+        check_checkpoint(spec, &hash, ck, &ck_path, od, ad)
+    })?;
     let model = load_model(&ck.model)
         .with_context(|| format!("restoring checkpoint {}", ck_path.display()))?;
     let mut env = crate::tasks::make(&spec.task)?;

@@ -1,9 +1,10 @@
 //! Run directories, the one implementation shared by model runs ([`crate::run`]) and agent runs
 //! ([`crate::agent`]).
 //!
-//! A run directory holds `config.ron` (the spec), `metrics.csv`, `checkpoint.json`,
-//! `recording.rrd`, `summary.json` (written last: a finished run) and `dynode.lock`. It keeps
-//! these invariants:
+//! A run directory holds `config.ron` (the spec), `metrics.csv`, `checkpoint.json` (the
+//! checkpoint's metadata) with its array files (`checkpoint.<sha>.safetensors`, for agents also
+//! `replay.<sha>.npz`; see [`crate::arrayfile`]), `recording.rrd`, `summary.json` (written last:
+//! a finished run) and `dynode.lock`. It keeps these invariants:
 //! - **One process at a time.** [`claim_dir`] takes an exclusive OS lock on `dynode.lock`
 //!   (which holds the owner's pid) for as long as the returned [`RunDir`] lives; another
 //!   process gets "DIR is in use by pid N". The OS releases the lock when its process dies,
@@ -12,11 +13,16 @@
 //! - **Whole files only.** [`write_atomic`] writes a temporary `NAME.<pid>.<n>.tmp` beside the
 //!   target and renames it over; a failed write removes its temporary file, claiming a
 //!   directory removes those of dead processes, and only regular files are ever replaced.
+//!   A checkpoint's array files are written first, under names holding their checksums, then
+//!   `checkpoint.json`, which records their sizes and SHA-256; loading verifies both before
+//!   restoring anything. Array files no `checkpoint.json` refers to any more (an older
+//!   checkpoint's, or those of a save interrupted before its metadata) are removed after the
+//!   next successful save.
 //! - **Every file belongs to the spec.** Checkpoints and summaries carry the spec's hash
 //!   ([`RunDir::spec_hash`]); a checkpoint also records how many metrics rows it covers and a
 //!   digest of them ([`Stamp`]). Resuming or skipping a run checks all of them, so a metrics,
 //!   checkpoint or summary file of another run, or a truncated one, is an error naming the file,
-//!   never silently mixed in. Nothing is deleted.
+//!   never silently mixed in. Nothing else is deleted.
 
 use std::fs::{File, OpenOptions};
 use std::io::Write as _;
@@ -28,6 +34,9 @@ use anyhow::{Context, Result, bail};
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
+use dynode_autodiff::Arrays;
+
+use crate::arrayfile::{ArrayFile, ArrayFormat};
 use crate::config::{parse_ron, to_ron};
 
 /// File names inside a run directory.
@@ -36,8 +45,14 @@ pub mod files {
     pub const CONFIG: &str = "config.ron";
     /// Metrics.
     pub const METRICS: &str = "metrics.csv";
-    /// Checkpoint.
+    /// Checkpoint (its metadata; the arrays are in files named after [`ARRAY_STEMS`]).
     pub const CHECKPOINT: &str = "checkpoint.json";
+    /// Stem of a checkpoint's safetensors file (`checkpoint.<sha>.safetensors`).
+    pub const WEIGHTS_STEM: &str = "checkpoint";
+    /// Stem of an agent checkpoint's replay buffer file (`replay.<sha>.npz`).
+    pub const REPLAY_STEM: &str = "replay";
+    /// Stems of checkpoint array files (`STEM.<16 hex digits of SHA-256>.EXT`).
+    pub const ARRAY_STEMS: [&str; 2] = [WEIGHTS_STEM, REPLAY_STEM];
     /// Summary.
     pub const SUMMARY: &str = "summary.json";
     /// Rerun recording.
@@ -117,10 +132,21 @@ pub trait SummaryFile: Serialize + DeserializeOwned {
     fn spec_hash(&self) -> &str;
 }
 
-/// What a `checkpoint.json` holds.
+/// What a `checkpoint.json` holds: metadata, whose bulk arrays are moved to array files when
+/// saved and put back when loaded.
 pub trait CheckpointFile: Serialize + DeserializeOwned {
     /// What it is, for messages: "a dynode model-run checkpoint".
     const WHAT: &'static str;
+    /// Moves the bulk arrays out, grouped by file: (stem from [`files::ARRAY_STEMS`], format,
+    /// arrays).
+    fn take_arrays(&mut self) -> Result<Vec<(&'static str, ArrayFormat, Arrays)>>;
+    /// Puts back the arrays of all its files.
+    fn put_arrays(&mut self, arrays: Arrays) -> Result<()>;
+    /// The array files its metadata records (none: a checkpoint of an older version, every
+    /// value inline in the JSON).
+    fn array_files(&self) -> &[ArrayFile];
+    /// Records the array files.
+    fn set_array_files(&mut self, files: Vec<ArrayFile>);
 }
 
 /// A row of a run's `metrics.csv`: three columns under a header.
@@ -357,14 +383,19 @@ impl<S: DirSpec> RunDir<S> {
         Ok(Some(s))
     }
 
-    /// The checkpoint, if there is one (a corrupt one is an error saying that deleting it
-    /// restarts the run). Its stamp and contents are the caller's to check.
-    pub fn checkpoint(&self) -> Result<Option<S::Checkpoint>> {
+    /// The checkpoint, if there is one, checked by `check` (its stamp and what it is of)
+    /// before its array files are read (so a checkpoint.json of another run is reported as
+    /// that, not as missing arrays). A corrupt one is an error saying that deleting
+    /// checkpoint.json restarts the run.
+    pub fn checkpoint(
+        &self,
+        check: impl FnOnce(&S::Checkpoint) -> Result<()>,
+    ) -> Result<Option<S::Checkpoint>> {
         let path = self.file(files::CHECKPOINT);
         if !path.exists() {
             return Ok(None);
         }
-        load_checkpoint(&path, "delete it to restart this run from scratch").map(Some)
+        load_checkpoint(&path, "delete it to restart this run from scratch", check).map(Some)
     }
 
     /// Reads `metrics.csv`, keeping the rows `covered` by the checkpoint, and checks them
@@ -397,7 +428,7 @@ impl<S: DirSpec> RunDir<S> {
         let csv = metrics_csv(rows);
         write_atomic(&self.file(files::METRICS), csv.as_bytes())?;
         let ck = make(Stamp::new(self.spec_hash.clone(), rows.len(), &csv));
-        save_json(&self.file(files::CHECKPOINT), &ck, false)
+        save_checkpoint(&self.path, ck)
     }
 
     /// Writes `summary.json` (with its `"kind"`): the run is finished.
@@ -469,13 +500,20 @@ fn remove_stale_tmp(dir: &Path) -> Result<()> {
     Ok(())
 }
 
-/// Whether `name` is a temporary file of [`write_atomic`] for one of [`files::ATOMIC`].
+/// Whether `name` is a temporary file of [`write_atomic`] for one of [`files::ATOMIC`] or a
+/// checkpoint array file.
 fn is_our_tmp(name: &str) -> bool {
     let Some(stem) = name.strip_suffix(".tmp") else {
         return false;
     };
-    files::ATOMIC.iter().any(|f| {
-        stem == *f
+    // An array file's name (`STEM.<hex>.EXT`) is what precedes `.<pid>.<n>`.
+    let array_file = stem.rsplitn(3, '.').nth(2).filter(|f| {
+        files::ARRAY_STEMS
+            .iter()
+            .any(|s| ArrayFile::is_name_of(s, f))
+    });
+    files::ATOMIC.iter().copied().chain(array_file).any(|f| {
+        stem == f
             || stem
                 .strip_prefix(f)
                 .and_then(|r| r.strip_prefix('.'))
@@ -620,10 +658,131 @@ pub fn metrics_csv<R: MetricsCsv>(rows: &[R]) -> String {
     s
 }
 
-/// Loads a checkpoint; a corrupt file is an error naming it, followed by `remedy` (what to do
-/// about it where the caller knows, e.g. that deleting it restarts the run).
-pub fn load_checkpoint<C: CheckpointFile>(path: &Path, remedy: &str) -> Result<C> {
-    load_json(path, C::WHAT, remedy)
+/// Saves a checkpoint in the run directory `dir`: its array files first (atomically, named by
+/// their checksums), then `checkpoint.json` recording them, then removes the array files it
+/// no longer refers to.
+pub fn save_checkpoint<C: CheckpointFile>(dir: &Path, mut ck: C) -> Result<()> {
+    let mut written = Vec::new();
+    for (stem, format, arrays) in ck.take_arrays()? {
+        let bytes = format.encode(&arrays.into_vec())?;
+        let rec = ArrayFile::of(stem, format, &bytes);
+        write_atomic(&dir.join(&rec.file), &bytes)?;
+        written.push(rec);
+    }
+    ck.set_array_files(written);
+    save_json(&dir.join(files::CHECKPOINT), &ck, false)?;
+    remove_stale_arrays(dir, ck.array_files())
+}
+
+/// Removes the checkpoint array files in `dir` other than `keep` (only called with `dir`
+/// locked and a checkpoint referring to `keep` on disk).
+fn remove_stale_arrays(dir: &Path, keep: &[ArrayFile]) -> Result<()> {
+    let entries = std::fs::read_dir(dir).with_context(|| format!("listing {}", dir.display()))?;
+    for entry in entries {
+        let entry = entry.with_context(|| format!("listing {}", dir.display()))?;
+        let name = entry.file_name();
+        let Some(name) = name.to_str() else { continue };
+        let ours = files::ARRAY_STEMS
+            .iter()
+            .any(|s| ArrayFile::is_name_of(s, name));
+        if ours
+            && !keep.iter().any(|k| k.file == name)
+            && entry.file_type().is_ok_and(|t| t.is_file())
+        {
+            let p = entry.path();
+            std::fs::remove_file(&p)
+                .with_context(|| format!("removing stale checkpoint file {}", p.display()))?;
+        }
+    }
+    Ok(())
+}
+
+/// Loads a checkpoint: its metadata, checked by `check`, then its array files, verified
+/// against the sizes and checksums the metadata records before anything is restored. A corrupt
+/// or missing file is an error naming it, followed by `remedy` (what to do about it where the
+/// caller knows, e.g. that deleting checkpoint.json restarts the run).
+pub fn load_checkpoint<C: CheckpointFile>(
+    path: &Path,
+    remedy: &str,
+    check: impl FnOnce(&C) -> Result<()>,
+) -> Result<C> {
+    let mut ck: C = load_json(path, C::WHAT, remedy)?;
+    check(&ck)?;
+    if ck.array_files().is_empty() {
+        return Ok(ck); // A checkpoint of an older version: every value inline.
+    }
+    let remedy = if remedy.is_empty() {
+        String::new()
+    } else {
+        format!(
+            " ({})",
+            remedy.replace("delete it", &format!("delete {}", path.display()))
+        )
+    };
+    let corrupt = |file: &Path, why: String| {
+        anyhow::anyhow!(
+            "{} is corrupt (checkpoint {}: {why}){remedy}",
+            file.display(),
+            path.display()
+        )
+    };
+    let dir = path.parent().unwrap_or(Path::new("."));
+    let mut all = Vec::new();
+    for f in ck.array_files() {
+        if !files::ARRAY_STEMS
+            .iter()
+            .any(|s| ArrayFile::is_name_of(s, &f.file))
+        {
+            bail!(
+                "{} is corrupt or not {}: it names the array file {:?}{remedy}",
+                path.display(),
+                C::WHAT,
+                f.file
+            );
+        }
+        let file = dir.join(&f.file);
+        let bytes = match std::fs::read(&file) {
+            Ok(b) => b,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => bail!(
+                "{} is missing, but {} refers to it{remedy}",
+                file.display(),
+                path.display()
+            ),
+            Err(e) => return Err(e).with_context(|| format!("reading {}", file.display())),
+        };
+        if bytes.len() as u64 != f.bytes {
+            return Err(corrupt(
+                &file,
+                format!(
+                    "it holds {} bytes, the checkpoint records {}",
+                    bytes.len(),
+                    f.bytes
+                ),
+            ));
+        }
+        if crate::arrayfile::sha256_hex(&bytes) != f.sha256 {
+            return Err(corrupt(
+                &file,
+                "its SHA-256 differs from the one the checkpoint records".into(),
+            ));
+        }
+        let arrays = f
+            .format
+            .decode(&bytes)
+            .map_err(|e| corrupt(&file, format!("not a {} file: {e:#}", f.format.extension())))?;
+        all.extend(arrays);
+    }
+    Arrays::from_vec(all)
+        .map_err(anyhow::Error::from)
+        .and_then(|a| ck.put_arrays(a))
+        .with_context(|| {
+            format!(
+                "{} is corrupt or not {}: its array files do not fit it{remedy}",
+                path.display(),
+                C::WHAT
+            )
+        })?;
+    Ok(ck)
 }
 
 /// `summary.json` as written: `"kind"` first, then the summary's fields.

@@ -2,15 +2,19 @@
 //! buffer, the dynamics model (with its optimiser and RNG), every RNG stream, the counters and
 //! the environment's episode in progress (its reset seed and physics state).
 //!
-//! A [`Checkpoint`] is plain serde data; the experiments crate chooses the file format. Use a
-//! lossless one for bitwise resumes (e.g. `serde_json` with its `float_roundtrip` feature, or
-//! a binary format): the in-memory value restores bit for bit.
+//! A [`Checkpoint`] is plain serde data; the experiments crate chooses the file format. Its
+//! bulk (parameters, optimiser moments, the replay buffer) can be moved out as named arrays
+//! ([`Checkpoint::take_arrays`]) for a tensor format, leaving small metadata for serde; use a
+//! lossless format for both (e.g. `serde_json` with its `float_roundtrip` feature): the
+//! in-memory value restores bit for bit.
 
+use dynode_autodiff::Arrays;
 use dynode_dynamics::ModelCheckpoint;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::config::RlConfig;
+use crate::error::Result;
 use crate::replay::ReplayBuffer;
 use crate::sac::SacState;
 
@@ -100,4 +104,38 @@ pub struct Checkpoint {
     pub episode: EpisodeState,
     /// Evaluations so far.
     pub evals: Vec<EvalRecord>,
+}
+
+/// Prefix of the SAC agent's arrays in [`Checkpoint::take_arrays`].
+pub const SAC_ARRAYS: &str = "sac";
+/// Prefix of the dynamics model's arrays.
+pub const MODEL_ARRAYS: &str = "model";
+/// Prefix of the replay buffer's arrays.
+pub const REPLAY_ARRAYS: &str = "replay";
+
+impl Checkpoint {
+    /// Moves the bulk out as named arrays, leaving the metadata: the SAC agent's parameters and
+    /// optimiser moments (`sac.params.NAME`, `sac.actor_opt.m.I`, ...), the dynamics model's
+    /// (`model.params.NAME`, `model.adam.m.I`, ...) and the replay buffer's columns
+    /// (`replay.obs`, ...; see [`ReplayBuffer::take_arrays`]).
+    pub fn take_arrays(&mut self) -> Result<Arrays> {
+        let mut arrays = Arrays::new();
+        self.sac.take_arrays(SAC_ARRAYS, &mut arrays)?;
+        if let Some(m) = &mut self.model {
+            m.take_arrays(MODEL_ARRAYS, &mut arrays)?;
+        }
+        self.replay.take_arrays(REPLAY_ARRAYS, &mut arrays)?;
+        Ok(arrays)
+    }
+
+    /// Takes back what [`take_arrays`](Self::take_arrays) moved out; an error for a missing,
+    /// mistyped, misshapen or unexpected array.
+    pub fn put_arrays(&mut self, mut arrays: Arrays) -> Result<()> {
+        self.sac.put_arrays(SAC_ARRAYS, &mut arrays)?;
+        if let Some(m) = &mut self.model {
+            m.put_arrays(MODEL_ARRAYS, &mut arrays)?;
+        }
+        self.replay.put_arrays(REPLAY_ARRAYS, &mut arrays)?;
+        Ok(arrays.finish()?)
+    }
 }

@@ -6,6 +6,7 @@
 //! Actions are stored in the policy's space `[-1, 1]^A`; windows and datasets for the model
 //! carry environment actions (scaled by an [`ActionScale`]).
 
+use dynode_autodiff::Arrays;
 use dynode_dynamics::{Dataset, Rollout, Windows};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
@@ -113,13 +114,23 @@ pub struct ReplayBuffer {
     len: usize,
     /// Next slot to write.
     next: usize,
+    // The columns, by physical slot (a checkpoint's metadata omits them while they are held
+    // in `Arrays`: see `take_arrays`).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     obs: Vec<f64>,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     actions: Vec<f64>,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     rewards: Vec<f64>,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     next_obs: Vec<f64>,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     terminated: Vec<bool>,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     truncated: Vec<bool>,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     episode: Vec<u64>,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     step_in_episode: Vec<u64>,
 }
 
@@ -366,6 +377,88 @@ impl ReplayBuffer {
             data.push(r)?;
         }
         Ok(data)
+    }
+
+    /// Moves the stored transitions into `arrays`, leaving the sizes and the ring position:
+    /// `{prefix}.obs` and `{prefix}.next_obs` `[len, obs_dim]`, `{prefix}.actions`
+    /// `[len, act_dim]` (policy space), `{prefix}.rewards`, `{prefix}.terminated`,
+    /// `{prefix}.truncated` (bool), `{prefix}.episode` and `{prefix}.step` (u64), all `[len]`.
+    /// Rows are in slot order: while the ring is full the oldest transition is at slot `next`.
+    pub fn take_arrays(&mut self, prefix: &str, arrays: &mut Arrays) -> Result<()> {
+        let (n, o, a) = (self.len, self.obs_dim, self.act_dim);
+        let name = |col: &str| format!("{prefix}.{col}");
+        arrays.push_values(name("obs"), vec![n, o], std::mem::take(&mut self.obs))?;
+        arrays.push_values(
+            name("actions"),
+            vec![n, a],
+            std::mem::take(&mut self.actions),
+        )?;
+        arrays.push_values(name("rewards"), vec![n], std::mem::take(&mut self.rewards))?;
+        arrays.push_values(
+            name("next_obs"),
+            vec![n, o],
+            std::mem::take(&mut self.next_obs),
+        )?;
+        arrays.push_values(
+            name("terminated"),
+            vec![n],
+            std::mem::take(&mut self.terminated),
+        )?;
+        arrays.push_values(
+            name("truncated"),
+            vec![n],
+            std::mem::take(&mut self.truncated),
+        )?;
+        arrays.push_values(name("episode"), vec![n], std::mem::take(&mut self.episode))?;
+        let steps = std::mem::take(&mut self.step_in_episode);
+        arrays.push_values(name("step"), vec![n], steps)?;
+        Ok(())
+    }
+
+    /// Takes back what [`take_arrays`](Self::take_arrays) moved out, checking every column's
+    /// type and shape against the sizes.
+    pub fn put_arrays(&mut self, prefix: &str, arrays: &mut Arrays) -> Result<()> {
+        let (n, o, a) = (self.len, self.obs_dim, self.act_dim);
+        let name = |col: &str| format!("{prefix}.{col}");
+        self.obs = arrays.take(&name("obs"), &[n, o])?;
+        self.actions = arrays.take(&name("actions"), &[n, a])?;
+        self.rewards = arrays.take(&name("rewards"), &[n])?;
+        self.next_obs = arrays.take(&name("next_obs"), &[n, o])?;
+        self.terminated = arrays.take(&name("terminated"), &[n])?;
+        self.truncated = arrays.take(&name("truncated"), &[n])?;
+        self.episode = arrays.take(&name("episode"), &[n])?;
+        self.step_in_episode = arrays.take(&name("step"), &[n])?;
+        self.check()
+    }
+
+    /// Checks that the columns and the ring position fit the sizes (a buffer read from a
+    /// checkpoint).
+    pub fn check(&self) -> Result<()> {
+        let (n, o, a) = (self.len, self.obs_dim, self.act_dim);
+        let fits = n <= self.capacity
+            && (self.next < self.capacity || self.capacity == 0)
+            && (n == self.capacity || self.next == n % self.capacity.max(1))
+            && self.obs.len() == n * o
+            && self.next_obs.len() == n * o
+            && self.actions.len() == n * a
+            && [
+                self.rewards.len(),
+                self.terminated.len(),
+                self.truncated.len(),
+                self.episode.len(),
+                self.step_in_episode.len(),
+            ]
+            .iter()
+            .all(|&l| l == n);
+        if fits {
+            Ok(())
+        } else {
+            Err(RlError::Checkpoint(format!(
+                "replay buffer of {n} transitions (capacity {}, next slot {}): its columns do not \
+                 fit its sizes",
+                self.capacity, self.next
+            )))
+        }
     }
 
     /// Whether transition `j` (oldest first) was cut by the time limit.

@@ -7,7 +7,7 @@
 //! value expansion ([`crate::value_expansion`]) trains the same critics on its own targets;
 //! [`Sac::update`] computes the plain one-step targets.
 
-use dynode_autodiff::{Adam, AdamConfig, AdamState, Module, Param, ParamSnapshot, Tape};
+use dynode_autodiff::{Adam, AdamConfig, AdamState, Arrays, Module, Param, ParamSnapshot, Tape};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
@@ -77,6 +77,37 @@ pub struct SacState {
     pub noise_rng: ChaCha8Rng,
     /// Updates done.
     pub updates: u64,
+}
+
+impl SacState {
+    /// Moves the parameters (`{prefix}.params.NAME`) and the three optimisers' moments
+    /// (`{prefix}.actor_opt.m.I`, ...) into `arrays`, leaving the metadata.
+    pub fn take_arrays(&mut self, prefix: &str, arrays: &mut Arrays) -> Result<()> {
+        self.params
+            .take_arrays(&format!("{prefix}.params"), arrays)?;
+        for (name, opt) in self.optimizers() {
+            opt.take_arrays(&format!("{prefix}.{name}"), arrays)?;
+        }
+        Ok(())
+    }
+
+    /// Takes back what [`take_arrays`](Self::take_arrays) moved out.
+    pub fn put_arrays(&mut self, prefix: &str, arrays: &mut Arrays) -> Result<()> {
+        self.params
+            .put_arrays(&format!("{prefix}.params"), arrays)?;
+        for (name, opt) in self.optimizers() {
+            opt.put_arrays(&format!("{prefix}.{name}"), arrays)?;
+        }
+        Ok(())
+    }
+
+    fn optimizers(&mut self) -> [(&'static str, &mut AdamState<f32>); 3] {
+        [
+            ("actor_opt", &mut self.actor_opt),
+            ("critic_opt", &mut self.critic_opt),
+            ("alpha_opt", &mut self.alpha_opt),
+        ]
+    }
 }
 
 #[derive(Default)]

@@ -467,6 +467,7 @@ impl Trainer {
         {
             return Err(RlError::Checkpoint("replay buffer sizes differ".into()));
         }
+        ckpt.replay.check()?;
         match (t.model.as_mut(), &ckpt.model) {
             (Some(m), Some(c)) => m.restore(c)?,
             (None, None) => {}

@@ -1,0 +1,370 @@
+//! The array files of checkpoints: [`dynode_autodiff::Arrays`] encoded as safetensors (network
+//! weights and optimiser moments) or npz (the replay buffer), each named by and recorded with
+//! its SHA-256 checksum in the checkpoint's metadata ([`ArrayFile`]).
+//!
+//! Both formats hold the values' little-endian bytes exactly as in memory, so a round trip is
+//! bit for bit, and both are read by other tools: `safetensors.numpy.load_file` (or
+//! `torch`/`safetensors` in Rust) and `numpy.load`. Element types: `f32` (`F32`, `<f4`), `f64`
+//! (`F64`, `<f8`), `u64` (`U64`, `<u8`), `bool` (`BOOL`, `|b1`). The npz archive is stored
+//! uncompressed with a fixed timestamp, so the same arrays always give the same bytes (the file
+//! names and checksums of an interrupted and an uninterrupted run agree).
+
+use std::borrow::Cow;
+use std::collections::HashMap;
+use std::io::{Cursor, Read as _, Write as _};
+
+use anyhow::{Context, Result, bail};
+use dynode_autodiff::{ArrayData, NamedArray};
+use serde::{Deserialize, Serialize};
+use sha2::{Digest as _, Sha256};
+
+/// A file format of an [`ArrayFile`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ArrayFormat {
+    /// [safetensors](https://huggingface.co/docs/safetensors): an 8-byte header length, a JSON
+    /// header (dtype, shape, byte offsets per tensor), the raw data.
+    Safetensors,
+    /// numpy's `.npz`: a zip archive of one `.npy` file per array (stored, not compressed).
+    Npz,
+}
+
+impl ArrayFormat {
+    /// The file extension.
+    pub fn extension(self) -> &'static str {
+        match self {
+            ArrayFormat::Safetensors => "safetensors",
+            ArrayFormat::Npz => "npz",
+        }
+    }
+
+    /// Encodes `arrays`.
+    pub fn encode(self, arrays: &[NamedArray]) -> Result<Vec<u8>> {
+        match self {
+            ArrayFormat::Safetensors => encode_safetensors(arrays),
+            ArrayFormat::Npz => encode_npz(arrays),
+        }
+    }
+
+    /// Decodes a file written by [`encode`](Self::encode) (or another tool, in these dtypes).
+    pub fn decode(self, bytes: &[u8]) -> Result<Vec<NamedArray>> {
+        match self {
+            ArrayFormat::Safetensors => decode_safetensors(bytes),
+            ArrayFormat::Npz => decode_npz(bytes),
+        }
+    }
+}
+
+/// An array file of a checkpoint, as its metadata records it.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ArrayFile {
+    /// The file's name in the run directory: `STEM.<first 16 hex digits of sha256>.EXT`.
+    pub file: String,
+    /// Its format.
+    pub format: ArrayFormat,
+    /// Its size in bytes.
+    pub bytes: u64,
+    /// SHA-256 of its bytes, 64 hex digits.
+    pub sha256: String,
+}
+
+impl ArrayFile {
+    /// The record of `bytes` to be written as a file of `format` named after `stem` and the
+    /// checksum.
+    pub fn of(stem: &str, format: ArrayFormat, bytes: &[u8]) -> ArrayFile {
+        let sha256 = sha256_hex(bytes);
+        ArrayFile {
+            file: format!("{stem}.{}.{}", &sha256[..16], format.extension()),
+            format,
+            bytes: bytes.len() as u64,
+            sha256,
+        }
+    }
+
+    /// Whether `name` has the form of an array file's name of `stem` (`STEM.<16 hex>.EXT`).
+    pub fn is_name_of(stem: &str, name: &str) -> bool {
+        let Some(rest) = name.strip_prefix(stem).and_then(|r| r.strip_prefix('.')) else {
+            return false;
+        };
+        [ArrayFormat::Safetensors, ArrayFormat::Npz]
+            .iter()
+            .any(|f| {
+                rest.strip_suffix(f.extension())
+                    .and_then(|h| h.strip_suffix('.'))
+                    .is_some_and(|h| h.len() == 16 && h.bytes().all(|b| b.is_ascii_hexdigit()))
+            })
+    }
+}
+
+/// SHA-256 of `bytes` as 64 lowercase hex digits.
+pub fn sha256_hex(bytes: &[u8]) -> String {
+    Sha256::digest(bytes)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect()
+}
+
+/// An array's values as little-endian bytes.
+fn le_bytes(data: &ArrayData) -> Vec<u8> {
+    match data {
+        ArrayData::F32(v) => v.iter().flat_map(|x| x.to_le_bytes()).collect(),
+        ArrayData::F64(v) => v.iter().flat_map(|x| x.to_le_bytes()).collect(),
+        ArrayData::U64(v) => v.iter().flat_map(|x| x.to_le_bytes()).collect(),
+        ArrayData::Bool(v) => v.iter().map(|&b| u8::from(b)).collect(),
+    }
+}
+
+/// Values of `dtype` (an [`ArrayData::dtype`] name) from little-endian bytes.
+fn from_le_bytes(dtype: &str, bytes: &[u8]) -> Result<ArrayData> {
+    fn chunks<const N: usize, T>(bytes: &[u8], f: fn([u8; N]) -> T) -> Result<Vec<T>> {
+        if !bytes.len().is_multiple_of(N) {
+            bail!(
+                "{} bytes are not a whole number of {N}-byte values",
+                bytes.len()
+            );
+        }
+        Ok(bytes
+            .chunks_exact(N)
+            .map(|c| f(c.try_into().expect("chunks_exact")))
+            .collect())
+    }
+    Ok(match dtype {
+        "f32" => ArrayData::F32(chunks(bytes, f32::from_le_bytes)?),
+        "f64" => ArrayData::F64(chunks(bytes, f64::from_le_bytes)?),
+        "u64" => ArrayData::U64(chunks(bytes, u64::from_le_bytes)?),
+        "bool" => ArrayData::Bool(
+            bytes
+                .iter()
+                .map(|&b| match b {
+                    0 => Ok(false),
+                    1 => Ok(true),
+                    _ => bail!("{b} is not a bool"),
+                })
+                .collect::<Result<_>>()?,
+        ),
+        other => bail!("element type {other} is not one of f32, f64, u64, bool"),
+    })
+}
+
+/// An array as a safetensors tensor (its bytes converted on demand).
+struct Tensor<'a>(&'a NamedArray);
+
+fn st_dtype(data: &ArrayData) -> safetensors::Dtype {
+    use safetensors::Dtype;
+    match data {
+        ArrayData::F32(_) => Dtype::F32,
+        ArrayData::F64(_) => Dtype::F64,
+        ArrayData::U64(_) => Dtype::U64,
+        ArrayData::Bool(_) => Dtype::BOOL,
+    }
+}
+
+impl safetensors::View for Tensor<'_> {
+    fn dtype(&self) -> safetensors::Dtype {
+        st_dtype(&self.0.data)
+    }
+    fn shape(&self) -> &[usize] {
+        &self.0.shape
+    }
+    fn data(&self) -> Cow<'_, [u8]> {
+        Cow::Owned(le_bytes(&self.0.data))
+    }
+    fn data_len(&self) -> usize {
+        let width = match self.0.data {
+            ArrayData::F32(_) => 4,
+            ArrayData::F64(_) | ArrayData::U64(_) => 8,
+            ArrayData::Bool(_) => 1,
+        };
+        self.0.data.len() * width
+    }
+}
+
+/// The `__metadata__` of our safetensors files.
+const SAFETENSORS_FORMAT: (&str, &str) = ("format", "dynode-checkpoint");
+
+fn encode_safetensors(arrays: &[NamedArray]) -> Result<Vec<u8>> {
+    let info = HashMap::from([(
+        SAFETENSORS_FORMAT.0.to_string(),
+        SAFETENSORS_FORMAT.1.to_string(),
+    )]);
+    safetensors::serialize(
+        arrays.iter().map(|a| (a.name.as_str(), Tensor(a))),
+        Some(info),
+    )
+    .context("encoding safetensors")
+}
+
+fn decode_safetensors(bytes: &[u8]) -> Result<Vec<NamedArray>> {
+    use safetensors::Dtype;
+    let st = safetensors::SafeTensors::deserialize(bytes).context("not a safetensors file")?;
+    let mut out = Vec::new();
+    for (name, view) in st.tensors() {
+        let dtype = match view.dtype() {
+            Dtype::F32 => "f32",
+            Dtype::F64 => "f64",
+            Dtype::U64 => "u64",
+            Dtype::BOOL => "bool",
+            other => bail!("tensor `{name}` has dtype {other:?}, not one of F32, F64, U64, BOOL"),
+        };
+        let data = from_le_bytes(dtype, view.data()).with_context(|| format!("tensor `{name}`"))?;
+        out.push(NamedArray {
+            shape: view.shape().to_vec(),
+            name,
+            data,
+        });
+    }
+    Ok(out)
+}
+
+fn encode_npz(arrays: &[NamedArray]) -> Result<Vec<u8>> {
+    use zip::write::SimpleFileOptions;
+    let mut zip = zip::ZipWriter::new(Cursor::new(Vec::new()));
+    for a in arrays {
+        let options = SimpleFileOptions::default()
+            .compression_method(zip::CompressionMethod::Stored)
+            .last_modified_time(zip::DateTime::default())
+            .unix_permissions(0o644)
+            .large_file(a.data.len() * 8 >= u32::MAX as usize);
+        zip.start_file(format!("{}.npy", a.name), options)
+            .context("encoding npz")?;
+        let shape: Vec<u64> = a.shape.iter().map(|&d| d as u64).collect();
+        let written = match &a.data {
+            ArrayData::F32(v) => write_npy(&mut zip, &shape, v),
+            ArrayData::F64(v) => write_npy(&mut zip, &shape, v),
+            ArrayData::U64(v) => write_npy(&mut zip, &shape, v),
+            ArrayData::Bool(v) => write_npy(&mut zip, &shape, v),
+        };
+        written.with_context(|| format!("encoding array `{}` as .npy", a.name))?;
+    }
+    Ok(zip.finish().context("encoding npz")?.into_inner())
+}
+
+/// Writes `values` of `shape` as one `.npy` file through `w`.
+fn write_npy<T, W>(w: &mut W, shape: &[u64], values: &[T]) -> std::io::Result<()>
+where
+    T: npyz::AutoSerialize + Copy,
+    W: std::io::Write,
+{
+    use npyz::WriterBuilder as _;
+    let mut out = std::io::BufWriter::with_capacity(1 << 20, w);
+    let mut writer = npyz::WriteOptions::new()
+        .default_dtype()
+        .shape(shape)
+        .writer(&mut out)
+        .begin_nd()?;
+    writer.extend(values.iter().copied())?;
+    writer.finish()?;
+    out.flush()
+}
+
+fn decode_npz(bytes: &[u8]) -> Result<Vec<NamedArray>> {
+    let mut zip = zip::ZipArchive::new(Cursor::new(bytes)).context("not an npz (zip) file")?;
+    let mut out = Vec::new();
+    for i in 0..zip.len() {
+        let mut file = zip.by_index(i).context("reading the npz archive")?;
+        let file_name = file.name().context("reading the npz archive")?.into_owned();
+        let Some(name) = npyz::npz::array_name_from_file_name(&file_name).map(str::to_string)
+        else {
+            continue;
+        };
+        let mut npy = Vec::with_capacity(file.size() as usize);
+        file.read_to_end(&mut npy)
+            .with_context(|| format!("reading array `{name}`"))?;
+        let arr = npyz::NpyFile::new(&npy[..]).with_context(|| format!("array `{name}`"))?;
+        if arr.order() != npyz::Order::C {
+            bail!("array `{name}` is in Fortran order, not C (row-major)");
+        }
+        let shape = arr.shape().iter().map(|&d| d as usize).collect();
+        let descr = arr.dtype().descr();
+        let data = match descr.as_str() {
+            "'<f4'" => ArrayData::F32(arr.into_vec()?),
+            "'<f8'" => ArrayData::F64(arr.into_vec()?),
+            "'<u8'" => ArrayData::U64(arr.into_vec()?),
+            "'|b1'" => ArrayData::Bool(arr.into_vec()?),
+            other => bail!("array `{name}` has dtype {other}, not one of <f4, <f8, <u8, |b1"),
+        };
+        out.push(NamedArray { name, shape, data });
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sample() -> Vec<NamedArray> {
+        let a = |name: &str, shape: Vec<usize>, data| NamedArray {
+            name: name.into(),
+            shape,
+            data,
+        };
+        vec![
+            a(
+                "w",
+                vec![2, 2],
+                ArrayData::F32(vec![1.5, -0.0, f32::MIN_POSITIVE, f32::from_bits(1)]),
+            ),
+            a("x", vec![3], ArrayData::F64(vec![0.1, f64::MAX, -1e-300])),
+            a("id", vec![2], ArrayData::U64(vec![0, u64::MAX])),
+            a("done", vec![2], ArrayData::Bool(vec![true, false])),
+            a("empty", vec![0, 4], ArrayData::F64(vec![])),
+        ]
+    }
+
+    fn sorted(mut v: Vec<NamedArray>) -> Vec<NamedArray> {
+        v.sort_by(|a, b| a.name.cmp(&b.name));
+        v
+    }
+
+    #[test]
+    fn both_formats_round_trip_bit_for_bit_and_deterministically() {
+        for f in [ArrayFormat::Safetensors, ArrayFormat::Npz] {
+            let bytes = f.encode(&sample()).unwrap();
+            assert_eq!(bytes, f.encode(&sample()).unwrap(), "{f:?}");
+            let back = f.decode(&bytes).unwrap();
+            // Bit patterns, not float equality (-0.0, subnormals).
+            let bits = |v: &[NamedArray]| format!("{:?}", sorted(v.to_vec()));
+            assert_eq!(bits(&back), bits(&sample()), "{f:?}");
+        }
+    }
+
+    #[test]
+    fn headers_are_the_standard_ones() {
+        let st = ArrayFormat::Safetensors.encode(&sample()).unwrap();
+        let n = u64::from_le_bytes(st[..8].try_into().unwrap()) as usize;
+        let header: serde_json::Value = serde_json::from_slice(&st[8..8 + n]).unwrap();
+        assert_eq!(header["w"]["dtype"], "F32");
+        assert_eq!(header["w"]["shape"], serde_json::json!([2, 2]));
+        assert_eq!(header["done"]["dtype"], "BOOL");
+        assert_eq!(header["__metadata__"]["format"], "dynode-checkpoint");
+        let npz = ArrayFormat::Npz.encode(&sample()).unwrap();
+        assert_eq!(&npz[..4], b"PK\x03\x04");
+        let mut zip = zip::ZipArchive::new(Cursor::new(&npz[..])).unwrap();
+        let mut npy = Vec::new();
+        zip.by_name("x.npy").unwrap().read_to_end(&mut npy).unwrap();
+        assert_eq!(&npy[..6], b"\x93NUMPY");
+        let header = String::from_utf8_lossy(&npy[10..]);
+        assert!(header.contains("'descr': '<f8'"), "{header}");
+        assert!(header.contains("'fortran_order': False"), "{header}");
+        assert!(header.contains("'shape': (3,"), "{header}");
+    }
+
+    #[test]
+    fn damaged_files_are_errors() {
+        for f in [ArrayFormat::Safetensors, ArrayFormat::Npz] {
+            let bytes = f.encode(&sample()).unwrap();
+            assert!(f.decode(&bytes[..bytes.len() / 2]).is_err(), "{f:?}");
+            assert!(f.decode(b"").is_err(), "{f:?}");
+        }
+        assert!(ArrayFile::is_name_of(
+            "replay",
+            "replay.0123456789abcdef.npz"
+        ));
+        assert!(!ArrayFile::is_name_of("replay", "replay.0123.npz"));
+        assert!(!ArrayFile::is_name_of(
+            "replay",
+            "checkpoint.0123456789abcdef.npz"
+        ));
+    }
+}

@@ -1,0 +1,372 @@
+//! Checkpoint files (in-process runs): an agent checkpoint is `checkpoint.json` metadata plus
+//! a safetensors file (weights, Adam moments) and an npz file (replay buffer) that numpy reads
+//! back value for value; a model run's weights are in safetensors; a damaged, truncated or
+//! missing array file is an error naming it (nothing is deleted, nothing panics); a checkpoint
+//! in the JSON format of earlier versions still resumes, bit for bit; array files of older
+//! checkpoints are removed after a save.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use dynode_experiments::agent::AgentCheckpoint;
+use dynode_experiments::arrayfile::{ArrayFormat, sha256_hex};
+use dynode_experiments::run::RunCheckpoint;
+use dynode_experiments::rundir::{files, load_checkpoint, save_json};
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("dynode-ckpt-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn dynode(args: &[&str]) -> anyhow::Result<()> {
+    let mut all = vec!["dynode".to_string()];
+    all.extend(args.iter().map(|s| s.to_string()));
+    dynode_experiments::cli::main_with_output(all, &mut std::io::sink())
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+const AGENT: &str = r#"(
+    name: "ckpt",
+    tasks: ["mountaincar-continuous"],
+    algorithms: ["dynode-sac"],
+    seeds: [0],
+    rl: (
+        total_steps: 500,
+        initial_random_steps: 200,
+        learning_starts: 200,
+        sac: (hidden: [16, 16], batch_size: 16),
+        mve: (horizon: 3, start_step: 300),
+        model: Some((kind: DyNode(solver: Rk4, window: 3, substeps: 1), hidden: [16, 16], batch_size: 16)),
+        model_training: (every: 50, steps: 5, warmup_steps: 20),
+        eval: (every: 200, episodes: 1),
+    ),
+    output: (checkpoint_every: 100, log_every: 50, recording: false),
+)
+"#;
+
+const RUN: &str = "runs/mountaincar-continuous/dynode-sac/seed0";
+
+/// Writes `ck` as versions before array files did: one JSON value, without `files`.
+fn save_legacy(path: &Path, ck: &impl serde::Serialize) {
+    let mut v = serde_json::to_value(ck).unwrap();
+    v.as_object_mut().unwrap().remove("files");
+    save_json(path, &v, false).unwrap();
+}
+
+/// The checkpoint array files in `dir`, sorted.
+fn array_files(dir: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.ends_with(".safetensors") || n.ends_with(".npz"))
+        .collect();
+    v.sort();
+    v
+}
+
+/// The summary's JSON without its wall-clock fields.
+fn results(run: &Path) -> serde_json::Value {
+    let mut v: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(run.join("summary.json")).unwrap()).unwrap();
+    v.as_object_mut().unwrap().remove("timing");
+    v
+}
+
+/// A Python with numpy: the MuJoCo venv's, else `python3`; `None` (with a note) if neither.
+fn python_with_numpy() -> Option<PathBuf> {
+    let venv = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../target/mujoco-venv/bin/python");
+    for py in [venv, PathBuf::from("python3")] {
+        let ok = Command::new(&py)
+            .args(["-c", "import numpy"])
+            .output()
+            .is_ok_and(|o| o.status.success());
+        if ok {
+            return Some(py);
+        }
+    }
+    eprintln!("note: no Python with numpy found; the numpy interop check is skipped");
+    None
+}
+
+/// Reads every array of `npz` and `safetensors` with numpy (safetensors by its documented
+/// layout: 8-byte header length, JSON header, raw data) and prints `name dtype shape sha256`
+/// of each array's bytes.
+const READ_WITH_NUMPY: &str = r#"
+import hashlib, json, struct, sys
+import numpy as np
+for name, arr in np.load(sys.argv[1]).items():
+    print(name, arr.dtype.str, list(arr.shape), hashlib.sha256(arr.tobytes()).hexdigest())
+raw = open(sys.argv[2], "rb").read()
+n = struct.unpack("<Q", raw[:8])[0]
+header = json.loads(raw[8:8 + n])
+types = {"F32": "<f4", "F64": "<f8", "U64": "<u8", "BOOL": "|b1"}
+for name, t in header.items():
+    if name == "__metadata__":
+        continue
+    a, b = t["data_offsets"]
+    arr = np.frombuffer(raw[8 + n + a:8 + n + b], dtype=types[t["dtype"]]).reshape(t["shape"])
+    print(name, arr.dtype.str, list(arr.shape), hashlib.sha256(arr.tobytes()).hexdigest())
+"#;
+
+/// The same listing from our own reader.
+fn listing_in_rust(npz: &Path, st: &Path) -> Vec<String> {
+    let mut out = Vec::new();
+    for (path, format) in [(npz, ArrayFormat::Npz), (st, ArrayFormat::Safetensors)] {
+        let arrays = format.decode(&std::fs::read(path).unwrap()).unwrap();
+        for a in arrays {
+            let (descr, bytes): (&str, Vec<u8>) = match &a.data {
+                dynode_autodiff::ArrayData::F32(v) => {
+                    ("<f4", v.iter().flat_map(|x| x.to_le_bytes()).collect())
+                }
+                dynode_autodiff::ArrayData::F64(v) => {
+                    ("<f8", v.iter().flat_map(|x| x.to_le_bytes()).collect())
+                }
+                dynode_autodiff::ArrayData::U64(v) => {
+                    ("<u8", v.iter().flat_map(|x| x.to_le_bytes()).collect())
+                }
+                dynode_autodiff::ArrayData::Bool(v) => {
+                    ("|b1", v.iter().map(|&b| b as u8).collect())
+                }
+            };
+            out.push(format!(
+                "{} {descr} {:?} {}",
+                a.name,
+                a.shape,
+                sha256_hex(&bytes)
+            ));
+        }
+    }
+    out.sort();
+    out
+}
+
+#[test]
+fn agent_checkpoints_are_array_files_that_numpy_reads_and_resume_exactly() {
+    let root = scratch("agent");
+    let config = root.join("agent.ron");
+    std::fs::write(&config, AGENT).unwrap();
+    let (full, cut, legacy) = (root.join("full"), root.join("cut"), root.join("legacy"));
+    dynode(&[
+        "train-agent",
+        "--config",
+        s(&config),
+        "--out",
+        s(&full),
+        "--quiet",
+    ])
+    .unwrap();
+    for out in [&cut, &legacy] {
+        let args = [
+            "train-agent",
+            "--config",
+            s(&config),
+            "--out",
+            s(out),
+            "--quiet",
+        ];
+        dynode(&[&args[..], &["--stop-after", "300"]].concat()).unwrap();
+    }
+    let run = cut.join(RUN);
+    let names = array_files(&run);
+    assert_eq!(names.len(), 2, "{names:?}");
+    let (npz, st) = (run.join(&names[1]), run.join(&names[0]));
+    assert!(names[0].starts_with("checkpoint.") && names[1].starts_with("replay."));
+    // The metadata records each file's size and checksum, and is small.
+    let meta: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(run.join(files::CHECKPOINT)).unwrap()).unwrap();
+    let recorded = meta["files"].as_array().unwrap();
+    assert_eq!(recorded.len(), 2);
+    for f in recorded {
+        let bytes = std::fs::read(run.join(f["file"].as_str().unwrap())).unwrap();
+        assert_eq!(f["bytes"].as_u64().unwrap(), bytes.len() as u64);
+        assert_eq!(f["sha256"].as_str().unwrap(), sha256_hex(&bytes));
+    }
+    assert!(
+        std::fs::metadata(run.join(files::CHECKPOINT))
+            .unwrap()
+            .len()
+            < 100_000
+    );
+    // Standard headers.
+    let raw = std::fs::read(&st).unwrap();
+    let n = u64::from_le_bytes(raw[..8].try_into().unwrap()) as usize;
+    let header: serde_json::Value = serde_json::from_slice(&raw[8..8 + n]).unwrap();
+    assert_eq!(header["sac.params.actor.0.weight"]["dtype"], "F32");
+    assert_eq!(header["model.params.net.0.weight"]["dtype"], "F32");
+    assert_eq!(std::fs::read(&npz).unwrap()[..4], *b"PK\x03\x04");
+    let rust = listing_in_rust(&npz, &st);
+    assert!(
+        rust.iter()
+            .any(|l| l.starts_with("replay.obs <f8 [300, 2] ")),
+        "{rust:?}"
+    );
+    assert!(
+        rust.iter()
+            .any(|l| l.starts_with("replay.terminated |b1 [300] ")),
+        "{rust:?}"
+    );
+    if let Some(py) = python_with_numpy() {
+        let o = Command::new(py)
+            .args(["-c", READ_WITH_NUMPY, s(&npz), s(&st)])
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let mut numpy: Vec<String> = String::from_utf8(o.stdout)
+            .unwrap()
+            .lines()
+            .map(|l| l.replace(", ", ","))
+            .collect();
+        numpy.sort();
+        let rust: Vec<String> = rust.iter().map(|l| l.replace(", ", ",")).collect();
+        assert_eq!(numpy, rust, "numpy reads other values than ours");
+    }
+
+    // Damaged array files: an error naming the file, nothing deleted or rewritten.
+    let good = std::fs::read(&npz).unwrap();
+    let mut flipped = good.clone();
+    let mid = flipped.len() / 2;
+    flipped[mid] ^= 1;
+    let resume = |out: &Path| {
+        dynode(&[
+            "train-agent",
+            "--config",
+            s(&config),
+            "--out",
+            s(out),
+            "--quiet",
+        ])
+    };
+    for (case, bytes, want) in [
+        ("flipped", Some(flipped), "SHA-256 differs"),
+        (
+            "truncated",
+            Some(good[..good.len() - 7].to_vec()),
+            "bytes, the checkpoint records",
+        ),
+        ("deleted", None, "is missing, but"),
+    ] {
+        match &bytes {
+            Some(b) => std::fs::write(&npz, b).unwrap(),
+            None => std::fs::remove_file(&npz).unwrap(),
+        }
+        let msg = format!("{:#}", resume(&cut).unwrap_err());
+        assert!(msg.contains(&npz.display().to_string()), "{case}: {msg}");
+        assert!(msg.contains(want), "{case}: {msg}");
+        assert!(
+            msg.contains("to restart this run from scratch"),
+            "{case}: {msg}"
+        );
+        assert_eq!(
+            array_files(&run).len(),
+            1 + usize::from(bytes.is_some()),
+            "{case}"
+        );
+        assert!(!run.join("summary.json").exists(), "{case}");
+    }
+    std::fs::write(&npz, &good).unwrap();
+
+    // The same checkpoint in the JSON format of earlier versions (every value inline, no
+    // array files) resumes too.
+    let legacy_run = legacy.join(RUN);
+    let path = legacy_run.join(files::CHECKPOINT);
+    let old: AgentCheckpoint = load_checkpoint(&path, "", |_| Ok(())).unwrap();
+    save_legacy(&path, &old);
+    for f in array_files(&legacy_run) {
+        std::fs::remove_file(legacy_run.join(f)).unwrap();
+    }
+    assert!(std::fs::metadata(&path).unwrap().len() > 100_000);
+
+    for out in [&cut, &legacy] {
+        resume(out).unwrap();
+        let (a, b) = (full.join(RUN), out.join(RUN));
+        assert_eq!(
+            std::fs::read(a.join("metrics.csv")).unwrap(),
+            std::fs::read(b.join("metrics.csv")).unwrap()
+        );
+        assert_eq!(results(&a), results(&b));
+        // Only the final checkpoint's array files are left, the same as the full run's.
+        assert_eq!(array_files(&a), array_files(&b));
+        assert_eq!(array_files(&b).len(), 2);
+    }
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+#[test]
+fn model_checkpoints_keep_their_weights_in_safetensors_and_old_ones_still_resume() {
+    let root = scratch("model");
+    let (full, cut, legacy) = (root.join("full"), root.join("cut"), root.join("legacy"));
+    let args = |out: &Path| {
+        vec![
+            "train-model".to_string(),
+            "--task".into(),
+            "mountaincar-continuous".into(),
+            "--model".into(),
+            "dynode-euler".into(),
+            "--samples".into(),
+            "300".into(),
+            "--iterations".into(),
+            "40".into(),
+            "--out".into(),
+            s(out).into(),
+        ]
+    };
+    let run = |out: &Path, extra: &[&str]| {
+        let mut a = args(out);
+        a.extend(extra.iter().map(|s| s.to_string()));
+        let a: Vec<&str> = a.iter().map(String::as_str).collect();
+        dynode(&a)
+    };
+    run(&full, &[]).unwrap();
+    run(&cut, &["--stop-after", "20"]).unwrap();
+    run(&legacy, &["--stop-after", "20"]).unwrap();
+    let names = array_files(&cut);
+    assert_eq!(names.len(), 1, "{names:?}");
+    let st = cut.join(&names[0]);
+    let arrays = ArrayFormat::Safetensors
+        .decode(&std::fs::read(&st).unwrap())
+        .unwrap();
+    assert!(arrays.iter().any(|a| a.name == "model.params.net.0.weight"));
+    assert!(arrays.iter().any(|a| a.name == "model.adam.v.0"));
+
+    // A damaged safetensors file: an error naming it.
+    let good = std::fs::read(&st).unwrap();
+    let mut bad = good.clone();
+    let last = bad.len() - 1;
+    bad[last] ^= 0x80;
+    std::fs::write(&st, &bad).unwrap();
+    let msg = format!("{:#}", run(&cut, &[]).unwrap_err());
+    assert!(
+        msg.contains(&format!("{} is corrupt", st.display())) && msg.contains("SHA-256"),
+        "{msg}"
+    );
+    let msg = format!("{:#}", dynode(&["evaluate", s(&cut)]).unwrap_err());
+    assert!(
+        msg.contains(&format!("{} is corrupt", st.display())),
+        "{msg}"
+    );
+    assert!(!msg.contains("restart"), "{msg}");
+    std::fs::write(&st, &good).unwrap();
+
+    // The checkpoint in the JSON format of earlier versions.
+    let path = legacy.join(files::CHECKPOINT);
+    let old: RunCheckpoint = load_checkpoint(&path, "", |_| Ok(())).unwrap();
+    save_legacy(&path, &old);
+    for f in array_files(&legacy) {
+        std::fs::remove_file(legacy.join(f)).unwrap();
+    }
+    for out in [&cut, &legacy] {
+        run(out, &[]).unwrap();
+        assert_eq!(
+            std::fs::read(full.join("metrics.csv")).unwrap(),
+            std::fs::read(out.join("metrics.csv")).unwrap()
+        );
+        assert_eq!(results(&full), results(out));
+        assert_eq!(array_files(&full), array_files(out));
+    }
+    let _ = std::fs::remove_dir_all(&root);
+}
