@@ -1011,8 +1011,16 @@ pub(crate) mod tests {
             "checkpoint.json.4242.0.tmp",
             "metrics.csv.1.17.tmp",
             "checkpoint.json.tmp",
+            "replay.0123456789abcdef.npz.42.0.tmp",
+            "checkpoint.0123456789abcdef.safetensors.7.3.tmp",
         ];
-        let kept = ["notes.tmp", "checkpoint.json.x.1.tmp", "data.json.1.2.tmp"];
+        let kept = [
+            "notes.tmp",
+            "checkpoint.json.x.1.tmp",
+            "data.json.1.2.tmp",
+            "replay.npz.1.2.tmp",
+            "replay.0123456789abcdef.npz",
+        ];
         for f in stale.iter().chain(&kept) {
             std::fs::write(dir.join(f), b"partial").unwrap();
         }
