@@ -11,14 +11,10 @@ use std::process::Command;
 use dynode_experiments::agent::AgentCheckpoint;
 use dynode_experiments::arrayfile::{ArrayFormat, sha256_hex};
 use dynode_experiments::run::RunCheckpoint;
-use dynode_experiments::rundir::{files, load_checkpoint, save_json};
 
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("dynode-ckpt-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
+mod common;
+use common::{agent_config, scratch};
+use dynode_experiments::rundir::{files, load_checkpoint, save_json};
 
 fn dynode(args: &[&str]) -> anyhow::Result<()> {
     let mut all = vec!["dynode".to_string()];
@@ -29,25 +25,6 @@ fn dynode(args: &[&str]) -> anyhow::Result<()> {
 fn s(p: &Path) -> &str {
     p.to_str().unwrap()
 }
-
-const AGENT: &str = r#"(
-    name: "ckpt",
-    tasks: ["mountaincar-continuous"],
-    algorithms: ["dynode-sac"],
-    seeds: [0],
-    rl: (
-        total_steps: 500,
-        initial_random_steps: 200,
-        learning_starts: 200,
-        sac: (hidden: [16, 16], batch_size: 16),
-        mve: (horizon: 3, start_step: 300),
-        model: Some((kind: DyNode(solver: Rk4, window: 3, substeps: 1), hidden: [16, 16], batch_size: 16)),
-        model_training: (every: 50, steps: 5, warmup_steps: 20),
-        eval: (every: 200, episodes: 1),
-    ),
-    output: (checkpoint_every: 100, log_every: 50, recording: false),
-)
-"#;
 
 const RUN: &str = "runs/mountaincar-continuous/dynode-sac/seed0";
 
@@ -149,18 +126,9 @@ fn listing_in_rust(npz: &Path, st: &Path) -> Vec<String> {
 fn agent_checkpoints_are_array_files_that_numpy_reads_and_resume_exactly() {
     let root = scratch("agent");
     let config = root.join("agent.ron");
-    std::fs::write(&config, AGENT).unwrap();
+    std::fs::write(&config, agent_config(500, &["dynode-sac"], false)).unwrap();
     let (full, cut, legacy) = (root.join("full"), root.join("cut"), root.join("legacy"));
-    dynode(&[
-        "train-agent",
-        "--config",
-        s(&config),
-        "--out",
-        s(&full),
-        "--quiet",
-    ])
-    .unwrap();
-    for out in [&cut, &legacy] {
+    let train = |out: &Path, extra: &[&str]| {
         let args = [
             "train-agent",
             "--config",
@@ -169,7 +137,11 @@ fn agent_checkpoints_are_array_files_that_numpy_reads_and_resume_exactly() {
             s(out),
             "--quiet",
         ];
-        dynode(&[&args[..], &["--stop-after", "300"]].concat()).unwrap();
+        dynode(&[&args[..], extra].concat())
+    };
+    train(&full, &[]).unwrap();
+    for out in [&cut, &legacy] {
+        train(out, &["--stop-after", "300"]).unwrap();
     }
     let run = cut.join(RUN);
     let names = array_files(&run);
@@ -231,16 +203,7 @@ fn agent_checkpoints_are_array_files_that_numpy_reads_and_resume_exactly() {
     let mut flipped = good.clone();
     let mid = flipped.len() / 2;
     flipped[mid] ^= 1;
-    let resume = |out: &Path| {
-        dynode(&[
-            "train-agent",
-            "--config",
-            s(&config),
-            "--out",
-            s(out),
-            "--quiet",
-        ])
-    };
+    let resume = |out: &Path| train(out, &[]);
     for (case, bytes, want) in [
         ("flipped", Some(flipped), "SHA-256 differs"),
         (

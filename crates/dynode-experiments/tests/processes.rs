@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 use rand::{Rng as _, SeedableRng as _};
 
 mod common;
-use common::{DYNODE, scratch};
+use common::{DYNODE, agent_config, scratch};
 
 /// A model run with frequent checkpoints (about a second in the dev profile).
 fn model_spec(iterations: u64) -> String {
@@ -26,30 +26,6 @@ fn model_spec(iterations: u64) -> String {
     data: (max_len: 100),
     eval: (sequences: 3, steps: 40, seed: 77),
     output: (checkpoint_every: 10, log_every: 5, recording: true),
-)
-"#
-    )
-}
-
-/// Two agent runs (SAC and DyNODE-SAC) with frequent checkpoints.
-fn agent_config(steps: u64) -> String {
-    format!(
-        r#"(
-    name: "processes",
-    tasks: ["mountaincar-continuous"],
-    algorithms: ["sac", "dynode-sac"],
-    seeds: [0],
-    rl: (
-        total_steps: {steps},
-        initial_random_steps: 200,
-        learning_starts: 200,
-        sac: (hidden: [16, 16], batch_size: 16),
-        mve: (horizon: 3, start_step: 300),
-        model: Some((kind: DyNode(solver: Rk4, window: 3, substeps: 1), hidden: [16, 16], batch_size: 16)),
-        model_training: (every: 50, steps: 5, warmup_steps: 20),
-        eval: (every: 200, episodes: 1),
-    ),
-    output: (checkpoint_every: 100, log_every: 50, recording: true),
 )
 "#
     )
@@ -127,7 +103,7 @@ fn a_second_process_on_a_run_dir_or_out_is_refused() {
     let root = scratch("lock");
     let (spec, agents) = (root.join("run.ron"), root.join("agents.ron"));
     std::fs::write(&spec, model_spec(600)).unwrap();
-    std::fs::write(&agents, agent_config(1200)).unwrap();
+    std::fs::write(&agents, agent_config(1200, &["sac", "dynode-sac"], true)).unwrap();
     for i in 0..3 {
         let dir = root.join(format!("model{i}"));
         second_is_refused(train_model(&spec, &dir), train_model(&spec, &dir), &dir);
@@ -259,7 +235,7 @@ fn killed_runs_resume_to_identical_results() {
     let root = scratch("faults");
     let (spec, agents) = (root.join("run.ron"), root.join("agents.ron"));
     std::fs::write(&spec, model_spec(400)).unwrap();
-    std::fs::write(&agents, agent_config(1200)).unwrap();
+    std::fs::write(&agents, agent_config(1200, &["sac", "dynode-sac"], true)).unwrap();
     let n = kills();
     let model = killed_and_resumed(
         |dir| train_model(&spec, dir),
