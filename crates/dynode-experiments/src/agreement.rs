@@ -1,17 +1,43 @@
 //! Agreement of a model-accuracy reproduction with the paper's Table 1, the yardstick of the
-//! protocol study (docs/reproduction.md): for each (task, samples) cell and each DyNODE
-//! variant, whether "DyNODE beats the NN" has the paper's answer, and the ratio of our MPE to
-//! the paper's for every model, summarised as the share of agreeing cells and the geometric
-//! mean and spread of the ratios.
+//! protocol study (docs/reproduction.md): each model against the NN paired by seed
+//! ([`paired`], also the report's paired table), whether "DyNODE beats the NN" has the paper's
+//! answer in each (task, samples) cell, and the ratio of our MPE to the paper's for every
+//! model, summarised as the share of agreeing cells and the geometric mean and spread of the
+//! ratios.
 //!
-//! Ours is the median over seeds, a diverged seed ([`crate::stats::diverged`]) ranked as
+//! Ours is the median over seeds, a diverged seed ([`RunSummary::ranked_mpe`]) ranked as
 //! infinitely bad, so it cannot drag a mean; the paper's is its mean over seeds.
 
 use std::fmt::Write as _;
 
 use crate::paper::{PAPER_MODELS, PAPER_TABLE1};
-use crate::results::Collection;
-use crate::stats::{diverged, median};
+use crate::results::{Collection, RunSummary};
+use crate::stats::{Paired, median};
+
+/// One model against the NN (`nn`) on the seeds both ran (their data is the same per seed).
+pub fn paired(c: &Collection, task: &str, model: &str, samples: usize) -> Option<Paired> {
+    let ours = c.group(task, model, samples)?;
+    let nn = c.group(task, PAPER_MODELS[0], samples)?;
+    let (a, b): (Vec<f64>, Vec<f64>) = ours
+        .iter()
+        .filter_map(|r| {
+            let n = nn.iter().find(|n| n.seed == r.seed)?;
+            Some((r.ranked_mpe(), n.ranked_mpe()))
+        })
+        .unzip();
+    (!a.is_empty()).then(|| Paired::new(&a, &b))
+}
+
+/// Whether a ratio (model / NN) says the model is better (`Some(true)`), worse, or neither.
+pub fn better(ratio: f64) -> Option<bool> {
+    if ratio < 1.0 {
+        Some(true)
+    } else if ratio > 1.0 {
+        Some(false)
+    } else {
+        None
+    }
+}
 
 /// One (task, samples, DyNODE variant) comparison with the NN.
 #[derive(Clone, Debug, PartialEq)]
@@ -24,7 +50,8 @@ pub struct Ordering {
     pub model: &'static str,
     /// The paper has this DyNODE variant's MPE below the NN's.
     pub paper_dynode_better: bool,
-    /// Our median MPE of the variant is below the NN's.
+    /// Our paired comparison ([`paired`]: the median over seeds of variant / NN) says the
+    /// variant is better.
     pub ours_dynode_better: bool,
 }
 
@@ -75,46 +102,33 @@ pub struct RatioSummary {
 
 impl Agreement {
     /// The agreement of the model runs in `c` (model names `nn`, `dynode-euler`, `dynode-rk4`).
+    /// A cell whose paired ratio is exactly 1 (ties) has no ordering.
     pub fn of(c: &Collection) -> Agreement {
-        let ours = |task: &str, model: &str, samples: usize| {
-            let key = (task.to_string(), model.to_string(), samples);
-            let runs = c.groups.get(&key).filter(|r| !r.is_empty())?;
-            let mpes: Vec<f64> = runs
-                .iter()
-                .map(|s| {
-                    if diverged(s.eval.mpe, s.no_change_mpe) {
-                        f64::INFINITY
-                    } else {
-                        s.eval.mpe
-                    }
-                })
-                .collect();
-            Some(median(&mpes))
-        };
         let mut a = Agreement::default();
         for (samples, _, task, paper) in PAPER_TABLE1 {
             let Some(task) = task else { continue };
             for (m, model) in PAPER_MODELS.iter().enumerate() {
-                if let Some(o) = ours(task, model, *samples) {
-                    a.ratios.push(Ratio {
-                        task: task.to_string(),
-                        samples: *samples,
-                        model,
-                        ratio: o / paper[m].0,
-                    });
+                let Some(runs) = c.group(task, model, *samples).filter(|r| !r.is_empty()) else {
+                    continue;
+                };
+                let mpes: Vec<f64> = runs.iter().map(RunSummary::ranked_mpe).collect();
+                a.ratios.push(Ratio {
+                    task: task.to_string(),
+                    samples: *samples,
+                    model,
+                    ratio: median(&mpes) / paper[m].0,
+                });
+                if m == 0 {
+                    continue;
                 }
-            }
-            let Some(nn) = ours(task, PAPER_MODELS[0], *samples) else {
-                continue;
-            };
-            for (m, model) in PAPER_MODELS.iter().enumerate().skip(1) {
-                if let Some(d) = ours(task, model, *samples) {
+                let ours = paired(c, task, model, *samples).and_then(|p| better(p.ratio));
+                if let (Some(ours), Some(theirs)) = (ours, better(paper[m].0 / paper[0].0)) {
                     a.orderings.push(Ordering {
                         task: task.to_string(),
                         samples: *samples,
                         model,
-                        paper_dynode_better: paper[m].0 < paper[0].0,
-                        ours_dynode_better: d < nn,
+                        paper_dynode_better: theirs,
+                        ours_dynode_better: ours,
                     });
                 }
             }
@@ -159,7 +173,8 @@ impl Agreement {
         let mut md = String::from(
             "## Agreement with the paper\n\nOurs: the median MPE over seeds (a diverged seed \
              ranks as infinitely bad); the paper's: its mean. Ordering: does the DyNODE \
-             variant beat the NN in the cell, as in the paper? Ratio: our MPE / the paper's.\n\n\
+             variant beat the NN in the cell (ours: the paired median ratio above), as in the \
+             paper? Ratio: our MPE / the paper's.\n\n\
              | model | ordering agrees | ratio ours / paper: geometric mean [min, max] |\n\
              |---|---|---|\n",
         );

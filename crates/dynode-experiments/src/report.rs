@@ -11,12 +11,13 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 
+use crate::agreement::{better, paired};
 use crate::outln;
 use crate::output::Output;
 use crate::paper::{PAPER_MODELS, PAPER_TABLE1, PaperRow};
 use crate::results::Collection;
 use crate::rundir::write_atomic;
-use crate::stats::{DIVERGED_RATIO, Paired, SeedStats, mean_std};
+use crate::stats::{DIVERGED_RATIO, SeedStats, mean_std};
 
 /// A Table 1 row: label, our task (if we have one), the paper's values (if any).
 type TableRow = (String, Option<String>, Option<[(f64, f64); 3]>);
@@ -293,31 +294,6 @@ pub fn table1_details(c: &Collection) -> String {
             .collect()
     }));
     md
-}
-
-/// One model against the NN on the seeds both ran (their data is the same per seed).
-fn paired(c: &Collection, task: &str, model: &str, samples: usize) -> Option<Paired> {
-    let ours = c.group(task, model, samples)?;
-    let nn = c.group(task, BASELINE, samples)?;
-    let (a, b): (Vec<f64>, Vec<f64>) = ours
-        .iter()
-        .filter_map(|r| {
-            let n = nn.iter().find(|n| n.seed == r.seed)?;
-            Some((r.ranked_mpe(), n.ranked_mpe()))
-        })
-        .unzip();
-    (!a.is_empty()).then(|| Paired::new(&a, &b))
-}
-
-/// Whether a ratio (model / NN) says the model is better (`Some(true)`), worse, or neither.
-fn better(ratio: f64) -> Option<bool> {
-    if ratio < 1.0 {
-        Some(true)
-    } else if ratio > 1.0 {
-        Some(false)
-    } else {
-        None
-    }
 }
 
 /// The paired comparison of every other model with the NN per (task, samples) cell: wins out
