@@ -58,6 +58,7 @@ pub mod agreement;
 pub mod arrayfile;
 pub mod cli;
 pub mod config;
+pub mod curves;
 pub mod data;
 pub mod fig3;
 pub mod output;

@@ -661,6 +661,7 @@ pub fn write_report(c: &Collection, out: &Path, fig4_samples: usize) -> Result<R
     if !c.agents.is_empty() {
         let mut md = String::from("# Agents: SAC, MVE-SAC, DyNODE-SAC\n\n");
         md.push_str(&agents_markdown(c));
+        md.push_str(&crate::curves::CurveSummary::of(c).markdown());
         if !c.unavailable.is_empty() {
             let _ = writeln!(md, "\nNot available in this build or on this machine:");
             for (t, why) in &c.unavailable {
