@@ -350,6 +350,23 @@ mod tests {
         }
     }
 
+    /// The one-sitting Figure 8 profile (issue 15, item 3) parses and validates, and has the
+    /// issue's shape: two of the paper's tasks, the three algorithms, at least 3 seeds, the
+    /// reference update settings (only the step budget and the evaluation schedule changed).
+    #[test]
+    fn fig8_profile_parses_with_the_reference_updates() {
+        let path = crate::config::configs_dir().join("fig8-profile.ron");
+        let text = std::fs::read_to_string(&path).unwrap();
+        let c = AgentConfig::from_ron(&text, &path).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(c.tasks, ["cartpole-swingup", "reacher-easy"]);
+        assert_eq!(c.algorithms.len(), 3);
+        assert!(c.seeds.len() >= 3);
+        let reference = dynode_rl::RlConfig::default();
+        assert_eq!(c.rl.sac, reference.sac);
+        assert_eq!(c.rl.mve, reference.mve);
+        assert_eq!(c.rl.model_training, reference.model_training);
+    }
+
     /// The protocol study's candidate configs (configs/protocols) parse and validate, and
     /// differ from today's protocol in what their header says.
     #[test]
