@@ -4,6 +4,8 @@
 //! `updates_per_step` SAC updates (with value expansion once the model is warm); evaluate
 //! deterministically every `eval.every` steps. Checkpoint and resume at any step.
 
+use std::sync::Mutex;
+
 use dynode_dynamics::{DynamicsModel, build_model};
 use dynode_envs::Env;
 use rand::{Rng, RngCore, SeedableRng};
@@ -48,6 +50,9 @@ pub struct Trainer {
     sac: Sac,
     replay: ReplayBuffer,
     model: Option<Box<dyn DynamicsModel>>,
+    /// With `matmul_threads >= 2`: a copy of the model, synchronised after every change, that
+    /// predicts half of each imagined batch on a second thread ([`ImaginedWorld::twin`]).
+    twin: Option<Mutex<Box<dyn DynamicsModel>>>,
     model_ready: bool,
     rngs: RngStreams,
     step: u64,
@@ -91,8 +96,16 @@ impl Trainer {
             Some(m) => Some(build_model(&m, od, ad, env.control_timestep())?),
         };
         sac.tape().set_matmul_threads(config.matmul_threads);
+        let twin = match (&model, config.model_config()) {
+            (Some(_), Some(m)) if config.matmul_threads >= 2 => {
+                let twin = build_model(&m, od, ad, env.control_timestep())?;
+                twin.set_matmul_threads(1);
+                Some(Mutex::new(twin))
+            }
+            _ => None,
+        };
         if let Some(m) = &model {
-            m.set_matmul_threads(config.matmul_threads);
+            m.set_matmul_threads(prediction_threads(&config, twin.is_some()));
         }
         let mut rngs = RngStreams {
             explore: stream(config.seed, 1),
@@ -113,6 +126,7 @@ impl Trainer {
             scale,
             sac,
             model,
+            twin,
             model_ready: false,
             rngs,
             step: 0,
@@ -307,10 +321,15 @@ impl Trainer {
             return Ok(());
         };
         if steps == 0 {
-            return Ok(());
+            return self.sync_twin();
         }
+        let Some(model) = self.model.as_mut() else {
+            return Ok(());
+        };
         let (batch, horizon) = (model.config().batch_size, model.config().window());
         let (mut loss, mut reward_loss) = (0.0, None::<f64>);
+        // Training splits its products over the threads; prediction splits rows (the twin).
+        model.set_matmul_threads(self.config.matmul_threads);
         for _ in 0..steps {
             let w =
                 self.replay
@@ -321,9 +340,20 @@ impl Trainer {
                 *reward_loss.get_or_insert(0.0) += r;
             }
         }
+        model.set_matmul_threads(prediction_threads(&self.config, self.twin.is_some()));
+        self.sync_twin()?;
         sink.record(self.step, "model/loss", loss / steps as f64);
         if let Some(r) = reward_loss {
             sink.record(self.step, "model/reward_loss", r / steps as f64);
+        }
+        Ok(())
+    }
+
+    /// Copies the model into its twin (parameters, normaliser, everything a checkpoint holds).
+    fn sync_twin(&mut self) -> Result<()> {
+        if let (Some(model), Some(twin)) = (&self.model, &mut self.twin) {
+            let twin = twin.get_mut().unwrap_or_else(|e| e.into_inner());
+            twin.restore(&model.checkpoint())?;
         }
         Ok(())
     }
@@ -338,6 +368,7 @@ impl Trainer {
             Some(model) if mve => {
                 let world = ImaginedWorld {
                     model,
+                    twin: self.twin.as_ref(),
                     env: self.reward_env.as_ref(),
                     scale: &self.scale,
                 };
@@ -469,7 +500,10 @@ impl Trainer {
         }
         ckpt.replay.check()?;
         match (t.model.as_mut(), &ckpt.model) {
-            (Some(m), Some(c)) => m.restore(c)?,
+            (Some(m), Some(c)) => {
+                m.restore(c)?;
+                t.sync_twin()?;
+            }
             (None, None) => {}
             _ => {
                 return Err(RlError::Checkpoint(
@@ -499,6 +533,12 @@ impl Trainer {
         t.evals = ckpt.evals.clone();
         Ok(t)
     }
+}
+
+/// Threads of the model's own products when it predicts: 1 when a twin takes the second
+/// thread, else the config's.
+fn prediction_threads(config: &RlConfig, twin: bool) -> usize {
+    if twin { 1 } else { config.matmul_threads }
 }
 
 fn record_update(sink: &mut dyn MetricsSink, step: u64, s: &UpdateStats) {

@@ -13,6 +13,8 @@
 //! otherwise. The critic trains on all `H + 1` pairs `(s_t, a_t)` towards their own `y_t`
 //! (TD-k), pairs after a terminal state weighted 0. With `H = 0` this is SAC's target.
 
+use std::sync::Mutex;
+
 use dynode_dynamics::DynamicsModel;
 use dynode_envs::Env;
 
@@ -92,6 +94,21 @@ pub struct ExpansionBuffers {
     log_probs: Vec<f32>,
     alive: Vec<f32>,
     bootstrap: Vec<f32>,
+    /// `H x [batch, obs_dim]`: the imagined states `s_1..s_H` (learned rewards).
+    imagined_obs: Vec<f64>,
+    /// `H x [batch, act_dim]`: their env actions.
+    imagined_actions: Vec<f64>,
+}
+
+/// An error naming the first non-finite imagined reward of step `k`.
+fn check_rewards(rewards: &[f64], k: usize, update: u64) -> Result<()> {
+    match rewards.iter().position(|v| !v.is_finite()) {
+        Some(i) => Err(RlError::NonFinite {
+            what: format!("imagined reward (step {k}, sample {i})"),
+            update,
+        }),
+        None => Ok(()),
+    }
 }
 
 /// What an expansion imagines in: the learned model, the env that provides the true reward
@@ -101,10 +118,62 @@ pub struct ExpansionBuffers {
 pub struct ImaginedWorld<'a> {
     /// The learned dynamics.
     pub model: &'a dyn DynamicsModel,
+    /// An exact copy of `model` (same parameters and normaliser) that predicts the second
+    /// half of every batch on a second thread, or `None` to predict on the calling thread.
+    /// Each row's prediction does not depend on the rows beside it, so the results are
+    /// bitwise those of `model` alone.
+    pub twin: Option<&'a Mutex<Box<dyn DynamicsModel>>>,
     /// Reward function and terminal test.
     pub env: &'a dyn Env,
     /// Policy actions to env actions.
     pub scale: &'a ActionScale,
+}
+
+/// What a model computes per row: `predict` or `predict_reward`.
+type RowMap = dyn Fn(&dyn DynamicsModel, &[f64], &[f64], usize) -> Result<Vec<f64>> + Sync;
+
+impl ImaginedWorld<'_> {
+    /// `f` on `rows` rows of `obs` and `actions`: on the model alone, or the first half on
+    /// the model and the second half on the twin in a second thread.
+    fn per_row(&self, f: &RowMap, obs: &[f64], actions: &[f64], rows: usize) -> Result<Vec<f64>> {
+        let Some(twin) = self.twin.filter(|_| rows >= 2) else {
+            return f(self.model, obs, actions, rows);
+        };
+        let half = rows / 2;
+        let (od, ad) = (obs.len() / rows, actions.len() / rows);
+        let (o1, o2) = obs.split_at(half * od);
+        let (a1, a2) = actions.split_at(half * ad);
+        let (first, second) = std::thread::scope(|scope| {
+            let second = scope.spawn(|| {
+                let twin = twin.lock().unwrap_or_else(|e| e.into_inner());
+                f(twin.as_ref(), o2, a2, rows - half)
+            });
+            let first = f(self.model, o1, a1, half);
+            (first, second.join())
+        });
+        let mut out = first?;
+        match second {
+            Ok(second) => out.extend(second?),
+            Err(panic) => std::panic::resume_unwind(panic),
+        }
+        Ok(out)
+    }
+
+    /// Next states `[rows, obs_dim]` ([`DynamicsModel::predict`]).
+    fn predict(&self, obs: &[f64], actions: &[f64], rows: usize) -> Result<Vec<f64>> {
+        let f = |m: &dyn DynamicsModel, o: &[f64], a: &[f64], n: usize| Ok(m.predict(o, a, n)?);
+        self.per_row(&f, obs, actions, rows)
+    }
+
+    /// Learned rewards `[rows]` ([`DynamicsModel::predict_reward`]).
+    fn predict_reward(&self, obs: &[f64], actions: &[f64], rows: usize) -> Result<Vec<f64>> {
+        let f = |m: &dyn DynamicsModel, o: &[f64], a: &[f64], n: usize| {
+            m.predict_reward(o, a, n)?.ok_or_else(|| {
+                RlError::Input("learned rewards need a model with a reward head".into())
+            })
+        };
+        self.per_row(&f, obs, actions, rows)
+    }
 }
 
 /// Imagines `cfg.horizon` steps in `world` from every transition of `batch` and writes the
@@ -117,7 +186,9 @@ pub fn expand(
     buf: &mut ExpansionBuffers,
     out: &mut CriticTargets,
 ) -> Result<()> {
-    let ImaginedWorld { model, env, scale } = *world;
+    let ImaginedWorld {
+        model, env, scale, ..
+    } = *world;
     let (h, b) = (cfg.horizon, batch.size);
     let (od, ad) = (sac.obs_dim(), sac.act_dim());
     if model.obs_dim() != od || model.act_dim() != ad {
@@ -140,6 +211,9 @@ pub fn expand(
     buf.alive
         .extend(batch.terminated.iter().map(|&d| if d { 0.0 } else { 1.0 }));
     buf.state.clone_from(&batch.next_obs);
+    buf.imagined_obs.clear();
+    buf.imagined_actions.clear();
+    let learned = cfg.reward == RewardSource::Learned;
     for k in 1..=h + 1 {
         buf.state32.clear();
         buf.state32.extend(buf.state.iter().map(|&v| v as f32));
@@ -151,34 +225,25 @@ pub fn expand(
         out.obs.extend_from_slice(&buf.state32);
         out.actions.extend_from_slice(&buf.actions);
         scale.to_env_f32(&buf.actions, &mut buf.env_actions);
-        let next = model.predict(&buf.state, &buf.env_actions, b)?;
+        let next = world.predict(&buf.state, &buf.env_actions, b)?;
         if let Some(i) = next.iter().position(|v| !v.is_finite()) {
             return Err(RlError::NonFinite {
                 what: format!("imagined state (step {k}, element {i})"),
                 update,
             });
         }
-        match cfg.reward {
-            RewardSource::Env => {
-                buf.reward.clear();
-                buf.reward.resize(b, 0.0);
-                env.reward_batch(&buf.state, &buf.env_actions, &next, &mut buf.reward)?;
-            }
-            RewardSource::Learned => {
-                buf.reward = model
-                    .predict_reward(&buf.state, &buf.env_actions, b)?
-                    .ok_or_else(|| {
-                        RlError::Input("learned rewards need a model with a reward head".into())
-                    })?;
-            }
+        if learned {
+            // The learned reward is off the imagination chain: evaluated for all H steps
+            // at once after it, as one stacked batch.
+            buf.imagined_obs.extend_from_slice(&buf.state);
+            buf.imagined_actions.extend_from_slice(&buf.env_actions);
+        } else {
+            buf.reward.clear();
+            buf.reward.resize(b, 0.0);
+            env.reward_batch(&buf.state, &buf.env_actions, &next, &mut buf.reward)?;
+            check_rewards(&buf.reward, k, update)?;
+            buf.rewards.extend(buf.reward.iter().map(|&r| r as f32));
         }
-        if let Some(i) = buf.reward.iter().position(|v| !v.is_finite()) {
-            return Err(RlError::NonFinite {
-                what: format!("imagined reward (step {k}, sample {i})"),
-                update,
-            });
-        }
-        buf.rewards.extend(buf.reward.iter().map(|&r| r as f32));
         let prev = (k - 1) * b;
         for i in 0..b {
             let mut c = buf.alive[prev + i];
@@ -188,6 +253,13 @@ pub fn expand(
             buf.alive.push(c);
         }
         buf.state = next;
+    }
+    if learned && h > 0 {
+        let rewards = world.predict_reward(&buf.imagined_obs, &buf.imagined_actions, h * b)?;
+        for (k, step) in rewards.chunks_exact(b).enumerate() {
+            check_rewards(step, k + 1, update)?;
+        }
+        buf.rewards.extend(rewards.iter().map(|&r| r as f32));
     }
     sac.target_q(&buf.state32, &buf.actions, b, &mut buf.bootstrap);
     let terms = TdKTerms {

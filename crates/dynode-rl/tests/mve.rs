@@ -185,6 +185,7 @@ fn expansion_through_a_deterministic_model_by_hand() {
     let mut buf = ExpansionBuffers::default();
     let world = ImaginedWorld {
         model: &model,
+        twin: None,
         env: env.as_ref(),
         scale: &scale,
     };

@@ -217,3 +217,30 @@ fn bad_input_is_an_error() {
     let parsed: RlConfig = serde_json::from_str(r#"{"algorithm": "dynode-sac"}"#).unwrap();
     assert_eq!(parsed.algorithm, Algorithm::DynodeSac);
 }
+
+/// `matmul_threads: 2` predicts half of each imagined batch on a twin of the model in a second
+/// thread (and splits the large products): the run's bits are those of one thread, and a
+/// resumed two-thread run equals the uninterrupted one.
+#[test]
+fn two_threads_give_the_bits_of_one() {
+    for algorithm in [Algorithm::MveSac, Algorithm::DynodeSac] {
+        let run = |threads: usize| {
+            let mut c = small(algorithm, 320);
+            c.matmul_threads = threads;
+            let env = dynode_envs::make("cartpole-swingup").unwrap();
+            let mut t = Trainer::new(c, env).unwrap();
+            let mut sink = VecSink::new();
+            t.train(&mut sink).unwrap();
+            let mut ckpt = t.checkpoint();
+            ckpt.config.matmul_threads = 1;
+            (sink, ckpt)
+        };
+        let (s1, c1) = run(1);
+        let (s2, c2) = run(2);
+        assert_eq!(s1, s2, "{algorithm:?}: metrics differ");
+        assert!(c1 == c2, "{algorithm:?}: final states differ");
+    }
+    let mut c = small(Algorithm::DynodeSac, 320);
+    c.matmul_threads = 2;
+    resume_equals_uninterrupted(c, 260, false);
+}

@@ -198,9 +198,17 @@ fn run_products(
         .as_ref()
         .filter(|_| c.mve.reward == RewardSource::Learned);
     let x = "expansion";
-    p.add(x, forward(mlp_gemms(b, &actor, false)), updates * (h + 1) as f64);
+    p.add(
+        x,
+        forward(mlp_gemms(b, &actor, false)),
+        updates * (h + 1) as f64,
+    );
     p.add(x, forward(mlp_gemms(b, &critic, false)), updates * 2.0);
-    p.add(x, forward(mlp_gemms(b, &net, false)), updates * (h * evals) as f64);
+    p.add(
+        x,
+        forward(mlp_gemms(b, &net, false)),
+        updates * (h * evals) as f64,
+    );
     if let Some(r) = reward {
         p.add(x, forward(mlp_gemms(b, r, false)), updates * h as f64);
     }
@@ -229,12 +237,28 @@ fn run_products(
 fn faer_seconds(list: &[(Gemm, f64)]) -> f64 {
     let mut times: BTreeMap<(usize, usize, usize, bool, bool), (Gemm, f64)> = BTreeMap::new();
     for &(g, t) in list {
-        times.entry((g.m, g.k, g.n, g.ta, g.tb)).or_insert((g, 0.0)).1 += t;
+        times
+            .entry((g.m, g.k, g.n, g.ta, g.tb))
+            .or_insert((g, 0.0))
+            .1 += t;
     }
     times
         .values()
         .map(|&(g, t)| super::autodiff::time_gemms(&[g], 0.05).0 * t)
         .sum()
+}
+
+/// CPU seconds (user + system) this process has used, from `/proc/self/stat` (`None` where
+/// that file does not exist). Printed beside the wall time: on a shared machine the wall time
+/// also counts the time other processes held the cores.
+fn cpu_seconds() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    // Fields after the command name (in parentheses): utime and stime are the 12th and 13th.
+    let rest = &stat[stat.rfind(')')? + 2..];
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let ticks: f64 = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
+    // USER_HZ is 100 on every Linux configuration cargo targets.
+    Some(ticks / 100.0)
 }
 
 /// Environment steps/s of a whole run (acting, env, replay, model training, updates) over a
@@ -253,11 +277,13 @@ fn whole_run(mut config: RlConfig, budget: u64) -> Measurement {
         .expect("random steps");
     let counts = |t: &Trainer| (t.agent().updates(), t.model().map_or(0, |m| m.iteration()));
     let before = counts(&trainer);
+    let cpu_start = cpu_seconds();
     let start = Instant::now();
     trainer
         .run_until(config.total_steps, &mut NullSink)
         .expect("run");
     let secs = start.elapsed().as_secs_f64();
+    let cpu = cpu_start.zip(cpu_seconds()).map(|(a, b)| b - a);
     let after = counts(&trainer);
     let (updates, model_steps) = (after.0 - before.0, after.1 - before.1);
     let per_step = |n: u64| n as f64 / budget as f64;
@@ -276,8 +302,9 @@ fn whole_run(mut config: RlConfig, budget: u64) -> Measurement {
     let mut details = vec![
         format!(
             "{budget} env steps from step {} ({updates} SAC updates, {model_steps} model \
-             steps, {secs:.1} s)",
-            config.learning_starts
+             steps, {secs:.1} s wall, {} CPU)",
+            config.learning_starts,
+            cpu.map_or("?".into(), |c| format!("{c:.1} s"))
         ),
         format!(
             "{:.1} MFLOP of matrix products per env step ({})",
@@ -299,7 +326,10 @@ fn whole_run(mut config: RlConfig, budget: u64) -> Measurement {
              achieved; {peak:.1} GFLOP/s per core)",
             achieved / peak,
             if threads > 1 {
-                format!(", {:.2} of {threads} cores", achieved / peak / threads as f64)
+                format!(
+                    ", {:.2} of {threads} cores",
+                    achieved / peak / threads as f64
+                )
             } else {
                 String::new()
             }
