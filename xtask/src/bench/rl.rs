@@ -232,10 +232,13 @@ fn run_products(
     p
 }
 
+/// A product's shape and transposes: `(m, k, n, ta, tb)`.
+type Shape = (usize, usize, usize, bool, bool);
+
 /// Seconds faer alone takes for `list` (each distinct product timed on its own, on
 /// `--threads` threads, weighted by how often it runs).
 fn faer_seconds(list: &[(Gemm, f64)]) -> f64 {
-    let mut times: BTreeMap<(usize, usize, usize, bool, bool), (Gemm, f64)> = BTreeMap::new();
+    let mut times: BTreeMap<Shape, (Gemm, f64)> = BTreeMap::new();
     for &(g, t) in list {
         times
             .entry((g.m, g.k, g.n, g.ta, g.tb))
