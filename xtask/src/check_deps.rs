@@ -31,6 +31,7 @@ const APP_ONLY: &[&str] = &[
     "npyz",
     "zip",
     "sha2",
+    "csv",
 ];
 
 const RULES: &[Rule] = &[

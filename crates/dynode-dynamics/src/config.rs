@@ -137,6 +137,16 @@ pub struct ModelConfig {
     /// `_` and `.` only (it is a directory name).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub label: Option<String>,
+    /// NN only: the network also takes each transition's `dt / dt_model` as an input, so that
+    /// one model predicts over irregular time steps (data with a time column). DyNODE needs no
+    /// such input: it integrates its vector field over each transition's own `dt`. Off (and
+    /// absent from written configs) for the fixed-step data of the built-in tasks.
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub time_input: bool,
+}
+
+fn is_false(b: &bool) -> bool {
+    !*b
 }
 
 fn default_hidden() -> Vec<usize> {
@@ -175,6 +185,7 @@ impl ModelConfig {
             seed: 0,
             reward_head: None,
             label: None,
+            time_input: false,
         }
     }
 
@@ -367,6 +378,13 @@ impl ModelConfig {
                     ),
                 );
             }
+        }
+        if self.time_input && self.kind != ModelKind::Nn {
+            return bad(
+                "time_input",
+                "only the NN takes dt as an input; DyNODE integrates over each step's own dt"
+                    .into(),
+            );
         }
         if let Some(r) = &self.reward_head
             && (r.hidden.is_empty() || r.hidden.contains(&0))

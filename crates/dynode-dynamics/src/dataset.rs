@@ -1,6 +1,10 @@
 //! Datasets of rollouts and the batches sampled from them: windows
 //! `(s_t, a_t..a_{t+H-1}, s_{t+1}..s_{t+H})` that stay inside one rollout (DyNODE's path loss;
 //! with `H = 1`, the one-step transitions of the NN baseline).
+//!
+//! A dataset is either fixed-step (every transition lasts the model's `dt`: the built-in
+//! tasks) or *timed*: each rollout carries the duration of each of its transitions (logged
+//! data sampled at irregular times), and its windows carry them along.
 
 use rand::Rng;
 use serde::{Deserialize, Serialize};
@@ -31,12 +35,16 @@ impl Rollout {
     }
 }
 
-/// A collection of rollouts of possibly different lengths, all of one env.
+/// A collection of rollouts of possibly different lengths, all of one env: fixed-step, or
+/// timed (every rollout with the duration of each transition, [`push_timed`](Self::push_timed)).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Dataset {
     obs_dim: usize,
     act_dim: usize,
     rollouts: Vec<Rollout>,
+    /// Per rollout, the duration of each transition; empty for a fixed-step dataset.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    dts: Vec<Vec<f64>>,
 }
 
 /// A batch of `batch` windows of `steps` steps, step-major:
@@ -59,6 +67,9 @@ pub struct Windows {
     pub targets: Vec<f64>,
     /// `steps x [batch]`, flat.
     pub rewards: Vec<f64>,
+    /// `steps x [batch]`, flat: the duration of each transition; empty when every transition
+    /// lasts the model's `dt` (fixed-step data).
+    pub dts: Vec<f64>,
 }
 
 impl Windows {
@@ -73,6 +84,7 @@ impl Windows {
             actions: vec![0.0; steps * batch * act_dim],
             targets: vec![0.0; steps * batch * obs_dim],
             rewards: vec![0.0; steps * batch],
+            dts: Vec::new(),
         }
     }
 
@@ -104,9 +116,33 @@ impl Windows {
                 )));
             }
         }
+        if !self.dts.is_empty() && self.dts.len() != h * b {
+            return Err(DynamicsError::Data(format!(
+                "windows `dts` has {} values, batch {b} x steps {h} needs {} (or none)",
+                self.dts.len(),
+                h * b
+            )));
+        }
         check_finite("windows.start", &self.start)?;
         check_finite("windows.actions", &self.actions)?;
-        check_finite("windows.targets", &self.targets)
+        check_finite("windows.targets", &self.targets)?;
+        check_durations("windows.dts", &self.dts)
+    }
+
+    /// Durations of step `k`'s transitions, `[batch]`; `None` for fixed-step windows.
+    pub fn dts_at(&self, k: usize) -> Option<&[f64]> {
+        (!self.dts.is_empty()).then(|| &self.dts[k * self.batch..(k + 1) * self.batch])
+    }
+}
+
+/// Checks that every duration is finite and > 0.
+pub(crate) fn check_durations(what: &str, dts: &[f64]) -> Result<()> {
+    match dts.iter().position(|v| !(v.is_finite() && *v > 0.0)) {
+        None => Ok(()),
+        Some(i) => Err(DynamicsError::Data(format!(
+            "{what}[{i}] is {} (durations must be finite and > 0)",
+            dts[i]
+        ))),
     }
 }
 
@@ -127,11 +163,56 @@ impl Dataset {
             obs_dim,
             act_dim,
             rollouts: Vec::new(),
+            dts: Vec::new(),
         }
     }
 
-    /// Adds a rollout after checking its sizes and that every value is finite.
+    /// Adds a rollout after checking its sizes and that every value is finite (a fixed-step
+    /// dataset only).
     pub fn push(&mut self, rollout: Rollout) -> Result<()> {
+        if self.is_timed() {
+            return Err(DynamicsError::Data(
+                "a rollout without durations in a timed dataset: use push_timed".into(),
+            ));
+        }
+        self.check_rollout(&rollout)?;
+        self.rollouts.push(rollout);
+        Ok(())
+    }
+
+    /// Adds a rollout with the duration of each of its transitions (`dts[t]`: from
+    /// observation `t` to `t + 1`; finite, > 0). A dataset is timed from its first rollout on.
+    pub fn push_timed(&mut self, rollout: Rollout, dts: Vec<f64>) -> Result<()> {
+        if !self.rollouts.is_empty() && !self.is_timed() {
+            return Err(DynamicsError::Data(
+                "a timed rollout in a fixed-step dataset".into(),
+            ));
+        }
+        self.check_rollout(&rollout)?;
+        if dts.len() != rollout.len() {
+            return Err(DynamicsError::Data(format!(
+                "rollout with {} transitions has {} durations",
+                rollout.len(),
+                dts.len()
+            )));
+        }
+        check_durations("rollout.dts", &dts)?;
+        self.rollouts.push(rollout);
+        self.dts.push(dts);
+        Ok(())
+    }
+
+    /// Whether the rollouts carry their transitions' durations.
+    pub fn is_timed(&self) -> bool {
+        !self.dts.is_empty()
+    }
+
+    /// The durations of rollout `i`'s transitions (`None`: fixed-step, or no such rollout).
+    pub fn dts(&self, i: usize) -> Option<&[f64]> {
+        self.dts.get(i).map(Vec::as_slice)
+    }
+
+    fn check_rollout(&self, rollout: &Rollout) -> Result<()> {
         let t = rollout.rewards.len();
         if rollout.observations.len() != (t + 1) * self.obs_dim
             || rollout.actions.len() != t * self.act_dim
@@ -147,9 +228,7 @@ impl Dataset {
         }
         check_finite("rollout.observations", &rollout.observations)?;
         check_finite("rollout.actions", &rollout.actions)?;
-        check_finite("rollout.rewards", &rollout.rewards)?;
-        self.rollouts.push(rollout);
-        Ok(())
+        check_finite("rollout.rewards", &rollout.rewards)
     }
 
     /// Observation width.
@@ -176,7 +255,7 @@ impl Dataset {
     pub fn first_transitions(&self, samples: usize) -> Dataset {
         let mut out = Dataset::new(self.obs_dim, self.act_dim);
         let mut left = samples;
-        for r in &self.rollouts {
+        for (i, r) in self.rollouts.iter().enumerate() {
             if left == 0 {
                 break;
             }
@@ -186,6 +265,9 @@ impl Dataset {
                 actions: r.actions[..t * self.act_dim].to_vec(),
                 rewards: r.rewards[..t].to_vec(),
             });
+            if let Some(dts) = self.dts(i) {
+                out.dts.push(dts[..t].to_vec());
+            }
             left -= t;
         }
         out
@@ -216,9 +298,17 @@ impl Dataset {
         }
         let (o, a) = (self.obs_dim, self.act_dim);
         let mut w = Windows::zeros(batch, steps, o, a);
+        if self.is_timed() {
+            w.dts = vec![0.0; steps * batch];
+        }
         for b in 0..batch {
             let (r, t) = self.window_at(rng.random_range(0..total), steps);
             let ro = &self.rollouts[r];
+            if let Some(dts) = self.dts(r) {
+                for k in 0..steps {
+                    w.dts[k * batch + b] = dts[t + k];
+                }
+            }
             w.start[b * o..(b + 1) * o].copy_from_slice(&ro.observations[t * o..(t + 1) * o]);
             for k in 0..steps {
                 let src_a = &ro.actions[(t + k) * a..(t + k + 1) * a];

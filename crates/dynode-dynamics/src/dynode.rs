@@ -14,7 +14,8 @@ use crate::shared::{Core, Prepared, loss_between, mean_over_steps};
 /// `ds̃/dt = shift + scale ⊙ f(s̃, ã)` with `shift = μ_Δ / (σ_s dt)` and
 /// `scale = σ_Δ / (σ_s dt)` from the training data (so `f` is of order one); with
 /// normalisation off it is exactly `ds/dt = f(s, a)`. One control step is `substeps` steps of
-/// the solver over `dt`. Built with a config of kind [`ModelKind::DyNode`].
+/// the solver over `dt`; a step of another duration (data logged at irregular times) is
+/// `substeps` steps over that duration. Built with a config of kind [`ModelKind::DyNode`].
 pub type DyNode<T = f32> = Model<NeuralOde, T>;
 
 /// DyNODE's kind of [`Model`]: the solver and the sub-steps that integrate the learned vector
@@ -61,7 +62,7 @@ impl<T: Scalar> DyNode<T> {
 
 /// The normalised vector field.
 fn field<'t, T: Scalar>(core: &Core<T>, s: Var<'t, T>, a: Var<'t, T>) -> Var<'t, T> {
-    core.out_map(core.net_on(s, a))
+    core.out_map(core.net_on(s, a, None))
 }
 
 impl Dynamics for NeuralOde {
@@ -78,15 +79,29 @@ impl Dynamics for NeuralOde {
     }
 
     /// One control step: `substeps` solver steps over `dt` with the action held constant.
+    /// Durations per row (`[batch, 1]`) integrate every row over its own `dt_i` at once, in
+    /// rescaled time `τ = t / dt_i ∈ [0, 1]`: `ds/dτ = dt_i f(s, a)`, the same `substeps`
+    /// steps of `dt_i / substeps` each.
     fn step<'t, T: Scalar>(
         &self,
         core: &Core<T>,
         s: Var<'t, T>,
         a: Var<'t, T>,
+        dt: Option<Var<'t, T>>,
     ) -> Result<Var<'t, T>> {
-        let f = |_t: f64, y: &Var<'t, T>, a: &Var<'t, T>| field(core, *y, *a);
         let tableau = Solver::tableau(self.solver);
-        Ok(solve_fixed(&f, tableau, 0.0, core.dt, &s, &a, self.substeps)?.y1)
+        match dt {
+            None => {
+                let f = |_t: f64, y: &Var<'t, T>, a: &Var<'t, T>| field(core, *y, *a);
+                Ok(solve_fixed(&f, tableau, 0.0, core.dt, &s, &a, self.substeps)?.y1)
+            }
+            Some(dt) => {
+                let f = |_t: f64, y: &Var<'t, T>, (a, dt): &(Var<'t, T>, Var<'t, T>)| {
+                    field(core, *y, *a) * *dt
+                };
+                Ok(solve_fixed(&f, tableau, 0.0, 1.0, &s, &(a, dt), self.substeps)?.y1)
+            }
+        }
     }
 
     /// The path loss: open-loop rollout from the window's first state through its actions,
@@ -101,7 +116,7 @@ impl Dynamics for NeuralOde {
         let mut s = tape.constant(&p.start, b, o);
         mean_over_steps(p.steps, |k| {
             let act = tape.constant(&p.actions[k * b * a..(k + 1) * b * a], b, a);
-            s = self.step(core, s, act)?;
+            s = self.step(core, s, act, p.dt_at(tape, k))?;
             let target = tape.constant(&p.targets[k * b * o..(k + 1) * b * o], b, o);
             Ok(loss_between(core.config.loss(), s, target))
         })

@@ -3,7 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::dataset::{Rollout, check_finite};
+use crate::dataset::{Rollout, check_durations, check_finite};
 use crate::error::{DynamicsError, Result};
 use crate::model::DynamicsModel;
 
@@ -25,6 +25,10 @@ pub struct EvalSet {
     pub actions: Vec<f64>,
     /// `steps x [sequences, obs_dim]`: the true observations after each action.
     pub observations: Vec<f64>,
+    /// `steps x [sequences]`: how long each action was held (data logged at irregular
+    /// times); empty when every step lasts the model's `dt`.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub dts: Vec<f64>,
 }
 
 impl EvalSet {
@@ -50,6 +54,7 @@ impl EvalSet {
             start: vec![0.0; n * obs_dim],
             actions: vec![0.0; steps * n * act_dim],
             observations: vec![0.0; steps * n * obs_dim],
+            dts: Vec::new(),
         };
         for (i, r) in rollouts.iter().enumerate() {
             if r.len() < steps
@@ -73,6 +78,21 @@ impl EvalSet {
         }
         check_finite("evaluation observations", &set.observations)?;
         Ok(set)
+    }
+
+    /// This set with the durations of its steps: `dts[i]` holds (at least) the first `steps`
+    /// durations of sequence `i`.
+    pub fn with_durations(mut self, dts: &[&[f64]]) -> Result<Self> {
+        let (n, h) = (self.sequences, self.steps);
+        if dts.len() != n || dts.iter().any(|d| d.len() < h) {
+            return Err(DynamicsError::Data(format!(
+                "durations for {} sequences (need {n}, each of at least {h} steps)",
+                dts.len()
+            )));
+        }
+        self.dts = (0..h).flat_map(|k| dts.iter().map(move |d| d[k])).collect();
+        check_durations("evaluation durations", &self.dts)?;
+        Ok(self)
     }
 }
 
@@ -131,8 +151,17 @@ pub fn evaluate(model: &dyn DynamicsModel, set: &EvalSet) -> Result<EvalReport> 
             model.act_dim()
         )));
     }
-    let pred = model.rollout(&set.start, &set.actions, set.sequences)?;
-    Ok(score(set, &pred))
+    Ok(score(set, &predict(model, set)?))
+}
+
+/// The model's open-loop predictions of every sequence of the set, `steps x [sequences,
+/// obs_dim]` (over each step's own duration when the set has them).
+pub fn predict(model: &dyn DynamicsModel, set: &EvalSet) -> Result<Vec<f64>> {
+    if set.dts.is_empty() {
+        model.rollout(&set.start, &set.actions, set.sequences)
+    } else {
+        model.rollout_timed(&set.start, &set.actions, &set.dts, set.sequences)
+    }
 }
 
 /// Scores predictions `steps x [sequences, obs_dim]` against the set.

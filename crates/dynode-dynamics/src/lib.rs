@@ -79,7 +79,9 @@ pub use config::{Loss, ModelConfig, ModelKind, RewardHeadConfig, Solver};
 pub use dataset::{Dataset, Rollout, Windows};
 pub use dynode::{DyNode, NeuralOde};
 pub use error::{DynamicsError, Result, field_path};
-pub use evaluate::{EvalReport, EvalSet, constant_prediction, evaluate, null_as_nan, score};
+pub use evaluate::{
+    EvalReport, EvalSet, constant_prediction, evaluate, null_as_nan, predict, score,
+};
 pub use model::{DynamicsModel, Model, TrainMetrics};
 pub use normalize::Normalizer;
 pub use one_step::{NnModel, OneStep};

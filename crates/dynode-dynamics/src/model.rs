@@ -60,6 +60,24 @@ pub trait DynamicsModel<T: Scalar = f32>: Send {
     /// Open-loop prediction from `obs` through `actions` (`steps x [batch, act_dim]`):
     /// `steps x [batch, obs_dim]`, the observation after each action.
     fn rollout(&self, obs: &[f64], actions: &[f64], batch: usize) -> Result<Vec<f64>>;
+    /// [`rollout`](Self::rollout) over irregular time steps: `dts` (`steps x [batch]`, finite,
+    /// > 0) is how long each action is held. DyNODE integrates over each step's own duration;
+    /// the NN uses it only with [`time_input`](ModelConfig::time_input) (otherwise it assumes
+    /// its fixed `dt`, which is what irregular data punish).
+    /// The default (for models of fixed steps only) refuses.
+    fn rollout_timed(
+        &self,
+        obs: &[f64],
+        actions: &[f64],
+        dts: &[f64],
+        batch: usize,
+    ) -> Result<Vec<f64>> {
+        let _ = (obs, actions, dts, batch);
+        Err(DynamicsError::Data(format!(
+            "model `{}` predicts over fixed steps only",
+            self.name()
+        )))
+    }
     /// The learned reward of `(obs, action)`, `[batch]`, if the model has a reward head.
     fn predict_reward(
         &self,
@@ -89,12 +107,14 @@ pub trait DynamicsModel<T: Scalar = f32>: Send {
 pub trait Dynamics: Send + Sized {
     /// The kind's settings, read off the config; an error when the config is of another kind.
     fn from_config(config: &ModelConfig) -> Result<Self>;
-    /// One control step on the tape: normalised `(s̃, ã) -> s̃'`.
+    /// One control step on the tape: normalised `(s̃, ã) -> s̃'`, over `dt` (`[batch, 1]`
+    /// durations in seconds; `None`: the model's `dt`).
     fn step<'t, T: Scalar>(
         &self,
         core: &Core<T>,
         s: Var<'t, T>,
         a: Var<'t, T>,
+        dt: Option<Var<'t, T>>,
     ) -> Result<Var<'t, T>>;
     /// The training loss of a prepared batch, recorded on `tape`.
     fn loss<'t, T: Scalar>(
@@ -190,10 +210,20 @@ impl<D: Dynamics, T: Scalar> DynamicsModel<T> for Model<D, T> {
                 self.core.act_dim
             )));
         }
-        self.core.rollout(obs, actions, batch, &self.dynamics)
+        self.core.rollout(obs, actions, None, batch, &self.dynamics)
     }
     fn rollout(&self, obs: &[f64], actions: &[f64], batch: usize) -> Result<Vec<f64>> {
-        self.core.rollout(obs, actions, batch, &self.dynamics)
+        self.core.rollout(obs, actions, None, batch, &self.dynamics)
+    }
+    fn rollout_timed(
+        &self,
+        obs: &[f64],
+        actions: &[f64],
+        dts: &[f64],
+        batch: usize,
+    ) -> Result<Vec<f64>> {
+        self.core
+            .rollout(obs, actions, Some(dts), batch, &self.dynamics)
     }
     fn predict_reward(
         &self,

@@ -34,8 +34,9 @@ impl Dynamics for OneStep {
         core: &Core<T>,
         s: Var<'t, T>,
         a: Var<'t, T>,
+        dt: Option<Var<'t, T>>,
     ) -> Result<Var<'t, T>> {
-        Ok(s + core.out_map(core.net_on(s, a)))
+        Ok(s + core.out_map(core.net_on(s, a, dt)))
     }
 
     /// Teacher-forced one-step loss over every transition of the windows, on the normalised
@@ -51,7 +52,7 @@ impl Dynamics for OneStep {
         mean_over_steps(p.steps, |k| {
             let act = tape.constant(&p.actions[k * b * a..(k + 1) * b * a], b, a);
             let next = tape.constant(&p.targets[k * b * o..(k + 1) * b * o], b, o);
-            let pred = core.net_on(x, act);
+            let pred = core.net_on(x, act, p.dt_at(tape, k));
             // The target delta in the network's units: (s̃' - s̃ - shift) / scale (constants only).
             let target = match &core.out_affine {
                 None => next - x,

@@ -31,6 +31,16 @@ pub struct Prepared<T> {
     pub targets: Vec<T>,
     /// `steps x [batch]`.
     pub rewards: Vec<T>,
+    /// `steps x [batch]`: each transition's duration in seconds; empty for fixed-step data.
+    pub dts: Vec<T>,
+}
+
+impl<T: Scalar> Prepared<T> {
+    /// Step `k`'s durations as a `[batch, 1]` column, `None` for fixed-step data.
+    pub fn dt_at<'t>(&self, tape: &'t Tape<T>, k: usize) -> Option<Var<'t, T>> {
+        let b = self.batch;
+        (!self.dts.is_empty()).then(|| tape.constant(&self.dts[k * b..(k + 1) * b], b, 1))
+    }
 }
 
 impl<T> Prepared<T> {
@@ -42,6 +52,7 @@ impl<T> Prepared<T> {
             actions: Vec::new(),
             targets: Vec::new(),
             rewards: Vec::new(),
+            dts: Vec::new(),
         }
     }
 }
@@ -92,7 +103,7 @@ impl<T: Scalar> Core<T> {
         let mut init_rng = ChaCha8Rng::seed_from_u64(config.seed);
         let tape = Tape::<T>::new();
         let net_cfg = MlpConfig::new(
-            obs_dim + act_dim,
+            obs_dim + act_dim + usize::from(config.time_input),
             &config.hidden,
             obs_dim,
             config.activation(),
@@ -198,9 +209,19 @@ impl<T: Scalar> Core<T> {
         }
     }
 
-    /// The network on `concat(s̃, ã)`.
-    pub fn net_on<'t>(&self, s: Var<'t, T>, a: Var<'t, T>) -> Var<'t, T> {
-        self.net.forward(s.tape().concat_cols(&[s, a]))
+    /// The network on `concat(s̃, ã)`, or, for a model with
+    /// [`time_input`](ModelConfig::time_input), on `concat(s̃, ã, dt / dt_model)` (`dt`: the
+    /// `[batch, 1]` durations; `None`: the model's own `dt`, an input of 1).
+    pub fn net_on<'t>(&self, s: Var<'t, T>, a: Var<'t, T>, dt: Option<Var<'t, T>>) -> Var<'t, T> {
+        let t = s.tape();
+        if !self.config.time_input {
+            return self.net.forward(t.concat_cols(&[s, a]));
+        }
+        let rel = match dt {
+            Some(d) => d.scale(T::from_f64(1.0 / self.dt)),
+            None => t.constant(&vec![T::ONE; s.rows()], s.rows(), 1),
+        };
+        self.net.forward(t.concat_cols(&[s, a, rel]))
     }
 
     /// Normalised, noisy `f32` copies of a batch's arrays in the reusable buffers.
@@ -229,6 +250,8 @@ impl<T: Scalar> Core<T> {
         Normalizer::normalize_into(&w.targets, &n.obs_mean, &n.obs_std, &mut p.targets);
         p.rewards.clear();
         p.rewards.extend(w.rewards.iter().map(|&r| T::from_f64(r)));
+        p.dts.clear();
+        p.dts.extend(w.dts.iter().map(|&d| T::from_f64(d)));
         Ok(())
     }
 
@@ -302,6 +325,7 @@ impl<T: Scalar> Core<T> {
         Normalizer::normalize_into(&w.start, &n.obs_mean, &n.obs_std, &mut p.start);
         Normalizer::normalize_into(&w.actions, &n.act_mean, &n.act_std, &mut p.actions);
         Normalizer::normalize_into(&w.targets, &n.obs_mean, &n.obs_std, &mut p.targets);
+        p.dts.extend(w.dts.iter().map(|&d| T::from_f64(d)));
         Ok(p)
     }
 
@@ -347,15 +371,27 @@ impl<T: Scalar> Core<T> {
     }
 
     /// Open-loop rollout; each control step in its own `no_grad` scope, so nothing
-    /// accumulates on the tape however many steps it runs.
+    /// accumulates on the tape however many steps it runs. `dts` (`steps x [batch]`): each
+    /// step's duration; `None`: the model's `dt`.
     pub fn rollout(
         &self,
         obs: &[f64],
         actions: &[f64],
+        dts: Option<&[f64]>,
         batch: usize,
         dynamics: &impl Dynamics,
     ) -> Result<Vec<f64>> {
         let steps = self.check_batch(obs, actions, batch)?;
+        if let Some(d) = dts {
+            if d.len() != steps * batch {
+                return Err(DynamicsError::Data(format!(
+                    "durations: {} values for {steps} steps x batch {batch}",
+                    d.len()
+                )));
+            }
+            crate::dataset::check_durations("durations", d)?;
+        }
+        let dts: Option<Vec<T>> = dts.map(|d| d.iter().map(|&v| T::from_f64(v)).collect());
         let (o, a) = (self.obs_dim, self.act_dim);
         let n = &self.norm;
         let mut s = Vec::new();
@@ -371,7 +407,10 @@ impl<T: Scalar> Core<T> {
                     let av = self
                         .tape
                         .constant(&act[k * batch * a..(k + 1) * batch * a], batch, a);
-                    Ok(dynamics.step(self, sv, av)?.to_vec())
+                    let dv = dts
+                        .as_ref()
+                        .map(|d| self.tape.constant(&d[k * batch..(k + 1) * batch], batch, 1));
+                    Ok(dynamics.step(self, sv, av, dv)?.to_vec())
                 })
                 .map_err(|e| match e {
                     DynamicsError::Ode(source) => DynamicsError::RolloutFailed {

@@ -290,6 +290,7 @@ fn bad_input_is_an_error_not_a_panic() {
         actions: vec![0.0],
         targets: vec![0.0; 3],
         rewards: vec![0.0],
+        dts: Vec::new(),
     };
     assert!(m.train_on_batch(&w).is_err(), "inconsistent window sizes");
     let mut bad = ModelConfig::dynode_euler();

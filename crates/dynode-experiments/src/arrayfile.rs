@@ -241,7 +241,7 @@ fn encode_npz(arrays: &[NamedArray]) -> Result<Vec<u8>> {
 }
 
 /// Writes `values` of `shape` as one `.npy` file through `w`.
-fn write_npy<T, W>(w: &mut W, shape: &[u64], values: &[T]) -> std::io::Result<()>
+pub fn write_npy<T, W>(w: &mut W, shape: &[u64], values: &[T]) -> std::io::Result<()>
 where
     T: npyz::AutoSerialize + Copy,
     W: std::io::Write,
@@ -258,7 +258,8 @@ where
     out.flush()
 }
 
-fn decode_npz(bytes: &[u8]) -> Result<Vec<NamedArray>> {
+/// The `.npy` files of an npz archive: `(array name, npy bytes)` in archive order.
+pub fn npz_entries(bytes: &[u8]) -> Result<Vec<(String, Vec<u8>)>> {
     let mut zip = zip::ZipArchive::new(Cursor::new(bytes)).context("not an npz (zip) file")?;
     let mut out = Vec::new();
     for i in 0..zip.len() {
@@ -271,6 +272,14 @@ fn decode_npz(bytes: &[u8]) -> Result<Vec<NamedArray>> {
         let mut npy = Vec::with_capacity(file.size() as usize);
         file.read_to_end(&mut npy)
             .with_context(|| format!("reading array `{name}`"))?;
+        out.push((name, npy));
+    }
+    Ok(out)
+}
+
+fn decode_npz(bytes: &[u8]) -> Result<Vec<NamedArray>> {
+    let mut out = Vec::new();
+    for (name, npy) in npz_entries(bytes)? {
         let arr = npyz::NpyFile::new(&npy[..]).with_context(|| format!("array `{name}`"))?;
         if arr.order() != npyz::Order::C {
             bail!("array `{name}` is in Fortran order, not C (row-major)");

@@ -19,10 +19,12 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
 use dynode_dynamics::ModelConfig;
 
 use crate::config::agent::AgentConfig;
+use crate::config::fit::FitConfig;
 use crate::config::{
     ConfigError, ConfigFile, DataConfig, EvalConfig, ModelAccuracyConfig, OutputConfig, RunSpec,
     parse_ron,
 };
+use crate::logdata::LogSource;
 use crate::outln;
 use crate::output::Output;
 use crate::reproduce::{Settings, Target};
@@ -62,8 +64,105 @@ enum Command {
     Report(ReportArgs),
     /// Reproduce a table or figure of the paper: sweep + report under --out.
     Reproduce(ReproduceArgs),
+    /// Fit a dynamics model to logged trajectories (CSV, .npy, .npz), evaluate it on held-out
+    /// episodes: one run directory, as for the built-in tasks.
+    Fit(FitArgs),
+    /// Open-loop predictions of a fitted model for the initial states and actions of a data
+    /// file, written as CSV or .npy.
+    Predict(PredictArgs),
+    /// Export a run's model: weights and normalisation (safetensors) and its architecture
+    /// (JSON), for other tools and `dynode_experiments::export::ExportedModel::load`.
+    Export(ExportArgs),
     /// List the available tasks.
     Tasks,
+}
+
+#[derive(Args, Debug)]
+struct FitArgs {
+    /// A fit config (RON: name, data, model, seed, eval, output); the data and model flags are
+    /// then not allowed.
+    #[arg(long, conflicts_with_all = ["data", "state", "action", "time", "episode", "dt", "max_gap", "held_out", "model", "model_config", "name"])]
+    config: Option<PathBuf>,
+    /// A .csv, .npy or .npz file, or a directory of them.
+    #[arg(long, required_unless_present = "config")]
+    data: Option<PathBuf>,
+    /// State columns, comma-separated, by name.
+    #[arg(long, value_delimiter = ',', required_unless_present = "config")]
+    state: Vec<String>,
+    /// Action columns, comma-separated.
+    #[arg(long, value_delimiter = ',', required_unless_present = "config")]
+    action: Vec<String>,
+    /// Time column (seconds): irregular steps, gaps split episodes.
+    #[arg(long)]
+    time: Option<String>,
+    /// Episode column (rows of one episode consecutive).
+    #[arg(long)]
+    episode: Option<String>,
+    /// Sampling interval in seconds, without a time column.
+    #[arg(long)]
+    dt: Option<f64>,
+    /// A step longer than this (seconds) is a gap that ends an episode (default: 3 x the
+    /// median step).
+    #[arg(long)]
+    max_gap: Option<f64>,
+    /// Fraction of the episodes held out for evaluation.
+    #[arg(long, default_value_t = 0.2)]
+    held_out: f64,
+    /// Model preset.
+    #[arg(long, value_enum, default_value = "dynode-rk4")]
+    model: ModelPreset,
+    /// A model config file (RON `ModelConfig`), instead of a preset.
+    #[arg(long)]
+    model_config: Option<PathBuf>,
+    /// The data set's name in the summary and reports (default: the file's stem).
+    #[arg(long)]
+    name: Option<String>,
+    /// Training iterations (overrides the model config).
+    #[arg(long)]
+    iterations: Option<u64>,
+    /// Hidden widths, comma-separated (overrides the model config).
+    #[arg(long, value_delimiter = ',')]
+    hidden: Option<Vec<usize>>,
+    /// Seed.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Steps of each held-out sequence (default 50).
+    #[arg(long)]
+    eval_steps: Option<usize>,
+    /// Held-out sequences at most (default 10).
+    #[arg(long)]
+    eval_sequences: Option<usize>,
+    /// Run directory.
+    #[arg(long)]
+    out: PathBuf,
+    /// Stop after this many iterations (with a checkpoint), as if interrupted.
+    #[arg(long)]
+    stop_after: Option<u64>,
+}
+
+#[derive(Args, Debug)]
+struct PredictArgs {
+    /// A `dynode fit` run directory.
+    #[arg(long)]
+    model: PathBuf,
+    /// A data file (or directory) with the run's state, action (and time, episode) columns;
+    /// only each episode's first state is read.
+    #[arg(long)]
+    data: PathBuf,
+    /// Output file: `.csv` (file, row, episode, time, states) or `.npy` (`float64 [rows,
+    /// states]`). Refused if it exists.
+    #[arg(long)]
+    out: PathBuf,
+}
+
+#[derive(Args, Debug)]
+struct ExportArgs {
+    /// A finished run directory (`dynode fit` or `train-model`).
+    #[arg(long)]
+    model: PathBuf,
+    /// Output directory for model.safetensors and model.json.
+    #[arg(long)]
+    out: PathBuf,
 }
 
 #[derive(Args, Debug)]
@@ -308,6 +407,9 @@ where
         Command::Sweep(a) => sweep_cmd(a, out),
         Command::Report(a) => report_cmd(a, out),
         Command::Reproduce(a) => crate::reproduce::reproduce(&a.into(), out),
+        Command::Fit(a) => fit_cmd(a, out),
+        Command::Predict(a) => predict_cmd(a, out),
+        Command::Export(a) => export_cmd(a, out),
         Command::Tasks => {
             for name in crate::tasks::all() {
                 match crate::tasks::task_info(name) {
@@ -327,6 +429,211 @@ where
             Ok(())
         }
     }
+}
+
+/// The fit config of `dynode fit`'s flags (or its `--config` file with the flags that override
+/// it), and the path that names it in messages.
+fn fit_config(a: &FitArgs) -> Result<(FitConfig, PathBuf)> {
+    let (mut config, path) = match &a.config {
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("reading {}", path.display()))?;
+            (parse_ron::<FitConfig>(&text, path)?, path.clone())
+        }
+        None => {
+            let data = a.data.clone().context("--data is required")?;
+            let model = match &a.model_config {
+                Some(path) => {
+                    let text = std::fs::read_to_string(path)
+                        .with_context(|| format!("reading {}", path.display()))?;
+                    parse_ron::<ModelConfig>(&text, path)?
+                }
+                None => preset(a.model),
+            };
+            let name = a.name.clone().unwrap_or_else(|| {
+                data.file_stem()
+                    .map_or_else(|| "data".into(), |s| s.to_string_lossy().into_owned())
+            });
+            let config = FitConfig {
+                name,
+                data: LogSource {
+                    path: data,
+                    state: a.state.clone(),
+                    action: a.action.clone(),
+                    time: a.time.clone(),
+                    episode: a.episode.clone(),
+                    dt: a.dt,
+                    max_gap: a.max_gap,
+                    held_out: a.held_out,
+                },
+                model,
+                seed: 0,
+                eval: crate::config::fit::default_eval(),
+                output: OutputConfig::default(),
+            };
+            (config, PathBuf::from("<command line>"))
+        }
+    };
+    if let Some(it) = a.iterations {
+        config.model.iterations = it;
+    }
+    if let Some(h) = a.hidden.clone() {
+        config.model.hidden = h;
+    }
+    if let Some(s) = a.seed {
+        config.seed = s;
+    }
+    if let Some(s) = a.eval_steps {
+        config.eval.steps = s;
+    }
+    if let Some(s) = a.eval_sequences {
+        config.eval.sequences = s;
+    }
+    Ok((config, path))
+}
+
+fn preset(p: ModelPreset) -> ModelConfig {
+    match p {
+        ModelPreset::Nn => ModelConfig::nn(),
+        ModelPreset::DynodeEuler => ModelConfig::dynode_euler(),
+        ModelPreset::DynodeRk4 => ModelConfig::dynode_rk4(),
+    }
+}
+
+fn fit_cmd(a: FitArgs, out: &mut Output) -> Result<()> {
+    let (config, path) = fit_config(&a)?;
+    // Everything is read and validated here, before any directory is touched.
+    let (spec, data) = config.spec(&path)?;
+    // The same fit on files that changed since: say so (the run directory refuses the new spec
+    // in any case, and is never overwritten).
+    if let Ok(old) = read_spec::<RunSpec>(&a.out)
+        && let (Some(was), Some(now)) = (&old.logs, &spec.logs)
+        && was.source == now.source
+        && was.digest != now.digest
+    {
+        bail!(
+            "{}: the data changed since the run in {} was set up from them (SHA-256 {} then, {} \
+             now): fit them into another --out directory, or delete {} to start over",
+            now.source.path.display(),
+            a.out.display(),
+            was.digest,
+            now.digest,
+            a.out.display()
+        );
+    }
+    let t = Instant::now();
+    let opts = RunOptions {
+        stop_after: a.stop_after,
+    };
+    match run::execute(&spec, &a.out, &opts)? {
+        RunOutcome::Finished(s) | RunOutcome::Skipped(s) => {
+            outln!(
+                out,
+                "{}: {} training transitions{}, {} held-out sequences of {} steps: MPE {:.4}                  (normalized {:.4}, no-change {:.4}), {:.1} s -> {}",
+                spec.label(),
+                data.train.transitions(),
+                if data.train.is_timed() {
+                    format!(" at irregular steps (median {:.4} s)", data.dt)
+                } else {
+                    format!(" of {} s", data.dt)
+                },
+                data.held_out.sequences,
+                data.held_out.steps,
+                s.eval.mpe,
+                s.eval.normalized_mpe,
+                s.no_change_mpe,
+                t.elapsed().as_secs_f64(),
+                a.out.display()
+            );
+        }
+        RunOutcome::Stopped(it) => outln!(
+            out,
+            "{}: stopped at iteration {it}; run the same command again to resume",
+            spec.label()
+        ),
+    }
+    Ok(())
+}
+
+/// The finished run in `dir` and its model.
+fn finished_run(dir: &Path) -> Result<(RunSpec, Box<dyn dynode_dynamics::DynamicsModel>)> {
+    let spec: RunSpec = read_spec(dir)?;
+    if !dir.join(crate::rundir::files::SUMMARY).is_file() {
+        bail!(
+            "{}: the run has not finished (no summary.json): run its command again to resume it",
+            dir.display()
+        );
+    }
+    let model = run::load_run_model(dir, &spec)?;
+    Ok((spec, model))
+}
+
+fn predict_cmd(a: PredictArgs, out: &mut Output) -> Result<()> {
+    let (spec, model) = finished_run(&a.model)?;
+    let Some(logs) = &spec.logs else {
+        bail!(
+            "{}: a run of the task {}, not of logged data: `dynode predict` reads files with              the columns of a `dynode fit` run",
+            a.model.display(),
+            spec.task
+        );
+    };
+    let ext = a
+        .out
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase);
+    if !matches!(ext.as_deref(), Some("csv" | "npy")) {
+        bail!("--out {}: name a .csv or .npy file", a.out.display());
+    }
+    if a.out.exists() {
+        bail!(
+            "--out {}: exists; choose another file or delete it (predictions never replace a              file)",
+            a.out.display()
+        );
+    }
+    let source = crate::logdata::LogSource {
+        path: a.data.clone(),
+        ..logs.source.clone()
+    };
+    let pred = crate::logdata::predict_episodes(model.as_ref(), &source)?;
+    let bytes = if ext.as_deref() == Some("csv") {
+        pred.to_csv()?
+    } else {
+        pred.to_npy()?
+    };
+    write_atomic(&a.out, &bytes)?;
+    let episodes = pred.rows.last().map_or(0, |r| r.episode + 1);
+    outln!(
+        out,
+        "{}: {} rows of {episodes} episodes predicted open loop -> {}",
+        spec.model.name(),
+        pred.rows.len(),
+        a.out.display()
+    );
+    Ok(())
+}
+
+fn export_cmd(a: ExportArgs, out: &mut Output) -> Result<()> {
+    let (spec, model) = finished_run(&a.model)?;
+    let names = match &spec.logs {
+        Some(l) => crate::export::Names {
+            state: l.source.state.clone(),
+            action: l.source.action.clone(),
+            time: l.source.time.clone(),
+        },
+        None => {
+            let t = crate::tasks::task_info(&spec.task)?;
+            crate::export::Names {
+                state: t.observation_spec.names.clone(),
+                action: t.action_spec.names.clone(),
+                time: None,
+            }
+        }
+    };
+    for p in crate::export::export(model.as_ref(), &names, &a.out)? {
+        outln!(out, "wrote:  {}", p.display());
+    }
+    Ok(())
 }
 
 /// The canonical name of a `--task` flag's value; the error names the flag.
@@ -378,11 +685,7 @@ fn train_model(a: TrainModelArgs, out: &mut Output) -> Result<()> {
                     .with_context(|| format!("reading {}", path.display()))?;
                 parse_ron::<ModelConfig>(&text, path)?
             }
-            None => match a.model {
-                ModelPreset::Nn => ModelConfig::nn(),
-                ModelPreset::DynodeEuler => ModelConfig::dynode_euler(),
-                ModelPreset::DynodeRk4 => ModelConfig::dynode_rk4(),
-            },
+            None => preset(a.model),
         };
         if let Some(it) = a.iterations {
             model.iterations = it;
@@ -400,6 +703,7 @@ fn train_model(a: TrainModelArgs, out: &mut Output) -> Result<()> {
             data: DataConfig::default(),
             eval: EvalConfig::default(),
             output: OutputConfig::default(),
+            logs: None,
         };
         spec.validate(Path::new("<command line>"))
             .map_err(|e| flag_error(e, &a))?;

@@ -8,6 +8,7 @@
 //! [`agent`]; Figure 3's config is [`crate::fig3::Fig3Config`].
 
 pub mod agent;
+pub mod fit;
 
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
@@ -613,6 +614,7 @@ impl ModelAccuracyConfig {
                             data: self.data.clone(),
                             eval: self.eval.clone(),
                             output: self.output.clone(),
+                            logs: None,
                         });
                     }
                 }
@@ -643,6 +645,11 @@ pub struct RunSpec {
     pub eval: EvalConfig,
     /// Checkpoints, metrics, recording.
     pub output: OutputConfig,
+    /// Logged data (`dynode fit`) instead of the task's env: `task` then names the data set,
+    /// `samples` counts its training transitions, and `data` is unused. Absent from the
+    /// specs of the built-in tasks.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub logs: Option<crate::logdata::LogRun>,
 }
 
 impl RunSpec {
@@ -671,6 +678,23 @@ impl RunSpec {
     /// and the spec's field (`task`, `model.iterations`, `samples`, `eval.seed`, ...).
     pub fn validate(&self, path: &Path) -> Result<(), ConfigError> {
         check_name(&self.experiment, path).map_err(|e| e.within("experiment"))?;
+        if let Some(logs) = &self.logs {
+            check_name(&self.task, path).map_err(|e| e.within("task"))?;
+            logs.source
+                .check()
+                .map_err(|(f, why)| ConfigError::invalid(path, format!("logs.source.{f}"), why))?;
+            self.output.check(path).map_err(|e| e.within("output"))?;
+            check_model(&self.model, Some(self.output.log_every), path)
+                .map_err(|e| e.within("model"))?;
+            if self.eval.sequences == 0 || self.eval.steps == 0 {
+                let why = "sequences and steps must be at least 1";
+                return Err(ConfigError::invalid(path, "eval", why));
+            }
+            return self
+                .eval
+                .check_sizes()
+                .map_err(|(f, why)| ConfigError::invalid(path, format!("eval.{f}"), why));
+        }
         check_task(&self.task, path).map_err(|e| e.within("task"))?;
         self.output.check(path).map_err(|e| e.within("output"))?;
         check_model(&self.model, Some(self.output.log_every), path)

@@ -15,6 +15,9 @@
 //! | `dynode train-agent --config FILE --out DIR` | every (task, algorithm, seed) agent run of an agent config (SAC, MVE-SAC, DyNODE-SAC), each in its own directory, or a Slurm job-array script (`--slurm FILE`) |
 //! | `dynode report RUN_DIRS... --out DIR` | Table 1 (markdown, next to the paper's values), `runs.csv`, Figure 2 and 4 PNGs; for agent runs `agents.md`, `agents.csv`, Figure 8 |
 //! | `dynode reproduce table1\|fig2\|fig3\|fig4\|fig8 [--quick] --out DIR` | runs + report of a shipped config; everything goes under `DIR`; `--slurm FILE`: a Slurm script (job array + aggregation afterok) instead |
+//! | `dynode fit --data FILE --state COLS --action COLS [--time COL] --model M --out DIR` | a model of logged trajectories (CSV, .npy, .npz; irregular steps with a time column), evaluated on held-out episodes, in its own run directory ([`logdata`]) |
+//! | `dynode predict --model DIR --data FILE --out FILE.csv\|.npy` | a fitted model's open-loop predictions from a file's initial states and actions |
+//! | `dynode export --model DIR --out DIR` | a run's model as safetensors + JSON, loaded by [`export::ExportedModel::load`] |
 //! | `dynode tasks` | the tasks (the MuJoCo ones with the `mujoco` feature) |
 //!
 //! ## Features
@@ -39,6 +42,9 @@
 //! - [`config`]: RON experiment configs, strict parsing and validation, and the model run's
 //!   spec ([`config::RunSpec`]); [`config::agent`]: agent configs and the agent run's spec.
 //! - [`arrayfile`]: checkpoint array files (safetensors, npz) with their SHA-256 records.
+//! - [`logdata`]: logged trajectories (CSV, .npy, .npz) read and validated, cut into episodes
+//!   at gaps, as datasets (timed with a time column) and held-out sets; `dynode predict`'s
+//!   output.
 //! - [`rundir`]: the run directory of either kind: claiming, file names, the lock, atomic
 //!   writes, JSON/CSV load and save with the "corrupt" messages, checkpoint stamps, the
 //!   checkpoint's metadata and array files (written arrays first, verified before loading).
@@ -49,6 +55,8 @@
 //! - [`sweep`]: many runs of either kind, on a worker pool or as a Slurm script.
 //! - [`stats`]: mean, std, standard error; [`paper`]: the paper's Table 1 values;
 //!   [`plot`]: PNG figures; [`report`]: tables and CSVs (and the figures, through [`plot`]).
+//! - [`export`]: a trained model as safetensors + JSON, and [`export::ExportedModel`], which
+//!   loads it back for prediction without the CLI.
 //! - [`fig3`]: the MountainCar phase-space figure (SAC policy data, NN vs DyNODE).
 //! - [`reproduce`]: `dynode reproduce` (a shipped config's runs, then its report).
 //! - [`cli`]: the command-line interface: parses arguments and dispatches.
@@ -59,7 +67,9 @@ pub mod arrayfile;
 pub mod cli;
 pub mod config;
 pub mod data;
+pub mod export;
 pub mod fig3;
+pub mod logdata;
 pub mod output;
 pub mod paper;
 pub mod plot;

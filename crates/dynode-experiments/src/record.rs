@@ -249,12 +249,15 @@ fn log_run(
     train: &[Trajectory],
 ) -> Result<()> {
     log_config(rec, spec)?;
-    let info = crate::tasks::task_info(&spec.task)?;
-    let names = &info.observation_spec.names;
+    // Logged data name their state columns, and have no env to draw.
+    let names = match &spec.logs {
+        Some(l) => l.source.state.clone(),
+        None => crate::tasks::task_info(&spec.task)?.observation_spec.names,
+    };
     let dims: Vec<String> = (0..set.obs_dim)
         .map(|d| names.get(d).cloned().unwrap_or_else(|| format!("dim{d}")))
         .collect();
-    let mountaincar = spec.task == "mountaincar-continuous";
+    let mountaincar = spec.logs.is_none() && spec.task == "mountaincar-continuous";
     layout::send(rec, &dims, set.steps, mountaincar)?;
     layout::log_series_styles(rec, set.sequences, &dims)?;
     for r in metrics {
@@ -295,8 +298,12 @@ fn log_run(
         }
     }
     // Drawings of the real and imagined sequence 0.
-    let env = crate::tasks::make(&spec.task)?;
+    let env = match &spec.logs {
+        Some(_) => None,
+        None => Some(crate::tasks::make(&spec.task)?),
+    };
     for k in 0..=set.steps {
+        let Some(env) = &env else { break };
         at(rec, timelines::EVAL_STEP, k as i64);
         let (t, p): (&[f64], &[f64]) = if k == 0 {
             (&set.start[..set.obs_dim], &set.start[..set.obs_dim])

@@ -13,6 +13,10 @@
 //!   written last: its presence marks a finished run, which re-running skips (after checking
 //!   it is this run's).
 //!
+//! The data come from the task's env (random-policy rollouts from seeds) or, for `dynode fit`,
+//! from logged files ([`RunSpec::logs`], [`crate::logdata`]: read again and checked against
+//! their digest on resume).
+//!
 //! An interrupted run (even killed) resumes from its checkpoint and ends bit for bit where an
 //! uninterrupted run would: the data are regenerated from their seeds and the checkpoint
 //! restores the parameters, the optimiser, the model's RNG and the last loss; metrics.csv must
@@ -24,9 +28,10 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use dynode_dynamics::{
-    DynamicsModel, EvalReport, ModelCheckpoint, build_model, constant_prediction, evaluate,
-    load_model, null_as_nan, score, train,
+    Dataset, DynamicsModel, EvalReport, EvalSet, ModelCheckpoint, build_model, constant_prediction,
+    evaluate, load_model, null_as_nan, predict, score, train,
 };
+use dynode_envs::{Env, Trajectory};
 use serde::{Deserialize, Serialize};
 
 use dynode_autodiff::Arrays;
@@ -189,16 +194,11 @@ fn execute_inner(spec: &RunSpec, dir: &Path, opts: &RunOptions) -> Result<RunOut
     if let Some(s) = dir.finished(spec)? {
         return Ok(RunOutcome::Skipped(Box::new(s)));
     }
-    let mut env = crate::tasks::make(&spec.task)?;
-    let env_dt = env.control_timestep();
-    let train_trajs = data::training_data(
-        env.as_mut(),
-        &spec.task,
-        spec.samples,
-        spec.data.max_len,
-        spec.seed,
-    )?;
-    let dataset = data::to_dataset(&train_trajs)?;
+    let RunData {
+        dataset,
+        env_dt,
+        mut source,
+    } = run_data(spec)?;
     let (od, ad) = (dataset.obs_dim(), dataset.act_dim());
 
     let ck_path = dir.file(files::CHECKPOINT);
@@ -253,7 +253,7 @@ fn execute_inner(spec: &RunSpec, dir: &Path, opts: &RunOptions) -> Result<RunOut
     save_checkpoint(&dir, model.as_ref(), &rows, last_loss, train_seconds)?;
 
     let t_eval = Instant::now();
-    let set = data::held_out_set(env.as_mut(), &spec.task, &spec.eval)?;
+    let set = source.held_out(spec, &spec.eval)?;
     let report = evaluate(model.as_ref(), &set).context("evaluating the model")?;
     let no_change = score(&set, &constant_prediction(&set)).mpe;
     let eval_seconds = t_eval.elapsed().as_secs_f64();
@@ -274,8 +274,7 @@ fn execute_inner(spec: &RunSpec, dir: &Path, opts: &RunOptions) -> Result<RunOut
         spec_hash: hash,
     };
     if spec.output.recording {
-        let pred = model
-            .rollout(&set.start, &set.actions, set.sequences)
+        let pred = predict(model.as_ref(), &set)
             .context("predicting the evaluation sequences for the recording")?;
         crate::record::write_run_recording(
             &dir.file(files::RECORDING),
@@ -284,7 +283,7 @@ fn execute_inner(spec: &RunSpec, dir: &Path, opts: &RunOptions) -> Result<RunOut
             &summary,
             &set,
             &pred,
-            &train_trajs,
+            source.trajectories(),
         )?;
     }
     dir.save_summary(&summary)?;
@@ -293,22 +292,105 @@ fn execute_inner(spec: &RunSpec, dir: &Path, opts: &RunOptions) -> Result<RunOut
 
 /// Evaluates the model of the run directory `dir` (the run of `spec`, its `config.ron`) again,
 /// on the held-out sequences of `eval` (the run's protocol or another): `dynode evaluate`.
-/// Returns the iteration the model was trained to and the evaluation. The checkpoint is checked
-/// to be the run's on its task's sizes; a corrupt one is an error naming it (without a remedy:
-/// deleting it would not bring the model back).
+/// Returns the iteration the model was trained to and the evaluation.
 pub fn reevaluate(dir: &Path, spec: &RunSpec, eval: &EvalConfig) -> Result<(u64, EvalReport)> {
+    let model = load_run_model(dir, spec)?;
+    let set = match &spec.logs {
+        Some(logs) => {
+            logs.load(spec.model.window(), eval.steps, eval.sequences)?
+                .held_out
+        }
+        None => {
+            let mut env = crate::tasks::make(&spec.task)?;
+            data::held_out_set(env.as_mut(), &spec.task, eval)?
+        }
+    };
+    let rep = evaluate(model.as_ref(), &set)
+        .with_context(|| format!("evaluating {}", dir.join(files::CHECKPOINT).display()))?;
+    Ok((model.iteration(), rep))
+}
+
+/// The trained model of the run directory `dir` (the run of `spec`, its `config.ron`): the
+/// checkpoint is checked to be the run's on its data's sizes; a corrupt one is an error naming
+/// it (without a remedy: deleting it would not bring the model back).
+pub fn load_run_model(dir: &Path, spec: &RunSpec) -> Result<Box<dyn DynamicsModel>> {
     let ck_path = dir.join(files::CHECKPOINT);
-    let task = crate::tasks::task_info(&spec.task)?;
-    let (od, ad) = (task.observation_spec.dim(), task.action_spec.dim());
+    let (od, ad) = match &spec.logs {
+        Some(l) => (l.source.state.len(), l.source.action.len()),
+        None => {
+            let task = crate::tasks::task_info(&spec.task)?;
+            (task.observation_spec.dim(), task.action_spec.dim())
+        }
+    };
     let hash = stored_spec_hash(dir)?;
     let ck: RunCheckpoint = load_checkpoint(&ck_path, "", |ck| {
         check_checkpoint(spec, &hash, ck, &ck_path, od, ad)
     })?;
-    let model = load_model(&ck.model)
-        .with_context(|| format!("restoring checkpoint {}", ck_path.display()))?;
+    load_model(&ck.model).with_context(|| format!("restoring checkpoint {}", ck_path.display()))
+}
+
+/// A run's training data, its control step, and where its held-out data come from.
+struct RunData {
+    dataset: Dataset,
+    env_dt: f64,
+    source: Source,
+}
+
+/// Where a run's data come from.
+enum Source {
+    /// The task's env: random-policy rollouts from seeds (the training ones kept for the
+    /// recording); the held-out sequences are collected after training.
+    Env {
+        env: Box<dyn Env>,
+        train: Vec<Trajectory>,
+    },
+    /// Logged data: the held-out sequences were read with the training ones.
+    Logs { held_out: EvalSet },
+}
+
+/// The training data of `spec`: collected from its task's env, or read from its logs (checked
+/// against their digest).
+fn run_data(spec: &RunSpec) -> Result<RunData> {
+    if let Some(logs) = &spec.logs {
+        let d = logs.load(spec.model.window(), spec.eval.steps, spec.eval.sequences)?;
+        return Ok(RunData {
+            dataset: d.train,
+            env_dt: d.dt,
+            source: Source::Logs {
+                held_out: d.held_out,
+            },
+        });
+    }
     let mut env = crate::tasks::make(&spec.task)?;
-    let set = data::held_out_set(env.as_mut(), &spec.task, eval)?;
-    let rep = evaluate(model.as_ref(), &set)
-        .with_context(|| format!("evaluating {}", ck_path.display()))?;
-    Ok((model.iteration(), rep))
+    let env_dt = env.control_timestep();
+    let train = data::training_data(
+        env.as_mut(),
+        &spec.task,
+        spec.samples,
+        spec.data.max_len,
+        spec.seed,
+    )?;
+    Ok(RunData {
+        dataset: data::to_dataset(&train)?,
+        env_dt,
+        source: Source::Env { env, train },
+    })
+}
+
+impl Source {
+    /// The held-out sequences under `eval`.
+    fn held_out(&mut self, spec: &RunSpec, eval: &EvalConfig) -> Result<EvalSet> {
+        match self {
+            Source::Env { env, .. } => data::held_out_set(env.as_mut(), &spec.task, eval),
+            Source::Logs { held_out } => Ok(held_out.clone()),
+        }
+    }
+
+    /// The env's training trajectories (none for logged data).
+    fn trajectories(&self) -> &[Trajectory] {
+        match self {
+            Source::Env { train, .. } => train,
+            Source::Logs { .. } => &[],
+        }
+    }
 }

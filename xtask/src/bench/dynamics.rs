@@ -51,6 +51,7 @@ fn dynode_step(solver: Solver, horizon: usize, secs: f64) -> Measurement {
         actions: f64s(randn(horizon * B, &mut rng)),
         targets: f64s(randn(horizon * B * OBS, &mut rng)),
         rewards: vec![0.0; horizon * B],
+        dts: Vec::new(),
     };
     let steps_per_s = steps_per_second(secs, || {
         model.train_on_batch(&batch).expect("finite loss");

@@ -1,0 +1,214 @@
+//! `dynode fit` end to end on the shipped pendulum log (docs/data/pendulum.csv: irregular
+//! steps, noise, dropouts): fit -> the run directory of every run (summary, recording,
+//! resume-or-skip) -> `predict` -> `export` -> [`ExportedModel::load`] predicting exactly what
+//! `predict` wrote; bad input is refused before anything is written, and changed data never
+//! resume an old run.
+
+use std::path::{Path, PathBuf};
+
+use dynode_experiments::export::ExportedModel;
+use dynode_experiments::logdata::{LogSource, States};
+use dynode_experiments::results::RunSummary;
+
+mod common;
+use common::scratch;
+
+fn dynode(args: &[&str]) -> anyhow::Result<String> {
+    let mut all = vec!["dynode".to_string()];
+    all.extend(args.iter().map(|s| s.to_string()));
+    let mut out = Vec::new();
+    dynode_experiments::cli::main_with_output(all, &mut out)?;
+    Ok(String::from_utf8(out).unwrap())
+}
+
+fn pendulum() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../docs/data/pendulum.csv")
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// `dynode fit` on `data` into `out` with small settings (seconds, not minutes).
+fn fit_args<'a>(data: &'a str, out: &'a str, model: &'a str) -> Vec<&'a str> {
+    vec![
+        "fit",
+        "--data",
+        data,
+        "--state",
+        "theta,omega",
+        "--action",
+        "torque",
+        "--time",
+        "t",
+        "--episode",
+        "episode",
+        "--model",
+        model,
+        "--hidden",
+        "32,32",
+        "--iterations",
+        "300",
+        "--eval-steps",
+        "20",
+        "--out",
+        out,
+    ]
+}
+
+#[test]
+fn fit_predict_export_and_load_agree() {
+    let dir = scratch("fit-e2e");
+    let data = pendulum();
+    let run = dir.join("rk4");
+    let line = dynode(&fit_args(s(&data), s(&run), "dynode-rk4")).unwrap();
+    assert!(line.contains("at irregular steps"), "{line}");
+    let summary: RunSummary =
+        serde_json::from_slice(&std::fs::read(run.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary.task, "pendulum");
+    assert!(summary.eval.mpe.is_finite() && summary.eval.mpe < summary.no_change_mpe);
+    assert_eq!(summary.eval.mpe_up_to.len(), 20);
+    assert!(run.join("recording.rrd").is_file());
+    // Again: skipped, the same summary.
+    dynode(&fit_args(s(&data), s(&run), "dynode-rk4")).unwrap();
+    let again: RunSummary =
+        serde_json::from_slice(&std::fs::read(run.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(again, summary);
+    // The report of the built-in tasks, on this run.
+    let report = dir.join("report");
+    dynode(&["report", s(&run), "--out", s(&report)]).unwrap();
+    let table = std::fs::read_to_string(report.join("table1.md")).unwrap();
+    assert!(table.contains("pendulum"), "{table}");
+    assert!(report.join("fig4.png").is_file());
+
+    // Predictions for every row of the log, from each episode's first state.
+    let csv = dir.join("pred.csv");
+    dynode(&[
+        "predict",
+        "--model",
+        s(&run),
+        "--data",
+        s(&data),
+        "--out",
+        s(&csv),
+    ])
+    .unwrap();
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    assert_eq!(lines[0], "file,row,episode,t,theta,omega");
+    assert_eq!(lines.len(), 1 + 1500, "a prediction per input row");
+    let e = dynode(&[
+        "predict",
+        "--model",
+        s(&run),
+        "--data",
+        s(&data),
+        "--out",
+        s(&csv),
+    ]);
+    assert!(
+        e.unwrap_err().to_string().contains("exists"),
+        "never replaces a file"
+    );
+    let npy = dir.join("pred.npy");
+    dynode(&[
+        "predict",
+        "--model",
+        s(&run),
+        "--data",
+        s(&data),
+        "--out",
+        s(&npy),
+    ])
+    .unwrap();
+
+    // Export, then load it as a downstream crate would and predict the first episode.
+    let exported = dir.join("exported");
+    dynode(&["export", "--model", s(&run), "--out", s(&exported)]).unwrap();
+    let model = ExportedModel::load(&exported).unwrap();
+    assert_eq!(model.description.state, ["theta", "omega"]);
+    assert_eq!(model.description.time.as_deref(), Some("t"));
+    let source = LogSource {
+        path: data.clone(),
+        state: vec!["theta".into(), "omega".into()],
+        action: vec!["torque".into()],
+        time: Some("t".into()),
+        episode: Some("episode".into()),
+        dt: None,
+        max_gap: None,
+        held_out: 0.2,
+    };
+    let first = &source.load(States::Initial).unwrap().episodes[0];
+    let pred = model
+        .rollout_timed(&first.states[..2], &first.actions, &first.dts().unwrap(), 1)
+        .unwrap();
+    for k in [0, first.len() - 1] {
+        let fields: Vec<f64> = lines[2 + k]
+            .split(',')
+            .skip(4)
+            .map(|v| v.parse().unwrap())
+            .collect();
+        assert_eq!(
+            fields,
+            pred[k * 2..k * 2 + 2],
+            "row {k}: predict and the export agree"
+        );
+    }
+    // Exporting again is idempotent; another model's export in the same place is refused.
+    dynode(&["export", "--model", s(&run), "--out", s(&exported)]).unwrap();
+    let nn = dir.join("nn");
+    dynode(&fit_args(s(&data), s(&nn), "nn")).unwrap();
+    let e = dynode(&["export", "--model", s(&nn), "--out", s(&exported)]).unwrap_err();
+    assert!(e.to_string().contains("holds another export"), "{e}");
+    let nn_spec = std::fs::read_to_string(nn.join("config.ron")).unwrap();
+    assert!(
+        nn_spec.contains("time_input: true"),
+        "the NN gets dt on timed data"
+    );
+}
+
+#[test]
+fn bad_input_is_refused_before_anything_is_written() {
+    let dir = scratch("fit-bad");
+    let out = dir.join("run");
+    let bad = dir.join("bad.csv");
+    std::fs::write(&bad, "t,x,v,u\n0,0,0,0\n0.1,0.5,x1,0\n").unwrap();
+    let mut args = fit_args(s(&bad), s(&out), "nn");
+    args[4] = "x,v";
+    args[6] = "u";
+    args.drain(9..11); // no episode column
+    let e = dynode(&args).unwrap_err().to_string();
+    assert!(
+        e.contains("bad.csv: line 3, column `v`: `x1` is not a number"),
+        "{e}"
+    );
+    let e = dynode(&fit_args(s(&bad), s(&out), "nn"))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("no column `theta` (the state column asked for)"),
+        "{e}"
+    );
+    assert!(!out.exists(), "nothing written for bad input");
+
+    // Data that change under a run are never mixed into it.
+    let data = dir.join("log.csv");
+    std::fs::copy(pendulum(), &data).unwrap();
+    let mut args = fit_args(s(&data), s(&out), "dynode-euler");
+    args.extend(["--stop-after", "20"]);
+    dynode(&args).unwrap();
+    let mut text = std::fs::read_to_string(&data).unwrap();
+    text.push_str("10,0,0,0,0\n10,0.05,0,0,0\n");
+    std::fs::write(&data, text).unwrap();
+    let e = format!(
+        "{:#}",
+        dynode(&fit_args(s(&data), s(&out), "dynode-euler")).unwrap_err()
+    );
+    assert!(e.contains("the data changed since the run in"), "{e}");
+    // The run's own spec (its config.ron) reads the files again and sees they changed.
+    let e = format!("{:#}", dynode(&["evaluate", s(&out)]).unwrap_err());
+    assert!(
+        e.contains("the data changed since this run was set up"),
+        "{e}"
+    );
+}
