@@ -20,6 +20,13 @@
 //! predictions, per-step error curves). Everything the paper and the reference code vary is a
 //! field of [`ModelConfig`].
 //!
+//! **Irregular time steps.** A dataset may be *timed* ([`Dataset::push_timed`]: each
+//! transition with its own duration, as logged data sampled at jittery times are): DyNODE then
+//! integrates each transition over its own `dt`, the NN takes `dt` as an input when its config
+//! says [`time_input`](ModelConfig::time_input), and [`DynamicsModel::rollout_timed`] and
+//! [`EvalSet::with_durations`] predict and evaluate over given durations. Fixed-step data (the
+//! built-in tasks) take exactly the fixed-step code path.
+//!
 //! This crate knows nothing of environments or RL: rollouts are plain arrays.
 //!
 //! ## Example: learn a damped oscillator

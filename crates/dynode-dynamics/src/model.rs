@@ -60,8 +60,8 @@ pub trait DynamicsModel<T: Scalar = f32>: Send {
     /// Open-loop prediction from `obs` through `actions` (`steps x [batch, act_dim]`):
     /// `steps x [batch, obs_dim]`, the observation after each action.
     fn rollout(&self, obs: &[f64], actions: &[f64], batch: usize) -> Result<Vec<f64>>;
-    /// [`rollout`](Self::rollout) over irregular time steps: `dts` (`steps x [batch]`, finite,
-    /// > 0) is how long each action is held. DyNODE integrates over each step's own duration;
+    /// [`rollout`](Self::rollout) over irregular time steps: `dts` (`steps x [batch]`, finite
+    /// and positive) is how long each action is held. DyNODE integrates over each step's own duration;
     /// the NN uses it only with [`time_input`](ModelConfig::time_input) (otherwise it assumes
     /// its fixed `dt`, which is what irregular data punish).
     /// The default (for models of fixed steps only) refuses.

@@ -529,7 +529,8 @@ fn fit_cmd(a: FitArgs, out: &mut Output) -> Result<()> {
         RunOutcome::Finished(s) | RunOutcome::Skipped(s) => {
             outln!(
                 out,
-                "{}: {} training transitions{}, {} held-out sequences of {} steps: MPE {:.4}                  (normalized {:.4}, no-change {:.4}), {:.1} s -> {}",
+                "{}: {} training transitions{}, {} held-out sequences of {} steps: MPE {:.4} \
+                 (normalized {:.4}, no-change {:.4}), {:.1} s -> {}",
                 spec.label(),
                 data.train.transitions(),
                 if data.train.is_timed() {
@@ -572,7 +573,8 @@ fn predict_cmd(a: PredictArgs, out: &mut Output) -> Result<()> {
     let (spec, model) = finished_run(&a.model)?;
     let Some(logs) = &spec.logs else {
         bail!(
-            "{}: a run of the task {}, not of logged data: `dynode predict` reads files with              the columns of a `dynode fit` run",
+            "{}: a run of the task {}, not of logged data: `dynode predict` reads files with \
+                 the columns of a `dynode fit` run",
             a.model.display(),
             spec.task
         );
@@ -587,7 +589,8 @@ fn predict_cmd(a: PredictArgs, out: &mut Output) -> Result<()> {
     }
     if a.out.exists() {
         bail!(
-            "--out {}: exists; choose another file or delete it (predictions never replace a              file)",
+            "--out {}: exists; choose another file or delete it (predictions never replace a \
+                 file)",
             a.out.display()
         );
     }

@@ -1089,7 +1089,7 @@ impl Predictions {
             rec.extend(r.state.iter().map(f64::to_string));
             w.write_record(&rec)?;
         }
-        Ok(w.into_inner().map_err(|e| anyhow::anyhow!("{e}"))?)
+        w.into_inner().map_err(|e| anyhow::anyhow!("{e}"))
     }
 
     /// `.npy`: the predicted states, `float64 [rows, state]`, in input row order.
