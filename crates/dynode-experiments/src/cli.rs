@@ -521,30 +521,41 @@ fn fit_cmd(a: FitArgs, out: &mut Output) -> Result<()> {
             a.out.display()
         );
     }
-    let t = Instant::now();
-    let opts = RunOptions {
-        stop_after: a.stop_after,
+    let steps = if data.train.is_timed() {
+        format!("at irregular steps (median {:.4} s)", data.dt)
+    } else {
+        format!("of {} s", data.dt)
     };
-    match run::execute(&spec, &a.out, &opts)? {
+    let about = format!(
+        "{} training transitions {steps}, {} held-out sequences of {} steps: ",
+        data.train.transitions(),
+        data.held_out.sequences,
+        data.held_out.steps,
+    );
+    execute_run(&spec, &a.out, a.stop_after, &about, out)
+}
+
+/// Executes (or resumes, or skips) the model run of `spec` in `dir` and prints its result
+/// line, `about` before its MPE.
+fn execute_run(
+    spec: &RunSpec,
+    dir: &Path,
+    stop_after: Option<u64>,
+    about: &str,
+    out: &mut Output,
+) -> Result<()> {
+    let t = Instant::now();
+    match run::execute(spec, dir, &RunOptions { stop_after })? {
         RunOutcome::Finished(s) | RunOutcome::Skipped(s) => {
             outln!(
                 out,
-                "{}: {} training transitions{}, {} held-out sequences of {} steps: MPE {:.4} \
-                 (normalized {:.4}, no-change {:.4}), {:.1} s -> {}",
+                "{}: {about}MPE {:.4} (normalized {:.4}, no-change {:.4}), {:.1} s -> {}",
                 spec.label(),
-                data.train.transitions(),
-                if data.train.is_timed() {
-                    format!(" at irregular steps (median {:.4} s)", data.dt)
-                } else {
-                    format!(" of {} s", data.dt)
-                },
-                data.held_out.sequences,
-                data.held_out.steps,
                 s.eval.mpe,
                 s.eval.normalized_mpe,
                 s.no_change_mpe,
                 t.elapsed().as_secs_f64(),
-                a.out.display()
+                dir.display()
             );
         }
         RunOutcome::Stopped(it) => outln!(
@@ -712,30 +723,7 @@ fn train_model(a: TrainModelArgs, out: &mut Output) -> Result<()> {
             .map_err(|e| flag_error(e, &a))?;
         spec
     };
-    let t = Instant::now();
-    let opts = RunOptions {
-        stop_after: a.stop_after,
-    };
-    match run::execute(&spec, &a.out, &opts)? {
-        RunOutcome::Finished(s) | RunOutcome::Skipped(s) => {
-            outln!(
-                out,
-                "{}: MPE {:.4} (normalized {:.4}, no-change {:.4}), {:.1} s -> {}",
-                spec.label(),
-                s.eval.mpe,
-                s.eval.normalized_mpe,
-                s.no_change_mpe,
-                t.elapsed().as_secs_f64(),
-                a.out.display()
-            );
-        }
-        RunOutcome::Stopped(it) => outln!(
-            out,
-            "{}: stopped at iteration {it}; run the same command again to resume",
-            spec.label()
-        ),
-    }
-    Ok(())
+    execute_run(&spec, &a.out, a.stop_after, "", out)
 }
 
 /// A validation error of `train-model`'s flags, naming the flag (or the `--model-config` file)

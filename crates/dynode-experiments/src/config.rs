@@ -683,17 +683,7 @@ impl RunSpec {
             logs.source
                 .check()
                 .map_err(|(f, why)| ConfigError::invalid(path, format!("logs.source.{f}"), why))?;
-            self.output.check(path).map_err(|e| e.within("output"))?;
-            check_model(&self.model, Some(self.output.log_every), path)
-                .map_err(|e| e.within("model"))?;
-            if self.eval.sequences == 0 || self.eval.steps == 0 {
-                let why = "sequences and steps must be at least 1";
-                return Err(ConfigError::invalid(path, "eval", why));
-            }
-            return self
-                .eval
-                .check_sizes()
-                .map_err(|(f, why)| ConfigError::invalid(path, format!("eval.{f}"), why));
+            return fit::check_fit(&self.model, &self.eval, &self.output, path);
         }
         check_task(&self.task, path).map_err(|e| e.within("task"))?;
         self.output.check(path).map_err(|e| e.within("output"))?;

@@ -48,17 +48,26 @@ impl ConfigFile for FitConfig {
         self.data
             .check()
             .map_err(|(f, why)| ConfigError::invalid(path, format!("data.{f}"), why))?;
-        self.output.check(path).map_err(|e| e.within("output"))?;
-        check_model(&self.model, Some(self.output.log_every), path)
-            .map_err(|e| e.within("model"))?;
-        if self.eval.sequences == 0 || self.eval.steps == 0 {
-            let why = "sequences and steps must be at least 1";
-            return Err(ConfigError::invalid(path, "eval", why));
-        }
-        self.eval
-            .check_sizes()
-            .map_err(|(f, why)| ConfigError::invalid(path, format!("eval.{f}"), why))
+        check_fit(&self.model, &self.eval, &self.output, path)
     }
+}
+
+/// The checks of a fit's model, evaluation and output settings (of a [`FitConfig`] and of the
+/// [`RunSpec`] it becomes); fields relative to either.
+pub(super) fn check_fit(
+    model: &ModelConfig,
+    eval: &EvalConfig,
+    output: &OutputConfig,
+    path: &Path,
+) -> Result<(), ConfigError> {
+    output.check(path).map_err(|e| e.within("output"))?;
+    check_model(model, Some(output.log_every), path).map_err(|e| e.within("model"))?;
+    if eval.sequences == 0 || eval.steps == 0 {
+        let why = "sequences and steps must be at least 1";
+        return Err(ConfigError::invalid(path, "eval", why));
+    }
+    eval.check_sizes()
+        .map_err(|(f, why)| ConfigError::invalid(path, format!("eval.{f}"), why))
 }
 
 impl FitConfig {
