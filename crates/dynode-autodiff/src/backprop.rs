@@ -51,14 +51,16 @@ impl<T: Scalar> Tape<T> {
         inner.grads[root].clear();
         inner.grads[root].push(T::ONE);
         inner.has_grad[root] = true;
+        let mut scratch = std::mem::take(&mut inner.scratch);
         for i in (0..=root).rev() {
             if !inner.has_grad[i] || !inner.requires_grad[i] {
                 continue;
             }
             let g = std::mem::take(&mut inner.grads[i]);
-            backward_node(inner, i, &g);
+            backward_node(inner, i, &g, &mut scratch);
             inner.grads[i] = g;
         }
+        inner.scratch = scratch;
         Ok(())
     }
 
@@ -86,8 +88,9 @@ impl<T: Scalar> Tape<T> {
     }
 }
 
-/// Propagates the gradient `g` of node `i` to its inputs: the one backward match.
-fn backward_node<T: Scalar>(inner: &mut Inner<T>, i: NodeId, g: &[T]) {
+/// Propagates the gradient `g` of node `i` to its inputs: the one backward match. `scratch` is
+/// a reusable buffer for gradients that are not any node's (a fused layer's pre-activation).
+fn backward_node<T: Scalar>(inner: &mut Inner<T>, i: NodeId, g: &[T], scratch: &mut Vec<T>) {
     let threads = inner.matmul_threads;
     let ops = &inner.ops;
     let shapes = &inner.shapes;
@@ -144,11 +147,30 @@ fn backward_node<T: Scalar>(inner: &mut Inner<T>, i: NodeId, g: &[T]) {
                 if first {
                     dst.fill(T::ZERO);
                 }
-                for row in g.chunks_exact(out_shape.1) {
-                    for (d, &v) in dst.iter_mut().zip(row) {
-                        *d += v;
-                    }
+                kernels::add_row_sums(dst, g, out_shape.1);
+            }
+        }
+        Op::LinearAct { x, w, b, act } => {
+            let (sx, sw) = (shapes[x], shapes[w]);
+            // dz = g act'(y), and the bias gradient, in one pass.
+            scratch.resize(g.len(), T::ZERO);
+            let dz = &mut scratch[..g.len()];
+            let bias_grad = rg[b].then(|| {
+                let (dst, first) = sink.target(ops, shapes, b);
+                if first {
+                    dst.fill(T::ZERO);
                 }
+                dst
+            });
+            kernels::act_grad_bias(dz, g, val.get(i), act, bias_grad, out_shape.1);
+            let dz = &scratch[..g.len()];
+            if rg[x] {
+                let dst = sink.target(ops, shapes, x);
+                add_product(dst, (dz, out_shape, false), (val.get(w), sw, true), threads);
+            }
+            if rg[w] {
+                let dst = sink.target(ops, shapes, w);
+                add_product(dst, (val.get(x), sx, true), (dz, out_shape, false), threads);
             }
         }
         Op::Binary { kind, a, b } => {
@@ -187,7 +209,7 @@ fn backward_node<T: Scalar>(inner: &mut Inner<T>, i: NodeId, g: &[T]) {
         Op::Affine { x, scale } => {
             if rg[x] {
                 let (dst, first) = sink.target(ops, shapes, x);
-                kernels::accumulate(dst, first, |k| g[k] * scale);
+                kernels::scaled_accumulate(dst, first, g, scale);
             }
         }
         Op::Clamp { x, lo, hi } => {
@@ -297,7 +319,7 @@ fn backward_node<T: Scalar>(inner: &mut Inner<T>, i: NodeId, g: &[T]) {
                 if rg[x] {
                     let c = if k == start { T::ONE } else { inner.coeffs[k] };
                     let (dst, first) = sink.target(ops, shapes, x);
-                    kernels::accumulate(dst, first, |j| g[j] * c);
+                    kernels::scaled_accumulate(dst, first, g, c);
                 }
             }
         }

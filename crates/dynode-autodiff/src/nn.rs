@@ -9,6 +9,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{AutodiffError, Result};
 use crate::init::Init;
+use crate::op::Unary;
 use crate::scalar::Scalar;
 use crate::tape::{Param, Tape};
 use crate::var::Var;
@@ -53,6 +54,19 @@ impl Activation {
             Activation::Softplus => x.softplus(),
         }
     }
+
+    /// The elementwise op behind the activation (`None` for the identity).
+    pub(crate) fn unary(self) -> Option<Unary> {
+        match self {
+            Activation::Identity => None,
+            Activation::Relu => Some(Unary::Relu),
+            Activation::Tanh => Some(Unary::Tanh),
+            Activation::Sigmoid => Some(Unary::Sigmoid),
+            Activation::Elu => Some(Unary::Elu),
+            Activation::Silu => Some(Unary::Silu),
+            Activation::Softplus => Some(Unary::Softplus),
+        }
+    }
 }
 
 /// A fully connected layer `x · W + b`, `W: [in, out]`, `b: [1, out]`.
@@ -92,6 +106,16 @@ impl Linear {
     /// When `x` does not have `in` columns.
     #[track_caller]
     pub fn forward<'t, T: Scalar>(&self, x: Var<'t, T>) -> Var<'t, T> {
+        self.forward_act(x, Activation::Identity)
+    }
+
+    /// `act(x · W + b)`, in one fused node where the activation allows
+    /// ([`Var::linear_act`]).
+    ///
+    /// # Panics
+    /// When `x` does not have `in` columns.
+    #[track_caller]
+    pub fn forward_act<'t, T: Scalar>(&self, x: Var<'t, T>, act: Activation) -> Var<'t, T> {
         let tape = x.tape();
         assert!(
             x.cols() == self.inputs,
@@ -99,7 +123,7 @@ impl Linear {
             x.cols(),
             self.inputs
         );
-        x.linear(tape.var(self.weight), tape.var(self.bias))
+        x.linear_act(tape.var(self.weight), tape.var(self.bias), act)
     }
 
     /// Number of inputs.
@@ -236,7 +260,7 @@ impl Mlp {
         self.layers
             .iter()
             .zip(&self.config.activations)
-            .fold(x, |h, (layer, act)| act.apply(layer.forward(h)))
+            .fold(x, |h, (layer, &act)| layer.forward_act(h, act))
     }
 
     /// The layers.

@@ -68,6 +68,16 @@ pub(crate) enum Op<T> {
     /// `x W + b`: a fully connected layer in one node (`b` is a `[1, out]` row), so no
     /// intermediate `x W` tensor is stored.
     Linear { x: NodeId, w: NodeId, b: NodeId },
+    /// `act(x W + b)`: a layer and its activation in one node, for activations whose
+    /// derivative is a function of their output (relu, tanh, sigmoid, elu), so only the output
+    /// is stored; forward adds the bias and applies `act` in one pass after the product,
+    /// backward forms `g · act'(y)` and the bias gradient in one pass before the products.
+    LinearAct {
+        x: NodeId,
+        w: NodeId,
+        b: NodeId,
+        act: Unary,
+    },
     /// `a kind b` elementwise, broadcasting a row, column or scalar; backward sums the
     /// gradient back down to each input's shape (read from the tape).
     Binary { kind: Binary, a: NodeId, b: NodeId },
@@ -102,6 +112,7 @@ impl<T> Op<T> {
             Op::Param(_) => "parameter",
             Op::MatMul { .. } => "matmul",
             Op::Linear { .. } => "linear",
+            Op::LinearAct { .. } => "linear + activation",
             Op::Binary { kind, .. } => match kind {
                 Binary::Add => "add",
                 Binary::Sub => "sub",

@@ -8,6 +8,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::arrays::Arrays;
 use crate::error::{AutodiffError, Result};
+use crate::kernels::{self, AdamHyper};
 use crate::scalar::Scalar;
 use crate::tape::{Param, Tape};
 
@@ -76,7 +77,8 @@ impl AdamConfig {
 
 /// Adam (Kingma & Ba), with PyTorch's bias correction:
 /// `m = b1 m + (1-b1) g`, `v = b2 v + (1-b2) g²`,
-/// `p -= (lr / (1 - b1^t)) · m / (sqrt(v) / sqrt(1 - b2^t) + eps)`.
+/// `p -= (lr / (1 - b1^t)) · m / (sqrt(v) / sqrt(1 - b2^t) + eps)`; one fused, SIMD-dispatched
+/// pass per parameter (decay, moments, step, gradient zeroed).
 pub struct Adam<T: Scalar = f32> {
     params: Vec<Param>,
     config: AdamConfig,
@@ -171,30 +173,25 @@ impl<T: Scalar> Adam<T> {
         let bc2_sqrt = T::from_f64((1.0 - c.beta2.powi(t)).sqrt());
         let (b1, b2) = (T::from_f64(c.beta1), T::from_f64(c.beta2));
         let (one_b1, one_b2) = (T::from_f64(1.0 - c.beta1), T::from_f64(1.0 - c.beta2));
-        let eps = T::from_f64(c.eps);
-        let wd = T::from_f64(c.weight_decay);
-        let decay = T::from_f64(1.0 - c.lr * c.weight_decay);
+        let hyper = AdamHyper {
+            step_size,
+            bc2_sqrt,
+            b1,
+            b2,
+            one_b1,
+            one_b2,
+            eps: T::from_f64(c.eps),
+            l2: if c.decoupled {
+                T::ZERO
+            } else {
+                T::from_f64(c.weight_decay)
+            },
+            decay_first: c.weight_decay > 0.0 && c.decoupled,
+            decay: T::from_f64(1.0 - c.lr * c.weight_decay),
+        };
         for (k, &p) in self.params.iter().enumerate() {
             let (m, v) = (&mut self.state.m[k], &mut self.state.v[k]);
-            tape.with_param_mut(p, |w, g| {
-                if c.weight_decay > 0.0 && c.decoupled {
-                    w.iter_mut().for_each(|x| *x *= decay);
-                }
-                let l2 = if c.decoupled { T::ZERO } else { wd };
-                for (((w, &g), m), v) in w
-                    .iter_mut()
-                    .zip(g.iter())
-                    .zip(m.iter_mut())
-                    .zip(v.iter_mut())
-                {
-                    let gi = g + l2 * *w;
-                    *m = b1 * *m + one_b1 * gi;
-                    *v = b2 * *v + one_b2 * gi * gi;
-                    let denom = v.sqrt() / bc2_sqrt + eps;
-                    *w -= step_size * *m / denom;
-                }
-                g.fill(T::ZERO);
-            });
+            tape.with_param_mut(p, |w, g| kernels::adam_update(w, g, m, v, &hyper));
         }
         Ok(())
     }
@@ -276,14 +273,7 @@ impl<T: Scalar> Sgd<T> {
         );
         for (k, &p) in self.params.iter().enumerate() {
             let b = &mut self.velocity[k];
-            tape.with_param_mut(p, |w, g| {
-                for i in 0..w.len() {
-                    let gi = g[i] + wd * w[i];
-                    b[i] = mu * b[i] + gi;
-                    w[i] -= lr * b[i];
-                }
-                g.fill(T::ZERO);
-            });
+            tape.with_param_mut(p, |w, g| kernels::sgd_update(w, g, b, lr, mu, wd));
         }
         Ok(())
     }

@@ -130,47 +130,47 @@ impl Scalar for f32 {
     const NAME: &'static str = "f32";
     const ZERO: Self = 0.0;
     const ONE: Self = 1.0;
-    #[inline]
+    #[inline(always)]
     fn from_f64(x: f64) -> Self {
         x as f32
     }
-    #[inline]
+    #[inline(always)]
     fn to_f64(self) -> f64 {
         self as f64
     }
-    #[inline]
+    #[inline(always)]
     fn exp(self) -> Self {
         exp_f32(self)
     }
-    #[inline]
+    #[inline(always)]
     fn ln(self) -> Self {
         f32::ln(self)
     }
-    #[inline]
+    #[inline(always)]
     fn sqrt(self) -> Self {
         f32::sqrt(self)
     }
-    #[inline]
+    #[inline(always)]
     fn tanh(self) -> Self {
         f32::tanh(self)
     }
-    #[inline]
+    #[inline(always)]
     fn ln_1p(self) -> Self {
         f32::ln_1p(self)
     }
-    #[inline]
+    #[inline(always)]
     fn abs(self) -> Self {
         f32::abs(self)
     }
-    #[inline]
+    #[inline(always)]
     fn is_finite(self) -> bool {
         f32::is_finite(self)
     }
-    #[inline]
+    #[inline(always)]
     fn max(self, other: Self) -> Self {
         if self >= other { self } else { other }
     }
-    #[inline]
+    #[inline(always)]
     fn min(self, other: Self) -> Self {
         if self <= other { self } else { other }
     }
@@ -181,47 +181,47 @@ impl Scalar for f64 {
     const NAME: &'static str = "f64";
     const ZERO: Self = 0.0;
     const ONE: Self = 1.0;
-    #[inline]
+    #[inline(always)]
     fn from_f64(x: f64) -> Self {
         x
     }
-    #[inline]
+    #[inline(always)]
     fn to_f64(self) -> f64 {
         self
     }
-    #[inline]
+    #[inline(always)]
     fn exp(self) -> Self {
         f64::exp(self)
     }
-    #[inline]
+    #[inline(always)]
     fn ln(self) -> Self {
         f64::ln(self)
     }
-    #[inline]
+    #[inline(always)]
     fn sqrt(self) -> Self {
         f64::sqrt(self)
     }
-    #[inline]
+    #[inline(always)]
     fn tanh(self) -> Self {
         f64::tanh(self)
     }
-    #[inline]
+    #[inline(always)]
     fn ln_1p(self) -> Self {
         f64::ln_1p(self)
     }
-    #[inline]
+    #[inline(always)]
     fn abs(self) -> Self {
         f64::abs(self)
     }
-    #[inline]
+    #[inline(always)]
     fn is_finite(self) -> bool {
         f64::is_finite(self)
     }
-    #[inline]
+    #[inline(always)]
     fn max(self, other: Self) -> Self {
         if self >= other { self } else { other }
     }
-    #[inline]
+    #[inline(always)]
     fn min(self, other: Self) -> Self {
         if self <= other { self } else { other }
     }

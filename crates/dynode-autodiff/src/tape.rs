@@ -55,6 +55,8 @@ pub(crate) struct Inner<T> {
     /// Variable-length input lists (concat, lin_comb) and their coefficients.
     pub(crate) links: Vec<NodeId>,
     pub(crate) coeffs: Vec<T>,
+    /// Backward's buffer for gradients that belong to no node (fused layers); kept for reuse.
+    pub(crate) scratch: Vec<T>,
     pub(crate) params: ParamStore<T>,
     next_stamp: u32,
     no_grad_depth: u32,
@@ -139,6 +141,7 @@ impl<T: Scalar> Tape<T> {
                 has_grad: Vec::new(),
                 links: Vec::new(),
                 coeffs: Vec::new(),
+                scratch: Vec::new(),
                 params: ParamStore::default(),
                 next_stamp: 0,
                 no_grad_depth: 0,
@@ -468,9 +471,7 @@ impl<T: Scalar> Tape<T> {
             }
             // Split borrow: take the target out while reading the source.
             let mut tv = std::mem::take(&mut ps.values[t]);
-            for (x, &y) in tv.iter_mut().zip(&ps.values[s]) {
-                *x = keep * *x + tau * y;
-            }
+            crate::kernels::polyak_update(&mut tv, &ps.values[s], keep, tau);
             ps.values[t] = tv;
         }
         Ok(())

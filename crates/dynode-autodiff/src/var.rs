@@ -9,6 +9,7 @@ use std::ops::{Add, Div, Mul, Neg, Sub};
 
 use crate::error::{AutodiffError, Result};
 use crate::kernels;
+use crate::nn::Activation;
 use crate::op::{Binary, NodeId, Op, Over, Unary};
 use crate::scalar::Scalar;
 use crate::tape::{Tape, Values};
@@ -224,6 +225,33 @@ impl<'t, T: Scalar> Var<'t, T> {
 
     /// `self · w + b`, or a shape error.
     pub fn try_linear(self, w: Var<'t, T>, b: Var<'t, T>) -> Result<Self> {
+        self.linear_impl(w, b, None)
+    }
+
+    /// A fully connected layer and its activation, `act(self · w + b)`: one node (no stored
+    /// pre-activation, the bias and activation applied in one pass after the product) when the
+    /// activation's derivative follows from its output (relu, tanh, sigmoid, elu); `linear`
+    /// then the activation otherwise. The same values and gradients, bit for bit, as
+    /// `act.apply(self.linear(w, b))`.
+    ///
+    /// # Panics
+    /// When the shapes do not fit; see [`Var::try_linear_act`].
+    #[track_caller]
+    pub fn linear_act(self, w: Var<'t, T>, b: Var<'t, T>, act: Activation) -> Self {
+        self.try_linear_act(w, b, act)
+            .unwrap_or_else(|e| panic!("{e}"))
+    }
+
+    /// `act(self · w + b)`, or a shape error.
+    #[track_caller]
+    pub fn try_linear_act(self, w: Var<'t, T>, b: Var<'t, T>, act: Activation) -> Result<Self> {
+        match act.unary() {
+            Some(kind) if kernels::fuses_from_output(kind) => self.linear_impl(w, b, Some(kind)),
+            _ => Ok(act.apply(self.try_linear(w, b)?)),
+        }
+    }
+
+    fn linear_impl(self, w: Var<'t, T>, b: Var<'t, T>, act: Option<Unary>) -> Result<Self> {
         self.same_tape(&w);
         self.same_tape(&b);
         let (sx, sw, sb) = (
@@ -251,24 +279,29 @@ impl<'t, T: Scalar> Var<'t, T> {
         let (x, wi, bi) = (self.id, w.id, b.id);
         let shape = (sx.0, sw.1);
         let threads = self.tape.matmul_threads();
-        Ok(self
-            .tape
-            .push(Op::Linear { x, w: wi, b: bi }, shape, rg, |v, out| {
-                T::gemm(
-                    out,
-                    false,
-                    (v.get(x), sx, false),
-                    (v.get(wi), sw, false),
-                    T::ONE,
-                    threads,
-                );
-                let bias = v.get(bi);
-                for row in out.chunks_exact_mut(shape.1) {
-                    for (o, &c) in row.iter_mut().zip(bias) {
-                        *o += c;
-                    }
-                }
-            }))
+        let op = match act {
+            Some(act) => Op::LinearAct {
+                x,
+                w: wi,
+                b: bi,
+                act,
+            },
+            None => Op::Linear { x, w: wi, b: bi },
+        };
+        Ok(self.tape.push(op, shape, rg, |v, out| {
+            T::gemm(
+                out,
+                false,
+                (v.get(x), sx, false),
+                (v.get(wi), sw, false),
+                T::ONE,
+                threads,
+            );
+            match act {
+                Some(act) => kernels::bias_act_forward(out, v.get(bi), act),
+                None => kernels::add_bias(out, v.get(bi)),
+            }
+        }))
     }
 
     // ----- elementwise binary ---------------------------------------------------------------
@@ -419,11 +452,7 @@ impl<'t, T: Scalar> Var<'t, T> {
             Op::Affine { x, scale },
             shape,
             self.requires_grad(),
-            |v, out| {
-                for (o, &xv) in out.iter_mut().zip(v.get(x)) {
-                    *o = scale * xv + shift;
-                }
-            },
+            |v, out| kernels::affine_forward(out, v.get(x), scale, shift),
         )
     }
 
@@ -747,9 +776,7 @@ impl<T: Scalar> crate::Tape<T> {
         Ok(self.push(Op::LinComb { start, len }, shape, rg, |v, out| {
             out.copy_from_slice(v.get(b));
             for &(c, t) in terms {
-                for (o, &x) in out.iter_mut().zip(v.get(t.id)) {
-                    *o += c * x;
-                }
+                kernels::add_scaled(out, c, v.get(t.id));
             }
         }))
     }

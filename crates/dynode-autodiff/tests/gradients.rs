@@ -2,7 +2,8 @@
 //! composite graphs (an MLP, a 10-step Euler rollout of an MLP vector field).
 
 use dynode_autodiff::{
-    Activation, GradcheckConfig, Init, Mlp, MlpConfig, Module, Param, Tape, Var, gradcheck,
+    Activation, GradcheckConfig, Init, Mlp, MlpConfig, Module, Param, SimdLevel, Tape, Var,
+    gradcheck, with_simd_level,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -163,6 +164,55 @@ fn grad_linear() {
     let split = (tape.var(x).matmul(tape.var(w)) + tape.var(b)).to_vec();
     assert_eq!(fused, split);
     assert!(tape.var(x).try_linear(tape.var(w), tape.var(x)).is_err());
+}
+
+/// The fused layer + activation node: gradients against finite differences, and values and
+/// gradients bit for bit those of `linear` followed by the activation, for every activation
+/// (fused or not) and every SIMD level of this machine.
+#[test]
+fn grad_linear_act_and_fused_equals_split() {
+    let acts = [
+        Activation::Identity,
+        Activation::Relu,
+        Activation::Tanh,
+        Activation::Sigmoid,
+        Activation::Elu,
+        Activation::Silu,
+        Activation::Softplus,
+    ];
+    for act in acts {
+        let mut tape = Tape::<f64>::new();
+        let x = param(&tape, "x", 5, 3, -1.0, 1.0, 18);
+        let w = param(&tape, "w", 3, 7, -1.0, 1.0, 19);
+        let b = param(&tape, "b", 1, 7, -1.0, 1.0, 20);
+        check(&tape, &[x, w, b], |t| {
+            // Used twice, so the layer's output gradient has two contributions.
+            let y = t.var(x).linear_act(t.var(w), t.var(b), act);
+            y * 2.0 + y.square()
+        });
+        let grads = |tape: &mut Tape<f64>, fused: bool| {
+            tape.zero_grad(&[x, w, b]);
+            tape.reset();
+            let (xv, wv, bv) = (tape.var(x), tape.var(w), tape.var(b));
+            let y = if fused {
+                xv.linear_act(wv, bv, act)
+            } else {
+                act.apply(xv.linear(wv, bv))
+            };
+            let values = y.to_vec();
+            tape.backward(weighted_sum(y.square(), 3)).unwrap();
+            let mut out: Vec<u64> = values.iter().map(|v| v.to_bits()).collect();
+            for p in [x, w, b] {
+                out.extend(tape.grad(p).iter().map(|v| v.to_bits()));
+            }
+            out
+        };
+        let split = grads(&mut tape, false);
+        for level in SimdLevel::available() {
+            let fused = with_simd_level(level, || grads(&mut tape, true)).unwrap();
+            assert_eq!(fused, split, "{act:?} at {level}");
+        }
+    }
 }
 
 #[test]

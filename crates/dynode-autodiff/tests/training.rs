@@ -2,7 +2,7 @@
 
 use dynode_autodiff::{
     Activation, Adam, AdamConfig, AutodiffError, Init, Mlp, MlpConfig, Module, ParamSnapshot, Sgd,
-    Tape, clip_grad_norm,
+    SimdLevel, Tape, clip_grad_norm, with_simd_level,
 };
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -290,6 +290,66 @@ fn same_seed_same_training_bitwise() {
             .collect::<Vec<u32>>()
     };
     assert_eq!(run(), run());
+}
+
+/// Training gives bitwise the same parameters at every SIMD level this machine has (the
+/// dispatched elementwise and optimiser kernels do the same operations at every level), with
+/// each activation and both kinds of weight decay.
+#[test]
+fn simd_levels_do_not_change_results() {
+    fn train(act: Activation, decoupled: bool) -> Vec<u32> {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let mut tape = Tape::<f32>::new();
+        let cfg = MlpConfig::new(6, &[40, 40], 5, act, Activation::Tanh);
+        let net = Mlp::new(&tape, "net", &cfg, &mut rng);
+        let mut config = AdamConfig::with_lr(1e-2);
+        config.weight_decay = 1e-2;
+        config.decoupled = decoupled;
+        let mut adam = Adam::new(&tape, net.params(), config);
+        let xs: Vec<f32> = (0..33 * 6)
+            .map(|i| ((i * 37 % 101) as f32) / 25.0 - 2.0)
+            .collect();
+        let ys: Vec<f32> = (0..33 * 5)
+            .map(|i| ((i * 11 % 29) as f32) / 14.0 - 1.0)
+            .collect();
+        for _ in 0..10 {
+            tape.reset();
+            let x = tape.constant(&xs, 33, 6);
+            let y = tape.constant(&ys, 33, 5);
+            let pred = net.forward(x);
+            let loss = (pred - y).abs().mean() + (pred * 0.5).exp().sqrt().mean() * 0.1;
+            tape.backward(loss).unwrap();
+            adam.step(&tape).unwrap();
+        }
+        net.params()
+            .iter()
+            .flat_map(|&p| {
+                tape.param_value(p)
+                    .iter()
+                    .map(|v| v.to_bits())
+                    .collect::<Vec<_>>()
+            })
+            .collect()
+    }
+    for act in [
+        Activation::Relu,
+        Activation::Tanh,
+        Activation::Elu,
+        Activation::Silu,
+        Activation::Softplus,
+    ] {
+        for decoupled in [false, true] {
+            let runs: Vec<Vec<u32>> = SimdLevel::available()
+                .into_iter()
+                .map(|level| with_simd_level(level, || train(act, decoupled)).unwrap())
+                .collect();
+            assert!(
+                runs.windows(2).all(|w| w[0] == w[1]),
+                "{act:?} (decoupled {decoupled}): levels {:?} differ",
+                SimdLevel::available()
+            );
+        }
+    }
 }
 
 /// Training with the large products split over threads gives bitwise the same parameters as

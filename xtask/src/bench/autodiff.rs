@@ -2,7 +2,9 @@
 //! faer matrix-product rate on the same shapes, which gives the roofline fraction, and the
 //! fraction of the core's FMA peak the step's products reach.
 
-use dynode_autodiff::{Activation, Adam, AdamConfig, Mlp, MlpConfig, Module, Scalar, Tape};
+use dynode_autodiff::{
+    Activation, Adam, AdamConfig, Mlp, MlpConfig, Module, Scalar, SimdLevel, Tape, simd_level,
+};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -135,7 +137,22 @@ pub fn roofline_details(gemms: &[Gemm], steps_per_s: f64, secs: f64) -> Vec<Stri
             ),
             None => "fraction of the FMA peak: not measured".into(),
         },
+        simd_detail(),
     ]
+}
+
+/// The level the elementwise and optimiser kernels ran at (run-time dispatch; the
+/// `DYNODE_SIMD` environment variable caps it, to measure one level against another).
+pub fn simd_detail() -> String {
+    let cap = match SimdLevel::env_cap() {
+        Ok(None) => String::new(),
+        Ok(Some(cap)) => format!("; capped by DYNODE_SIMD={cap}"),
+        Err(e) => format!("; {e}"),
+    };
+    format!(
+        "elementwise and optimiser kernels at SIMD level {}{cap}",
+        simd_level()
+    )
 }
 
 /// MLP 6 -> 200 x4 SiLU -> 5, batch 128, L1 loss, backward, Adam: torch_reference.py's
