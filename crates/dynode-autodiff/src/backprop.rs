@@ -178,7 +178,8 @@ fn backward_node<T: Scalar>(inner: &mut Inner<T>, i: NodeId, g: &[T], scratch: &
             let (sa, sb) = (shapes[a], shapes[b]);
             if rg[a] {
                 let (dst, first) = sink.target(ops, shapes, a);
-                kernels::binary_grad_lhs(
+                kernels::binary_grad(
+                    false,
                     kind,
                     (dst, first),
                     sa,
@@ -189,7 +190,8 @@ fn backward_node<T: Scalar>(inner: &mut Inner<T>, i: NodeId, g: &[T], scratch: &
             }
             if rg[b] {
                 let (dst, first) = sink.target(ops, shapes, b);
-                kernels::binary_grad_rhs(
+                kernels::binary_grad(
+                    true,
                     kind,
                     (dst, first),
                     sb,

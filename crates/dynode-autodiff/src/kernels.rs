@@ -200,8 +200,10 @@ fn reduce_into<T: Scalar>(
 /// Values with their shape (row-major).
 pub(crate) type Shaped<'a, T> = (&'a [T], (usize, usize));
 
-/// Gradient of a binary op with respect to its left operand, added into `dst` (shape `sd`).
-pub(crate) fn binary_grad_lhs<T: Scalar>(
+/// Gradient of a binary op with respect to its left (`wrt_rhs` false) or right operand, added
+/// into `dst` (shape `sd`). Ties of min/max send the gradient to the left operand only.
+pub(crate) fn binary_grad<T: Scalar>(
+    wrt_rhs: bool,
     kind: Binary,
     (dst, first): (&mut [T], bool),
     sd: (usize, usize),
@@ -209,11 +211,12 @@ pub(crate) fn binary_grad_lhs<T: Scalar>(
     (a, sa): Shaped<'_, T>,
     (b, sb): Shaped<'_, T>,
 ) {
-    binary_grad_lhs_at(kind, dst, first, sd, g, so, a, sa, b, sb)
+    binary_grad_at(wrt_rhs, kind, dst, first, sd, g, so, a, sa, b, sb)
 }
 
 simd_kernel! {
-    fn binary_grad_lhs_at[T: Scalar](
+    fn binary_grad_at[T: Scalar](
+        wrt_rhs: bool,
         kind: Binary,
         dst: &mut [T],
         first: bool,
@@ -225,80 +228,54 @@ simd_kernel! {
         b: &[T],
         sb: (usize, usize),
     ) {
-        let same = sa == so && sb == so;
-        match kind {
-            Binary::Add | Binary::Sub => reduce_into(dst, first, sd, so, |_, _, k| g[k]),
-            Binary::Mul if same => accumulate(dst, first, |k| g[k] * b[k]),
-            Binary::Mul => reduce_into(dst, first, sd, so, |i, j, k| g[k] * b[at(sb, i, j)]),
-            Binary::Div => reduce_into(dst, first, sd, so, |i, j, k| g[k] / b[at(sb, i, j)]),
-            Binary::Min => reduce_into(dst, first, sd, so, |i, j, k| {
-                if a[at(sa, i, j)] <= b[at(sb, i, j)] {
-                    g[k]
-                } else {
-                    T::ZERO
-                }
-            }),
-            Binary::Max => reduce_into(dst, first, sd, so, |i, j, k| {
-                if a[at(sa, i, j)] >= b[at(sb, i, j)] {
-                    g[k]
-                } else {
-                    T::ZERO
-                }
-            }),
-        }
-    }
-}
-
-/// Gradient of a binary op with respect to its right operand, added into `dst` (shape `sd`).
-/// Ties of min/max send the gradient to the left operand only.
-pub(crate) fn binary_grad_rhs<T: Scalar>(
-    kind: Binary,
-    (dst, first): (&mut [T], bool),
-    sd: (usize, usize),
-    (g, so): Shaped<'_, T>,
-    (a, sa): Shaped<'_, T>,
-    (b, sb): Shaped<'_, T>,
-) {
-    binary_grad_rhs_at(kind, dst, first, sd, g, so, a, sa, b, sb)
-}
-
-simd_kernel! {
-    fn binary_grad_rhs_at[T: Scalar](
-        kind: Binary,
-        dst: &mut [T],
-        first: bool,
-        sd: (usize, usize),
-        g: &[T],
-        so: (usize, usize),
-        a: &[T],
-        sa: (usize, usize),
-        b: &[T],
-        sb: (usize, usize),
-    ) {
-        let same = sa == so && sb == so;
-        match kind {
-            Binary::Add => reduce_into(dst, first, sd, so, |_, _, k| g[k]),
-            Binary::Sub => reduce_into(dst, first, sd, so, |_, _, k| -g[k]),
-            Binary::Mul if same => accumulate(dst, first, |k| g[k] * a[k]),
-            Binary::Mul => reduce_into(dst, first, sd, so, |i, j, k| g[k] * a[at(sa, i, j)]),
-            Binary::Div => reduce_into(dst, first, sd, so, |i, j, k| {
-                let y = b[at(sb, i, j)];
-                -g[k] * a[at(sa, i, j)] / (y * y)
-            }),
-            Binary::Min => reduce_into(dst, first, sd, so, |i, j, k| {
-                if a[at(sa, i, j)] <= b[at(sb, i, j)] {
-                    T::ZERO
-                } else {
-                    g[k]
-                }
-            }),
-            Binary::Max => reduce_into(dst, first, sd, so, |i, j, k| {
-                if a[at(sa, i, j)] >= b[at(sb, i, j)] {
-                    T::ZERO
-                } else {
-                    g[k]
-                }
-            }),
+        if !wrt_rhs {
+            let same = sa == so && sb == so;
+            match kind {
+                Binary::Add | Binary::Sub => reduce_into(dst, first, sd, so, |_, _, k| g[k]),
+                Binary::Mul if same => accumulate(dst, first, |k| g[k] * b[k]),
+                Binary::Mul => reduce_into(dst, first, sd, so, |i, j, k| g[k] * b[at(sb, i, j)]),
+                Binary::Div => reduce_into(dst, first, sd, so, |i, j, k| g[k] / b[at(sb, i, j)]),
+                Binary::Min => reduce_into(dst, first, sd, so, |i, j, k| {
+                    if a[at(sa, i, j)] <= b[at(sb, i, j)] {
+                        g[k]
+                    } else {
+                        T::ZERO
+                    }
+                }),
+                Binary::Max => reduce_into(dst, first, sd, so, |i, j, k| {
+                    if a[at(sa, i, j)] >= b[at(sb, i, j)] {
+                        g[k]
+                    } else {
+                        T::ZERO
+                    }
+                }),
+            }
+        } else {
+            let same = sa == so && sb == so;
+            match kind {
+                Binary::Add => reduce_into(dst, first, sd, so, |_, _, k| g[k]),
+                Binary::Sub => reduce_into(dst, first, sd, so, |_, _, k| -g[k]),
+                Binary::Mul if same => accumulate(dst, first, |k| g[k] * a[k]),
+                Binary::Mul => reduce_into(dst, first, sd, so, |i, j, k| g[k] * a[at(sa, i, j)]),
+                Binary::Div => reduce_into(dst, first, sd, so, |i, j, k| {
+                    let y = b[at(sb, i, j)];
+                    -g[k] * a[at(sa, i, j)] / (y * y)
+                }),
+                Binary::Min => reduce_into(dst, first, sd, so, |i, j, k| {
+                    if a[at(sa, i, j)] <= b[at(sb, i, j)] {
+                        T::ZERO
+                    } else {
+                        g[k]
+                    }
+                }),
+                Binary::Max => reduce_into(dst, first, sd, so, |i, j, k| {
+                    if a[at(sa, i, j)] >= b[at(sb, i, j)] {
+                        T::ZERO
+                    } else {
+                        g[k]
+                    }
+                }),
+            }
         }
     }
 }
@@ -813,7 +790,8 @@ mod tests {
                         with_simd_level(l, || {
                             let mut da = data::<T>(sa.0 * sa.1, 12);
                             let mut db = data::<T>(sb.0 * sb.1, 13);
-                            binary_grad_lhs(
+                            binary_grad(
+                                false,
                                 kind,
                                 (&mut da, false),
                                 sa,
@@ -821,7 +799,8 @@ mod tests {
                                 (&a, sa),
                                 (&b, sb),
                             );
-                            binary_grad_rhs(
+                            binary_grad(
+                                true,
                                 kind,
                                 (&mut db, true),
                                 sb,

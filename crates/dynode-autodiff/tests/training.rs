@@ -279,17 +279,33 @@ fn same_seed_same_training_bitwise() {
             tape.backward(loss).unwrap();
             adam.step(&tape).unwrap();
         }
-        net.params()
-            .iter()
-            .flat_map(|&p| {
-                tape.param_value(p)
-                    .iter()
-                    .map(|x| x.to_bits())
-                    .collect::<Vec<_>>()
-            })
-            .collect::<Vec<u32>>()
+        param_bits(&tape, &net)
     };
     assert_eq!(run(), run());
+}
+
+/// The bits of every parameter of `net`, in order.
+fn param_bits(tape: &Tape<f32>, net: &Mlp) -> Vec<u32> {
+    net.params()
+        .iter()
+        .flat_map(|&p| {
+            tape.param_value(p)
+                .iter()
+                .map(|v| v.to_bits())
+                .collect::<Vec<_>>()
+        })
+        .collect()
+}
+
+/// Deterministic inputs `[rows, 6]` in [-1, 1) and targets `[rows, 5]` in [-1, 1).
+fn regression_data(rows: usize) -> (Vec<f32>, Vec<f32>) {
+    let xs = (0..rows * 6)
+        .map(|i| ((i * 37 % 101) as f32) / 50.0 - 1.0)
+        .collect();
+    let ys = (0..rows * 5)
+        .map(|i| ((i * 11 % 29) as f32) / 14.0 - 1.0)
+        .collect();
+    (xs, ys)
 }
 
 /// Training gives bitwise the same parameters at every SIMD level this machine has (the
@@ -306,12 +322,7 @@ fn simd_levels_do_not_change_results() {
         config.weight_decay = 1e-2;
         config.decoupled = decoupled;
         let mut adam = Adam::new(&tape, net.params(), config);
-        let xs: Vec<f32> = (0..33 * 6)
-            .map(|i| ((i * 37 % 101) as f32) / 25.0 - 2.0)
-            .collect();
-        let ys: Vec<f32> = (0..33 * 5)
-            .map(|i| ((i * 11 % 29) as f32) / 14.0 - 1.0)
-            .collect();
+        let (xs, ys) = regression_data(33);
         for _ in 0..10 {
             tape.reset();
             let x = tape.constant(&xs, 33, 6);
@@ -321,15 +332,7 @@ fn simd_levels_do_not_change_results() {
             tape.backward(loss).unwrap();
             adam.step(&tape).unwrap();
         }
-        net.params()
-            .iter()
-            .flat_map(|&p| {
-                tape.param_value(p)
-                    .iter()
-                    .map(|v| v.to_bits())
-                    .collect::<Vec<_>>()
-            })
-            .collect()
+        param_bits(&tape, &net)
     }
     for act in [
         Activation::Relu,
@@ -365,12 +368,7 @@ fn matmul_threads_do_not_change_results() {
         let cfg = MlpConfig::new(6, &[256; 2], 5, Activation::Silu, Activation::Identity);
         let net = Mlp::new(&tape, "net", &cfg, &mut rng);
         let mut adam = Adam::new(&tape, net.params(), AdamConfig::with_lr(1e-3));
-        let xs: Vec<f32> = (0..128 * 6)
-            .map(|i| ((i * 37 % 101) as f32) / 50.0 - 1.0)
-            .collect();
-        let ys: Vec<f32> = (0..128 * 5)
-            .map(|i| ((i * 11 % 29) as f32) / 14.0 - 1.0)
-            .collect();
+        let (xs, ys) = regression_data(128);
         for _ in 0..5 {
             tape.reset();
             let x = tape.constant(&xs, 128, 6);
