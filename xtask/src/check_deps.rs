@@ -11,15 +11,18 @@ use serde_json::Value;
 
 /// Workspace crates each crate may depend on (any dependency kind), those of them it may depend on
 /// only optionally (as a normal or build dependency: optional and not enabled by the `default`
-/// feature; dev-dependencies are free), and external crates it must not depend on.
+/// feature; dev-dependencies are free), external crates it must not depend on, and those of the
+/// forbidden ones it may still use optionally, behind a feature that is off by default.
 struct Rule {
     krate: &'static str,
     allowed_workspace: &'static [&'static str],
     optional_only: &'static [&'static str],
     forbidden_external: &'static [&'static str],
+    optional_external: &'static [&'static str],
 }
 
-/// Crates that only the experiments layer may use: IO, CLI, logging, plotting and file formats.
+/// Crates that only the experiments layer may use: IO, CLI, logging, plotting and file formats
+/// (a rule's `optional_external` lets a library use one behind an optional feature).
 const APP_ONLY: &[&str] = &[
     "rerun",
     "clap",
@@ -40,6 +43,8 @@ const RULES: &[Rule] = &[
         allowed_workspace: &[],
         optional_only: &[],
         forbidden_external: APP_ONLY,
+        // Feature `safetensors`: named arrays as safetensors files (exports, checkpoints).
+        optional_external: &["safetensors"],
     },
     Rule {
         krate: "dynode-ode",
@@ -47,30 +52,37 @@ const RULES: &[Rule] = &[
         allowed_workspace: &["dynode-autodiff"],
         optional_only: &["dynode-autodiff"],
         forbidden_external: APP_ONLY,
+        optional_external: &[],
     },
     Rule {
         krate: "dynode-envs",
         allowed_workspace: &[],
         optional_only: &[],
         forbidden_external: APP_ONLY,
+        optional_external: &[],
     },
     Rule {
         krate: "dynode-mujoco",
         allowed_workspace: &["dynode-envs"],
         optional_only: &[],
         forbidden_external: APP_ONLY,
+        optional_external: &[],
     },
     Rule {
         krate: "dynode-dynamics",
         allowed_workspace: &["dynode-autodiff", "dynode-ode"],
         optional_only: &[],
         forbidden_external: APP_ONLY,
+        // Feature `export`: exported models (safetensors + JSON, checked by SHA-256) that a
+        // downstream crate loads without the CLI.
+        optional_external: &["sha2"],
     },
     Rule {
         krate: "dynode-rl",
         allowed_workspace: &["dynode-autodiff", "dynode-dynamics", "dynode-envs"],
         optional_only: &[],
         forbidden_external: APP_ONLY,
+        optional_external: &[],
     },
     Rule {
         krate: "dynode-experiments",
@@ -84,18 +96,21 @@ const RULES: &[Rule] = &[
         ],
         optional_only: &["dynode-mujoco"],
         forbidden_external: &[],
+        optional_external: &[],
     },
     Rule {
         krate: "dynode-tests",
         allowed_workspace: &["*"],
         optional_only: &[],
         forbidden_external: &[],
+        optional_external: &[],
     },
     Rule {
         krate: "xtask",
         allowed_workspace: &["*"],
         optional_only: &[],
         forbidden_external: &[],
+        optional_external: &[],
     },
 ];
 
@@ -157,17 +172,11 @@ fn violations(metadata: &Value) -> Result<Vec<String>> {
                         "`{name}` must not depend on `{dep_name}` ({kind} dependency); allowed: {:?}",
                         rule.allowed_workspace
                     ));
-                } else if rule.optional_only.contains(&dep_name) && kind != "dev" {
-                    if dep["optional"].as_bool() != Some(true) {
-                        out.push(format!(
-                            "`{name}` may depend on `{dep_name}` only optionally, behind a feature ({kind} dependency)"
-                        ));
-                    } else if enabled_by_default(package, dep_name) {
-                        out.push(format!(
-                            "`{name}`'s default features enable its optional `{dep_name}`: keep it off by default"
-                        ));
-                    }
+                } else if rule.optional_only.contains(&dep_name) {
+                    out.extend(not_optional(package, dep));
                 }
+            } else if rule.optional_external.contains(&dep_name) {
+                out.extend(not_optional(package, dep));
             } else if rule.forbidden_external.contains(&dep_name) {
                 out.push(format!(
                     "`{name}` must not depend on `{dep_name}` ({kind} dependency): IO, CLI and logging belong to dynode-experiments"
@@ -176,6 +185,27 @@ fn violations(metadata: &Value) -> Result<Vec<String>> {
         }
     }
     Ok(out)
+}
+
+/// What is wrong with `package`'s dependency `dep` that must be optional and off by default
+/// (dev-dependencies are free).
+fn not_optional(package: &Value, dep: &Value) -> Option<String> {
+    let name = package["name"].as_str().unwrap_or_default();
+    let dep_name = dep["name"].as_str().unwrap_or_default();
+    let kind = dep["kind"].as_str().unwrap_or("normal");
+    if kind == "dev" {
+        None
+    } else if dep["optional"].as_bool() != Some(true) {
+        Some(format!(
+            "`{name}` may depend on `{dep_name}` only optionally, behind a feature ({kind} dependency)"
+        ))
+    } else if enabled_by_default(package, dep_name) {
+        Some(format!(
+            "`{name}`'s default features enable its optional `{dep_name}`: keep it off by default"
+        ))
+    } else {
+        None
+    }
 }
 
 /// Whether `package`'s `default` feature enables its optional dependency `dep`, directly or
@@ -278,6 +308,21 @@ mod tests {
         let v = violations(&m).unwrap();
         assert_eq!(v.len(), 1, "{v:?}");
         assert!(v[0].contains("`dynode-autodiff` must not depend on `dynode-ode`"));
+    }
+
+    #[test]
+    fn a_file_format_in_a_library_only_behind_an_optional_feature() {
+        let ok = metadata(&[
+            ("dynode-autodiff", &["safetensors?"]),
+            ("dynode-dynamics", &["sha2?"]),
+        ]);
+        assert!(violations(&ok).unwrap().is_empty());
+        let v = violations(&metadata(&[("dynode-autodiff", &["safetensors"])])).unwrap();
+        assert_eq!(v.len(), 1, "{v:?}");
+        assert!(v[0].contains("only optionally"), "{v:?}");
+        // Optional in one crate does not make it allowed in another.
+        let v = violations(&metadata(&[("dynode-rl", &["safetensors?"])])).unwrap();
+        assert_eq!(v.len(), 1, "{v:?}");
     }
 
     #[test]

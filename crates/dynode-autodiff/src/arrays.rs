@@ -3,8 +3,9 @@
 //!
 //! A checkpoint type moves its large vectors into an [`Arrays`] (`take_arrays`), leaving small
 //! metadata that serialises with serde, and takes them back (`put_arrays`) with every name,
-//! element type and shape checked. The experiments crate writes the arrays in standard formats
-//! (safetensors, npz); the values are moved, never converted, so a round trip is bit for bit.
+//! element type and shape checked. File formats write them (safetensors with this crate's
+//! `safetensors` feature, npz in the experiments crate); the values are moved, never converted,
+//! so a round trip is bit for bit.
 
 use crate::error::{AutodiffError, Result};
 
@@ -45,6 +46,64 @@ impl ArrayData {
     /// True without elements.
     pub fn is_empty(&self) -> bool {
         self.len() == 0
+    }
+
+    /// Bytes per element: 4, 8, 8 or 1.
+    pub fn width(&self) -> usize {
+        match self {
+            ArrayData::F32(_) => 4,
+            ArrayData::F64(_) | ArrayData::U64(_) => 8,
+            ArrayData::Bool(_) => 1,
+        }
+    }
+
+    /// The values as little-endian bytes, exactly as file formats (safetensors, `.npy`) store
+    /// them; `bool` as one byte 0 or 1.
+    pub fn to_le_bytes(&self) -> Vec<u8> {
+        match self {
+            ArrayData::F32(v) => v.iter().flat_map(|x| x.to_le_bytes()).collect(),
+            ArrayData::F64(v) => v.iter().flat_map(|x| x.to_le_bytes()).collect(),
+            ArrayData::U64(v) => v.iter().flat_map(|x| x.to_le_bytes()).collect(),
+            ArrayData::Bool(v) => v.iter().map(|&b| u8::from(b)).collect(),
+        }
+    }
+
+    /// Values of `dtype` (a [`dtype`](Self::dtype) name) from little-endian bytes: the inverse
+    /// of [`to_le_bytes`](Self::to_le_bytes), bit for bit. Errors on an unknown type, a length
+    /// that is not a whole number of values, or a `bool` byte other than 0 and 1.
+    pub fn from_le_bytes(dtype: &str, bytes: &[u8]) -> Result<ArrayData> {
+        fn chunks<const N: usize, T>(bytes: &[u8], f: fn([u8; N]) -> T) -> Result<Vec<T>> {
+            if !bytes.len().is_multiple_of(N) {
+                return Err(AutodiffError::ArrayFile(format!(
+                    "{} bytes are not a whole number of {N}-byte values",
+                    bytes.len()
+                )));
+            }
+            Ok(bytes
+                .chunks_exact(N)
+                .map(|c| f(c.try_into().expect("chunks_exact gives N bytes")))
+                .collect())
+        }
+        Ok(match dtype {
+            "f32" => ArrayData::F32(chunks(bytes, f32::from_le_bytes)?),
+            "f64" => ArrayData::F64(chunks(bytes, f64::from_le_bytes)?),
+            "u64" => ArrayData::U64(chunks(bytes, u64::from_le_bytes)?),
+            "bool" => ArrayData::Bool(
+                bytes
+                    .iter()
+                    .map(|&b| match b {
+                        0 => Ok(false),
+                        1 => Ok(true),
+                        _ => Err(AutodiffError::ArrayFile(format!("{b} is not a bool"))),
+                    })
+                    .collect::<Result<_>>()?,
+            ),
+            other => {
+                return Err(AutodiffError::ArrayFile(format!(
+                    "element type {other} is not one of f32, f64, u64, bool"
+                )));
+            }
+        })
     }
 }
 

@@ -43,6 +43,9 @@ pub enum AutodiffError {
     /// A parameter checkpoint does not match the parameters it is loaded into.
     #[error("checkpoint mismatch: {0}")]
     Checkpoint(String),
+    /// Bytes that are not a valid array file (safetensors, or values of an element type).
+    #[error("array file: {0}")]
+    ArrayFile(String),
 }
 
 /// Shorthand for results of this crate.

@@ -70,6 +70,8 @@ mod kernels;
 mod nn;
 mod op;
 mod optim;
+#[cfg(feature = "safetensors")]
+pub mod safetensors;
 mod scalar;
 mod simd;
 mod snapshot;

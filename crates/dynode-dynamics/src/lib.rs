@@ -27,6 +27,12 @@
 //! [`EvalSet::with_durations`] predict and evaluate over given durations. Fixed-step data (the
 //! built-in tasks) take exactly the fixed-step code path.
 //!
+//! **Exported models** (feature `export`): [`export::export`] writes a trained model as
+//! safetensors weights and a JSON description that other tools read, and
+//! [`export::ExportedModel::load`] gives a downstream crate the model back, predicting bit for
+//! bit what the trained one predicts (`cargo run -p dynode-dynamics --features export --example
+//! predict_exported -- DIR`).
+//!
 //! This crate knows nothing of environments or RL: rollouts are plain arrays.
 //!
 //! ## Example: learn a damped oscillator
@@ -74,6 +80,8 @@ mod dataset;
 mod dynode;
 mod error;
 mod evaluate;
+#[cfg(feature = "export")]
+pub mod export;
 pub mod limits;
 mod model;
 mod normalize;

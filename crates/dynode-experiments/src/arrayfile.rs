@@ -1,6 +1,7 @@
 //! The array files of checkpoints: [`dynode_autodiff::Arrays`] encoded as safetensors (network
-//! weights and optimiser moments) or npz (the replay buffer), each named by and recorded with
-//! its SHA-256 checksum in the checkpoint's metadata ([`ArrayFile`]).
+//! weights and optimiser moments; [`dynode_autodiff::safetensors`]) or npz (the replay buffer),
+//! each named by and recorded with its SHA-256 checksum in the checkpoint's metadata
+//! ([`ArrayFile`]).
 //!
 //! Both formats hold the values' little-endian bytes exactly as in memory, so a round trip is
 //! bit for bit, and both are read by other tools: `safetensors.numpy.load_file` (or
@@ -9,14 +10,11 @@
 //! uncompressed with a fixed timestamp, so the same arrays always give the same bytes (the file
 //! names and checksums of an interrupted and an uninterrupted run agree).
 
-use std::borrow::Cow;
-use std::collections::HashMap;
 use std::io::{Cursor, Read as _, Write as _};
 
 use anyhow::{Context, Result, bail};
 use dynode_autodiff::{ArrayData, NamedArray};
 use serde::{Deserialize, Serialize};
-use sha2::{Digest as _, Sha256};
 
 /// A file format of an [`ArrayFile`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -41,7 +39,7 @@ impl ArrayFormat {
     /// Encodes `arrays`.
     pub fn encode(self, arrays: &[NamedArray]) -> Result<Vec<u8>> {
         match self {
-            ArrayFormat::Safetensors => encode_safetensors(arrays),
+            ArrayFormat::Safetensors => Ok(dynode_autodiff::safetensors::encode(arrays)?),
             ArrayFormat::Npz => encode_npz(arrays),
         }
     }
@@ -49,7 +47,7 @@ impl ArrayFormat {
     /// Decodes a file written by [`encode`](Self::encode) (or another tool, in these dtypes).
     pub fn decode(self, bytes: &[u8]) -> Result<Vec<NamedArray>> {
         match self {
-            ArrayFormat::Safetensors => decode_safetensors(bytes),
+            ArrayFormat::Safetensors => Ok(dynode_autodiff::safetensors::decode(bytes)?),
             ArrayFormat::Npz => decode_npz(bytes),
         }
     }
@@ -97,125 +95,7 @@ impl ArrayFile {
     }
 }
 
-/// SHA-256 of `bytes` as 64 lowercase hex digits.
-pub fn sha256_hex(bytes: &[u8]) -> String {
-    Sha256::digest(bytes)
-        .iter()
-        .map(|b| format!("{b:02x}"))
-        .collect()
-}
-
-/// An array's values as little-endian bytes.
-fn le_bytes(data: &ArrayData) -> Vec<u8> {
-    match data {
-        ArrayData::F32(v) => v.iter().flat_map(|x| x.to_le_bytes()).collect(),
-        ArrayData::F64(v) => v.iter().flat_map(|x| x.to_le_bytes()).collect(),
-        ArrayData::U64(v) => v.iter().flat_map(|x| x.to_le_bytes()).collect(),
-        ArrayData::Bool(v) => v.iter().map(|&b| u8::from(b)).collect(),
-    }
-}
-
-/// Values of `dtype` (an [`ArrayData::dtype`] name) from little-endian bytes.
-fn from_le_bytes(dtype: &str, bytes: &[u8]) -> Result<ArrayData> {
-    fn chunks<const N: usize, T>(bytes: &[u8], f: fn([u8; N]) -> T) -> Result<Vec<T>> {
-        if !bytes.len().is_multiple_of(N) {
-            bail!(
-                "{} bytes are not a whole number of {N}-byte values",
-                bytes.len()
-            );
-        }
-        Ok(bytes
-            .chunks_exact(N)
-            .map(|c| f(c.try_into().expect("chunks_exact")))
-            .collect())
-    }
-    Ok(match dtype {
-        "f32" => ArrayData::F32(chunks(bytes, f32::from_le_bytes)?),
-        "f64" => ArrayData::F64(chunks(bytes, f64::from_le_bytes)?),
-        "u64" => ArrayData::U64(chunks(bytes, u64::from_le_bytes)?),
-        "bool" => ArrayData::Bool(
-            bytes
-                .iter()
-                .map(|&b| match b {
-                    0 => Ok(false),
-                    1 => Ok(true),
-                    _ => bail!("{b} is not a bool"),
-                })
-                .collect::<Result<_>>()?,
-        ),
-        other => bail!("element type {other} is not one of f32, f64, u64, bool"),
-    })
-}
-
-/// An array as a safetensors tensor (its bytes converted on demand).
-struct Tensor<'a>(&'a NamedArray);
-
-fn st_dtype(data: &ArrayData) -> safetensors::Dtype {
-    use safetensors::Dtype;
-    match data {
-        ArrayData::F32(_) => Dtype::F32,
-        ArrayData::F64(_) => Dtype::F64,
-        ArrayData::U64(_) => Dtype::U64,
-        ArrayData::Bool(_) => Dtype::BOOL,
-    }
-}
-
-impl safetensors::View for Tensor<'_> {
-    fn dtype(&self) -> safetensors::Dtype {
-        st_dtype(&self.0.data)
-    }
-    fn shape(&self) -> &[usize] {
-        &self.0.shape
-    }
-    fn data(&self) -> Cow<'_, [u8]> {
-        Cow::Owned(le_bytes(&self.0.data))
-    }
-    fn data_len(&self) -> usize {
-        let width = match self.0.data {
-            ArrayData::F32(_) => 4,
-            ArrayData::F64(_) | ArrayData::U64(_) => 8,
-            ArrayData::Bool(_) => 1,
-        };
-        self.0.data.len() * width
-    }
-}
-
-/// The `__metadata__` of our safetensors files.
-const SAFETENSORS_FORMAT: (&str, &str) = ("format", "dynode-checkpoint");
-
-fn encode_safetensors(arrays: &[NamedArray]) -> Result<Vec<u8>> {
-    let info = HashMap::from([(
-        SAFETENSORS_FORMAT.0.to_string(),
-        SAFETENSORS_FORMAT.1.to_string(),
-    )]);
-    safetensors::serialize(
-        arrays.iter().map(|a| (a.name.as_str(), Tensor(a))),
-        Some(info),
-    )
-    .context("encoding safetensors")
-}
-
-fn decode_safetensors(bytes: &[u8]) -> Result<Vec<NamedArray>> {
-    use safetensors::Dtype;
-    let st = safetensors::SafeTensors::deserialize(bytes).context("not a safetensors file")?;
-    let mut out = Vec::new();
-    for (name, view) in st.tensors() {
-        let dtype = match view.dtype() {
-            Dtype::F32 => "f32",
-            Dtype::F64 => "f64",
-            Dtype::U64 => "u64",
-            Dtype::BOOL => "bool",
-            other => bail!("tensor `{name}` has dtype {other:?}, not one of F32, F64, U64, BOOL"),
-        };
-        let data = from_le_bytes(dtype, view.data()).with_context(|| format!("tensor `{name}`"))?;
-        out.push(NamedArray {
-            shape: view.shape().to_vec(),
-            name,
-            data,
-        });
-    }
-    Ok(out)
-}
+pub use dynode_dynamics::export::sha256_hex;
 
 fn encode_npz(arrays: &[NamedArray]) -> Result<Vec<u8>> {
     use zip::write::SimpleFileOptions;

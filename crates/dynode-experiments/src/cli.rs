@@ -71,7 +71,7 @@ enum Command {
     /// file, written as CSV or .npy.
     Predict(PredictArgs),
     /// Export a run's model: weights and normalisation (safetensors) and its architecture
-    /// (JSON), for other tools and `dynode_experiments::export::ExportedModel::load`.
+    /// (JSON), for other tools and `dynode_dynamics::export::ExportedModel::load`.
     Export(ExportArgs),
     /// List the available tasks.
     Tasks,

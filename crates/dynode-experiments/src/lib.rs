@@ -17,7 +17,7 @@
 //! | `dynode reproduce table1\|fig2\|fig3\|fig4\|fig8 [--quick] --out DIR` | runs + report of a shipped config; everything goes under `DIR`; `--slurm FILE`: a Slurm script (job array + aggregation afterok) instead |
 //! | `dynode fit --data FILE --state COLS --action COLS [--time COL] --model M --out DIR` | a model of logged trajectories (CSV, .npy, .npz; irregular steps with a time column), evaluated on held-out episodes, in its own run directory ([`logdata`]) |
 //! | `dynode predict --model DIR --data FILE --out FILE.csv\|.npy` | a fitted model's open-loop predictions from a file's initial states and actions |
-//! | `dynode export --model DIR --out DIR` | a run's model as safetensors + JSON, loaded by [`export::ExportedModel::load`] |
+//! | `dynode export --model DIR --out DIR` | a run's model as safetensors + JSON, loaded by [`dynode_dynamics::export::ExportedModel::load`] |
 //! | `dynode tasks` | the tasks (the MuJoCo ones with the `mujoco` feature) |
 //!
 //! ## Features
@@ -55,8 +55,9 @@
 //! - [`sweep`]: many runs of either kind, on a worker pool or as a Slurm script.
 //! - [`stats`]: mean, std, standard error; [`paper`]: the paper's Table 1 values;
 //!   [`plot`]: PNG figures; [`report`]: tables and CSVs (and the figures, through [`plot`]).
-//! - [`export`]: a trained model as safetensors + JSON, and [`export::ExportedModel`], which
-//!   loads it back for prediction without the CLI.
+//! - [`export`]: writes a trained model as safetensors + JSON; the format and
+//!   [`ExportedModel`](dynode_dynamics::export::ExportedModel), which loads it back for
+//!   prediction without the CLI, are `dynode-dynamics`' (feature `export`).
 //! - [`fig3`]: the MountainCar phase-space figure (SAC policy data, NN vs DyNODE).
 //! - [`reproduce`]: `dynode reproduce` (a shipped config's runs, then its report).
 //! - [`cli`]: the command-line interface: parses arguments and dispatches.

@@ -6,7 +6,7 @@
 
 use std::path::{Path, PathBuf};
 
-use dynode_experiments::export::ExportedModel;
+use dynode_dynamics::export::ExportedModel;
 use dynode_experiments::logdata::{LogSource, States};
 use dynode_experiments::results::RunSummary;
 
@@ -83,44 +83,28 @@ fn fit_predict_export_and_load_agree() {
 
     // Predictions for every row of the log, from each episode's first state.
     let csv = dir.join("pred.csv");
-    dynode(&[
-        "predict",
-        "--model",
-        s(&run),
-        "--data",
-        s(&data),
-        "--out",
-        s(&csv),
-    ])
-    .unwrap();
+    let predict = |out: &Path| {
+        dynode(&[
+            "predict",
+            "--model",
+            s(&run),
+            "--data",
+            s(&data),
+            "--out",
+            s(out),
+        ])
+    };
+    predict(&csv).unwrap();
     let text = std::fs::read_to_string(&csv).unwrap();
     let lines: Vec<&str> = text.lines().collect();
     assert_eq!(lines[0], "file,row,episode,t,theta,omega");
     assert_eq!(lines.len(), 1 + 1500, "a prediction per input row");
-    let e = dynode(&[
-        "predict",
-        "--model",
-        s(&run),
-        "--data",
-        s(&data),
-        "--out",
-        s(&csv),
-    ]);
     assert!(
-        e.unwrap_err().to_string().contains("exists"),
+        predict(&csv).unwrap_err().to_string().contains("exists"),
         "never replaces a file"
     );
     let npy = dir.join("pred.npy");
-    dynode(&[
-        "predict",
-        "--model",
-        s(&run),
-        "--data",
-        s(&data),
-        "--out",
-        s(&npy),
-    ])
-    .unwrap();
+    predict(&npy).unwrap();
 
     // Export, then load it as a downstream crate would and predict the first episode.
     let exported = dir.join("exported");

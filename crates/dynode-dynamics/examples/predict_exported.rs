@@ -1,31 +1,30 @@
 //! A downstream program using an exported model without the CLI: loads `model.json` +
 //! `model.safetensors` (written by `dynode export`) and predicts open loop from a state
-//! through a sequence of actions, each held for its own duration.
+//! through a sequence of actions, each held for its own duration. It depends on
+//! `dynode-dynamics` (feature `export`) alone.
 //!
 //! ```sh
-//! cargo run -p dynode-experiments --example predict_exported -- DIR [STEPS]
+//! cargo run -p dynode-dynamics --features export --example predict_exported -- DIR [STEPS]
 //! ```
 //! starts from the zero state, holds the zero action for STEPS (default 10) steps of the
 //! model's nominal `dt`, and prints the predicted states as CSV.
 
 use std::path::PathBuf;
 
-use anyhow::Context;
-use dynode_experiments::export::ExportedModel;
+use dynode_dynamics::export::ExportedModel;
 
-fn main() -> anyhow::Result<()> {
+const USAGE: &str = "usage: predict_exported DIR [STEPS] (DIR: written by `dynode export`)";
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut args = std::env::args().skip(1);
-    let dir: PathBuf = args
-        .next()
-        .context("usage: predict_exported DIR [STEPS] (DIR: written by `dynode export`)")?
-        .into();
+    let dir: PathBuf = args.next().ok_or(USAGE)?.into();
     let steps: usize = match args.next() {
-        Some(s) => s
-            .parse()
-            .with_context(|| format!("STEPS {s:?}: not a count"))?,
+        Some(s) => s.parse().map_err(|_| format!("STEPS {s:?}: not a count"))?,
         None => 10,
     };
-    anyhow::ensure!(steps > 0, "STEPS must be at least 1");
+    if steps == 0 {
+        return Err("STEPS must be at least 1".into());
+    }
     let model = ExportedModel::load(&dir)?;
     let d = &model.description;
     let start = vec![0.0; d.obs_dim];
