@@ -258,7 +258,16 @@ impl Table {
         match ext.as_deref() {
             Some("csv") => read_csv(path, &bytes()?),
             Some("npy") => {
-                let (shape, values) = npy_values(&bytes()?).map_err(format)?;
+                let bytes = bytes()?;
+                if let Some((names, rows, columns)) = npy_records(&bytes).map_err(format)? {
+                    return Ok(Table {
+                        path: path.to_path_buf(),
+                        names,
+                        rows,
+                        cells: Cells::Numbers(columns),
+                    });
+                }
+                let (shape, values) = npy_values(&bytes).map_err(format)?;
                 let (rows, cols) = match shape[..] {
                     [n] => (n, 1),
                     [n, k] => (n, k),
@@ -475,6 +484,75 @@ fn read_npz(path: &Path, bytes: &[u8]) -> Result<Table, DataFileError> {
         rows: rows.map_or(0, |(r, _)| r),
         cells: Cells::Numbers(columns),
     })
+}
+
+/// The columns of a structured `.npy` (numpy's record array, e.g. `np.save(f,
+/// df.to_records(index=False))`): one column per field, named by the field, or `None` when the
+/// array is not structured. A field of another type than float64, float32, int64 or int32 is a
+/// column that errors only when it is asked for.
+#[allow(clippy::type_complexity)]
+fn npy_records(
+    bytes: &[u8],
+) -> Result<Option<(Vec<String>, usize, Vec<Result<Vec<f64>, String>>)>, String> {
+    let arr = npyz::NpyFile::new(bytes).map_err(|e| format!("not a .npy array: {e}"))?;
+    let npyz::DType::Record(fields) = arr.dtype() else {
+        return Ok(None);
+    };
+    let rows = match arr.shape() {
+        [n] => *n as usize,
+        shape => {
+            return Err(format!(
+                "a structured array of shape {shape:?}: it must be 1-D"
+            ));
+        }
+    };
+    let widths: Vec<usize> = fields
+        .iter()
+        .map(|f| f.dtype.num_bytes())
+        .collect::<Option<_>>()
+        .ok_or("a structured array with a field of variable size (object or string)")?;
+    let record: usize = widths.iter().sum();
+    let data = arr.into_inner();
+    if data.len() < rows * record {
+        return Err(format!(
+            "{rows} records of {record} bytes need {} bytes of values, the file has {}",
+            rows * record,
+            data.len()
+        ));
+    }
+    let (mut names, mut columns, mut offset) = (Vec::new(), Vec::new(), 0);
+    for (field, width) in fields.iter().zip(&widths) {
+        let at = |i: usize| &data[i * record + offset..i * record + offset + width];
+        let decode = |f: fn(&[u8]) -> f64| -> Vec<f64> { (0..rows).map(|i| f(at(i))).collect() };
+        let column = match &field.dtype {
+            npyz::DType::Plain(ty) => match ty.to_string().as_str() {
+                "<f8" => Ok(decode(|b| {
+                    f64::from_le_bytes(b.try_into().expect("8 bytes"))
+                })),
+                "<f4" => Ok(decode(|b| {
+                    f64::from(f32::from_le_bytes(b.try_into().expect("4 bytes")))
+                })),
+                "<i8" => Ok(decode(|b| {
+                    i64::from_le_bytes(b.try_into().expect("8 bytes")) as f64
+                })),
+                "<i4" => Ok(decode(|b| {
+                    f64::from(i32::from_le_bytes(b.try_into().expect("4 bytes")))
+                })),
+                other => Err(format!(
+                    "field of dtype {other}: use float64, float32, int64 or int32"
+                )),
+            },
+            _ => Err(
+                "a field that is itself an array or a record: use one field per \
+                      column"
+                    .to_string(),
+            ),
+        };
+        names.push(field.name.clone());
+        columns.push(column);
+        offset += width;
+    }
+    Ok(Some((names, rows, columns)))
 }
 
 /// A C-order `.npy` array of floats or integers, as `f64`s with its shape.
@@ -1296,6 +1374,59 @@ mod tests {
             ..source(&path)
         };
         assert_eq!(src.load(States::All).unwrap().episodes[0].len(), n - 1);
+    }
+
+    /// A structured `.npy` as numpy writes it (`np.save` of a record array): fields `t` (f8),
+    /// `x` (f4), `v` (i8), `u` (f8), `name` (a 3-byte string), `n` rows.
+    fn record_npy(n: usize, x5: f32) -> Vec<u8> {
+        let header = format!(
+            "{{'descr': [('t', '<f8'), ('x', '<f4'), ('v', '<i8'), ('u', '<f8'), ('name', \
+             '|S3')], 'fortran_order': False, 'shape': ({n},), }}"
+        );
+        let mut header = header.into_bytes();
+        while (10 + header.len() + 1) % 64 != 0 {
+            header.push(b' ');
+        }
+        header.push(b'\n');
+        let mut bytes = b"\x93NUMPY\x01\x00".to_vec();
+        bytes.extend((header.len() as u16).to_le_bytes());
+        bytes.extend(header);
+        for k in 0..n {
+            bytes.extend((0.05 * k as f64).to_le_bytes());
+            bytes.extend((if k == 5 { x5 } else { k as f32 }).to_le_bytes());
+            bytes.extend((-(k as i64)).to_le_bytes());
+            bytes.extend(0.5f64.to_le_bytes());
+            bytes.extend(*b"abc");
+        }
+        bytes
+    }
+
+    #[test]
+    fn structured_npy_fields_are_columns_by_name() {
+        let dir = scratch("records");
+        let path = dir.join("log.npy");
+        let n = 10;
+        std::fs::write(&path, record_npy(n, 5.0)).unwrap();
+        let data = source(&path).load(States::All).unwrap();
+        let e = &data.episodes[0];
+        assert_eq!(e.len(), n - 1);
+        assert_eq!(e.states[2 * 3..2 * 3 + 2], [3.0, -3.0]);
+        assert_eq!(e.actions[0], 0.5);
+        // A bad value is named by row and field; a string field only when asked for.
+        std::fs::write(&path, record_npy(n, f32::INFINITY)).unwrap();
+        let err = source(&path).load(States::All).unwrap_err().to_string();
+        assert!(err.contains("log.npy: row 5, column `x`"), "{err}");
+        std::fs::write(&path, record_npy(n, 5.0)).unwrap();
+        let mut src = source(&path);
+        src.action = vec!["name".into()];
+        let err = src.load(States::All).unwrap_err().to_string();
+        assert!(err.contains("`name`") && err.contains("|S3"), "{err}");
+        // Records cut short are a format error, not a panic.
+        let mut short = record_npy(n, 5.0);
+        short.truncate(short.len() - 7);
+        std::fs::write(&path, short).unwrap();
+        let err = source(&path).load(States::All).unwrap_err().to_string();
+        assert!(err.contains("log.npy") && err.contains("bytes"), "{err}");
     }
 
     #[test]
