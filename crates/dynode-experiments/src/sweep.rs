@@ -77,11 +77,13 @@ impl Job for AgentRunSpec {
         AgentRunSpec::label(self)
     }
     fn cost(&self) -> f64 {
-        // Value expansion costs about 10x per step (docs/rl.md).
-        let per_step = if self.rl.algorithm.uses_model() {
-            10.0
-        } else {
-            1.0
+        // Per env step, relative to SAC's: measured in the Figure 8 profile (results.md:
+        // cartpole-swingup, 25k steps), mve-sac ~940 s a run and dynode-sac ~1970 s, SAC's
+        // updates ~8x cheaper than mve-sac's.
+        let per_step = match self.rl.algorithm {
+            dynode_rl::Algorithm::Sac => 1.0,
+            dynode_rl::Algorithm::MveSac => 10.0,
+            dynode_rl::Algorithm::DynodeSac => 20.0,
         };
         self.rl.total_steps as f64 * per_step
     }
