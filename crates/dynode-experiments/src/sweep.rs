@@ -78,8 +78,8 @@ impl Job for AgentRunSpec {
     }
     fn cost(&self) -> f64 {
         // Per env step, relative to SAC's: measured in the Figure 8 profile (results.md:
-        // cartpole-swingup, 25k steps), mve-sac ~940 s a run and dynode-sac ~1970 s, SAC's
-        // updates ~8x cheaper than mve-sac's.
+        // cartpole-swingup, 25k steps), a run of mve-sac ~940 s, of dynode-sac ~1970-2400 s,
+        // of sac ~100-160 s.
         let per_step = match self.rl.algorithm {
             dynode_rl::Algorithm::Sac => 1.0,
             dynode_rl::Algorithm::MveSac => 10.0,
