@@ -207,11 +207,17 @@ impl Reproduction<'_> {
         let rep = report::write_report(&c, root, 1000)?;
         sweep_result?;
         rep.print(out);
-        outln!(
-            out,
-            "recordings: {}/runs/{layout}/recording.rrd (open with `rerun FILE`)",
-            root.display()
-        );
+        // Only when the runs wrote recordings (a config may turn them off).
+        if dirs
+            .iter()
+            .any(|d| d.join(crate::rundir::files::RECORDING).is_file())
+        {
+            outln!(
+                out,
+                "recordings: {}/runs/{layout}/recording.rrd (open with `rerun FILE`)",
+                root.display()
+            );
+        }
         Ok(specs.len())
     }
 }
