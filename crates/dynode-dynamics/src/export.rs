@@ -28,7 +28,9 @@ use serde::{Deserialize, Serialize};
 use sha2::{Digest as _, Sha256};
 use thiserror::Error;
 
-use crate::{DynamicsError, DynamicsModel, ModelConfig, ModelKind, Normalizer, build_model};
+use crate::{
+    DynamicsError, DynamicsModel, ModelCheckpoint, ModelConfig, ModelKind, Normalizer, build_model,
+};
 
 /// The weights file of an export.
 pub const WEIGHTS_FILE: &str = "model.safetensors";
@@ -177,30 +179,7 @@ pub struct ExportFiles {
 /// The export of `model`: the same model always gives the same bytes.
 pub fn export(model: &dyn DynamicsModel, names: &Names) -> Result<ExportFiles, ExportError> {
     let mut ck = model.checkpoint();
-    let mut arrays = Arrays::new();
-    let push = |arrays: &mut Arrays, name: String, shape: Vec<usize>, data| {
-        arrays
-            .push(name, shape, data)
-            .map_err(|e| ExportError::Export(e.into()))
-    };
-    for rec in &mut ck.params.params {
-        let data = dynode_autodiff::ArrayData::F32(std::mem::take(&mut rec.data));
-        push(
-            &mut arrays,
-            rec.name.clone(),
-            vec![rec.rows, rec.cols],
-            data,
-        )?;
-    }
-    for (name, v) in normalizer_arrays(&ck.normalizer) {
-        let data = dynode_autodiff::ArrayData::F64(v.to_vec());
-        push(
-            &mut arrays,
-            format!("normalizer.{name}"),
-            vec![v.len()],
-            data,
-        )?;
-    }
+    let weights = weights_file(&mut ck).map_err(ExportError::Export)?;
     let layers = ck
         .params
         .params
@@ -213,8 +192,6 @@ pub fn export(model: &dyn DynamicsModel, names: &Names) -> Result<ExportFiles, E
             outputs: r.cols,
         })
         .collect();
-    let weights = dynode_autodiff::safetensors::encode(&arrays.into_vec())
-        .map_err(|e| ExportError::Export(e.into()))?;
     let description = ModelDescription {
         format: FORMAT.into(),
         version: EXPORT_VERSION,
@@ -238,6 +215,19 @@ pub fn export(model: &dyn DynamicsModel, names: &Names) -> Result<ExportFiles, E
         weights,
         description,
     })
+}
+
+/// `model.safetensors` of a checkpoint: its parameters (moved out) and its normalisation.
+fn weights_file(ck: &mut ModelCheckpoint) -> crate::Result<Vec<u8>> {
+    let mut arrays = Arrays::new();
+    for rec in &mut ck.params.params {
+        let values = std::mem::take(&mut rec.data);
+        arrays.push_values(rec.name.clone(), vec![rec.rows, rec.cols], values)?;
+    }
+    for (name, v) in normalizer_arrays(&ck.normalizer) {
+        arrays.push_values(format!("normalizer.{name}"), vec![v.len()], v.to_vec())?;
+    }
+    Ok(dynode_autodiff::safetensors::encode(&arrays.into_vec())?)
 }
 
 /// SHA-256 of `bytes` as 64 lowercase hex digits (the checksum of exports and checkpoints).
