@@ -20,6 +20,9 @@
 //!   ([`Tape::polyak`]); versioned serde checkpoints ([`ParamSnapshot`]).
 //! - [`gradcheck`]: finite differences in `f64`, used to test every op.
 //! - Element types `f32` (the default) and `f64` ([`Scalar`]).
+//! - Threads: [`Tape::set_matmul_threads`] splits the large products over rayon's pool, from
+//!   the size at which splitting pays on this machine, measured once per process
+//!   ([`ParallelPlan`]); results are bitwise the same for every thread count.
 //!
 //! Shape errors panic with the op's name and both shapes (the `try_*` variants return them as
 //! [`AutodiffError`]); a non-finite loss makes [`Tape::backward`] fail with the op that first
@@ -70,6 +73,7 @@ mod kernels;
 mod nn;
 mod op;
 mod optim;
+mod parallel;
 #[cfg(feature = "safetensors")]
 pub mod safetensors;
 mod scalar;
@@ -84,6 +88,7 @@ pub use gradcheck::{GradcheckConfig, GradcheckReport, gradcheck};
 pub use init::Init;
 pub use nn::{Activation, Linear, Mlp, MlpConfig, Module};
 pub use optim::{Adam, AdamConfig, AdamState, Sgd, clip_grad_norm};
+pub use parallel::{ParallelPlan, PlanSource, Rung};
 pub use scalar::Scalar;
 pub use simd::{SimdLevel, simd_level, with_simd_level};
 pub use snapshot::{ParamRecord, ParamSnapshot, SNAPSHOT_VERSION};

@@ -73,8 +73,8 @@ pub trait Scalar:
 
     /// `dst = alpha op(a) op(b)` (or `dst += ...` when `accumulate`), all row-major; each
     /// [`Operand`] is the values, the shape as stored and whether `op` transposes it. Shapes
-    /// are checked by the caller. Products of at least [`PARALLEL_MIN_MACS`] multiply-adds run
-    /// on `threads` threads.
+    /// are checked by the caller. Products from the size the machine's
+    /// [`ParallelPlan`](crate::ParallelPlan) for `threads` names run on `threads` threads.
     #[doc(hidden)]
     fn gemm(
         dst: &mut [Self],
@@ -89,11 +89,6 @@ pub trait Scalar:
 /// An operand of a product: its values (row-major), its shape as stored, and whether the
 /// product uses its transpose.
 pub(crate) type Operand<'a, T> = (&'a [T], (usize, usize), bool);
-
-/// Multiply-adds from which a product is split over threads (see `Tape::set_matmul_threads`):
-/// 64 x 200 x 200 (2.6M) gains ~1.6x on 2 cores, 128 x 6 x 200 (0.15M) would lose.
-#[doc(hidden)]
-pub const PARALLEL_MIN_MACS: usize = 1 << 20;
 
 macro_rules! impl_gemm {
     () => {
@@ -116,7 +111,7 @@ macro_rules! impl_gemm {
                 Accum::Replace
             };
             let macs = a.nrows() * a.ncols() * b.ncols();
-            let par = if threads > 1 && macs >= PARALLEL_MIN_MACS {
+            let par = if threads > 1 && macs >= crate::parallel::split_from(threads) {
                 Par::rayon(threads)
             } else {
                 Par::Seq

@@ -154,16 +154,21 @@ impl<T: Scalar> Tape<T> {
     /// of rayon's global pool; `1` (the default) keeps everything on the calling thread.
     ///
     /// Worth it for a single run on an otherwise idle machine: on 2 cores the 64-256 x 200-256
-    /// products of the paper's networks run ~1.4-1.6x faster (docs/results.md). Products below
-    /// ~1M multiply-adds stay sequential (splitting them costs more than it saves). Results are
-    /// bitwise identical for every thread count: the products are split over output blocks,
-    /// never along the summation. Leave it at 1 when runs already occupy every core (sweeps).
+    /// products of the paper's networks run ~1.4-1.6x faster (docs/results.md). Which products
+    /// are split is measured on this machine the first time a thread count is asked for
+    /// ([`ParallelPlan::for_threads`](crate::ParallelPlan::for_threads), ~0.3 s, once per
+    /// process): only sizes where the split gains at least 10%, none where it never does (a
+    /// busy or virtualised second core). Results are bitwise identical for every thread count:
+    /// the products are split over output blocks, never along the summation. Leave it at 1
+    /// when runs already occupy every core (sweeps).
     ///
     /// # Panics
     /// When `threads` is 0.
     #[track_caller]
     pub fn set_matmul_threads(&self, threads: usize) {
         assert!(threads >= 1, "set_matmul_threads: threads must be >= 1");
+        // Measure now, not inside the first product of a training step.
+        crate::parallel::split_from(threads);
         self.inner.borrow_mut().matmul_threads = threads;
     }
 

@@ -1,8 +1,8 @@
 //! Optimisers, checkpoints, Polyak averaging, no_grad, errors on bad input.
 
 use dynode_autodiff::{
-    Activation, Adam, AdamConfig, AutodiffError, Init, Mlp, MlpConfig, Module, ParamSnapshot, Sgd,
-    SimdLevel, Tape, clip_grad_norm, with_simd_level,
+    Activation, Adam, AdamConfig, AutodiffError, Init, Mlp, MlpConfig, Module, ParallelPlan,
+    ParamSnapshot, PlanSource, Sgd, SimdLevel, Tape, clip_grad_norm, with_simd_level,
 };
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -364,7 +364,8 @@ fn matmul_threads_do_not_change_results() {
         let mut tape = Tape::<f32>::new();
         tape.set_matmul_threads(threads);
         assert_eq!(tape.matmul_threads(), threads);
-        // 128 x 256 x 256 products: above the threshold from which products are split.
+        // 128 x 256 x 256 products (and the 128 x 6 x 256 ones): split whatever this
+        // machine's measured plan says, so the split path is what is compared.
         let cfg = MlpConfig::new(6, &[256; 2], 5, Activation::Silu, Activation::Identity);
         let net = Mlp::new(&tape, "net", &cfg, &mut rng);
         let mut adam = Adam::new(&tape, net.params(), AdamConfig::with_lr(1e-3));
@@ -382,6 +383,7 @@ fn matmul_threads_do_not_change_results() {
             .flat_map(|&p| tape.param_value(p).to_vec())
             .collect()
     }
+    ParallelPlan::install(2, Some(0));
     let one = train(1);
     let two = train(2);
     assert!(
@@ -389,4 +391,5 @@ fn matmul_threads_do_not_change_results() {
             .zip(&two)
             .all(|(a, b)| a.to_bits() == b.to_bits())
     );
+    assert_eq!(ParallelPlan::for_threads(2).source, PlanSource::Installed);
 }

@@ -231,6 +231,14 @@ fn execute_inner(spec: &AgentRunSpec, dir: &Path, opts: &RunOptions) -> Result<A
     } else {
         (Trainer::new(spec.rl.clone(), env)?, Vec::new(), 0.0)
     };
+    if spec.rl.matmul_threads >= 2 {
+        // Decided on this machine at start (results never depend on it).
+        eprintln!(
+            "{}: threads: {}",
+            dir.path().display(),
+            trainer.thread_plan()
+        );
+    }
     let mut sink = MetricsRecorder {
         rows,
         log_every,

@@ -232,8 +232,27 @@ pub struct RlConfig {
     /// Threads for the large matrix products of the agent and the model
     /// ([`Tape::set_matmul_threads`](dynode_autodiff::Tape::set_matmul_threads)); results are
     /// bitwise the same for every value. 1 (the default) when runs share the cores (sweeps);
-    /// 2 speeds up a lone run on a 2-core machine.
+    /// 2 speeds up a lone run on a 2-core machine. Which products split is measured on the
+    /// machine ([`ParallelPlan`](dynode_autodiff::ParallelPlan)).
     pub matmul_threads: usize,
+    /// With `matmul_threads >= 2`: whether a twin of the model predicts half of every
+    /// imagined batch on a second thread (bitwise the same results either way).
+    pub twin: TwinPolicy,
+}
+
+/// Whether a run with `matmul_threads >= 2` predicts imagined batches on two threads.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TwinPolicy {
+    /// Timed when the run starts (one imagined batch predicted alone and split, best of
+    /// several rounds): the twin is kept only when it is at least 10% faster, so a busy or
+    /// virtualised second core does not slow the run down.
+    #[default]
+    Measure,
+    /// Always split (e.g. to test the twin path).
+    Always,
+    /// Never split.
+    Never,
 }
 
 impl Default for RlConfig {
@@ -254,6 +273,7 @@ impl Default for RlConfig {
             model_training: ModelTrainingConfig::default(),
             eval: PolicyEvalConfig::default(),
             matmul_threads: 1,
+            twin: TwinPolicy::Measure,
         }
     }
 }

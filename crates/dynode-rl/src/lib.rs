@@ -68,13 +68,14 @@ pub use checkpoint::{
 };
 pub use config::{
     Algorithm, ModelTrainingConfig, MveConfig, PolicyEvalConfig, RewardSource, RlConfig, SacConfig,
+    TwinPolicy,
 };
 pub use critic::Critic;
 pub use error::{Result, RlError};
 pub use metrics::{MetricsSink, NullSink, VecSink};
 pub use replay::{ActionScale, Batch, ReplayBuffer, Transition};
 pub use sac::{ActorStats, CriticTargets, Sac, SacState, UpdateStats};
-pub use trainer::{AgentResult, Trainer};
+pub use trainer::{AgentResult, ThreadPlan, Trainer};
 pub use value_expansion::{ExpansionBuffers, ImaginedWorld, TdKTerms, expand, td_k_targets};
 
 /// Runs `config` on the registered task `task` (see [`dynode_envs::TASKS`]) for

@@ -4,8 +4,11 @@
 //! `updates_per_step` SAC updates (with value expansion once the model is warm); evaluate
 //! deterministically every `eval.every` steps. Checkpoint and resume at any step.
 
+use std::fmt;
 use std::sync::Mutex;
+use std::time::Instant;
 
+use dynode_autodiff::ParallelPlan;
 use dynode_dynamics::{DynamicsModel, build_model};
 use dynode_envs::Env;
 use rand::{Rng, RngCore, SeedableRng};
@@ -14,7 +17,7 @@ use rand_chacha::ChaCha8Rng;
 use crate::checkpoint::{
     CHECKPOINT_FORMAT, CHECKPOINT_VERSION, Checkpoint, EpisodeState, EvalRecord, RngStreams,
 };
-use crate::config::RlConfig;
+use crate::config::{RlConfig, TwinPolicy};
 use crate::error::{Result, RlError};
 use crate::metrics::MetricsSink;
 use crate::replay::{ActionScale, Batch, ReplayBuffer, Transition};
@@ -39,6 +42,42 @@ impl AgentResult {
     }
 }
 
+/// How a run uses its threads, decided on the machine when it starts (results never depend
+/// on it: products split over output blocks, the twin predicts whole rows).
+#[derive(Clone, Debug, PartialEq)]
+pub struct ThreadPlan {
+    /// Threads the config allows (`matmul_threads`).
+    pub threads: usize,
+    /// Which matrix products split over them (`None` with one thread).
+    pub products: Option<ParallelPlan>,
+    /// Whether a twin of the model predicts half of every imagined batch on a second thread.
+    pub twin: bool,
+    /// Seconds to predict one imagined batch alone and split with the twin, when
+    /// [`TwinPolicy::Measure`] timed it.
+    pub twin_secs: Option<(f64, f64)>,
+}
+
+impl fmt::Display for ThreadPlan {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let Some(products) = &self.products else {
+            return write!(f, "one thread");
+        };
+        write!(f, "{}; ", products.summary())?;
+        let twin = if self.twin { "on" } else { "off" };
+        match self.twin_secs {
+            Some((alone, split)) => write!(
+                f,
+                "imagined batches on two threads: {twin} ({:.2}x measured)",
+                alone / split
+            ),
+            None => write!(f, "imagined batches on two threads: {twin}"),
+        }
+    }
+}
+
+/// How much faster an imagined batch must be predicted with the twin for the twin to be kept.
+const MIN_TWIN_GAIN: f64 = 1.1;
+
 /// Runs SAC, MVE-SAC or DyNODE-SAC on one environment.
 pub struct Trainer {
     config: RlConfig,
@@ -53,6 +92,7 @@ pub struct Trainer {
     /// With `matmul_threads >= 2`: a copy of the model, synchronised after every change, that
     /// predicts half of each imagined batch on a second thread ([`ImaginedWorld::twin`]).
     twin: Option<Mutex<Box<dyn DynamicsModel>>>,
+    threads: ThreadPlan,
     model_ready: bool,
     rngs: RngStreams,
     step: u64,
@@ -117,7 +157,14 @@ impl Trainer {
         let obs = env.reset(Some(seed)).to_vec();
         let eval_env = env.box_clone();
         let reward_env = env.box_clone();
-        Ok(Trainer {
+        let threads = ThreadPlan {
+            threads: config.matmul_threads,
+            products: (config.matmul_threads >= 2)
+                .then(|| ParallelPlan::for_threads(config.matmul_threads)),
+            twin: twin.is_some(),
+            twin_secs: None,
+        };
+        let mut trainer = Trainer {
             replay: ReplayBuffer::new(config.replay_capacity, od, ad),
             config,
             env,
@@ -127,6 +174,7 @@ impl Trainer {
             sac,
             model,
             twin,
+            threads,
             model_ready: false,
             rngs,
             step: 0,
@@ -148,7 +196,72 @@ impl Trainer {
             policy_action: vec![0.0; ad],
             env_action: Vec::with_capacity(ad),
             next_obs: Vec::with_capacity(od),
-        })
+        };
+        trainer.decide_twin()?;
+        Ok(trainer)
+    }
+
+    /// Keeps or drops the twin as the config's [`TwinPolicy`] says (timing it for `Measure`).
+    fn decide_twin(&mut self) -> Result<()> {
+        if self.twin.is_none() {
+            return Ok(());
+        }
+        match self.config.twin {
+            TwinPolicy::Always => {}
+            TwinPolicy::Never => self.twin = None,
+            TwinPolicy::Measure => {
+                let (alone, split) = self.time_twin()?;
+                self.threads.twin_secs = Some((alone, split));
+                if alone < MIN_TWIN_GAIN * split {
+                    self.twin = None;
+                }
+            }
+        }
+        self.threads.twin = self.twin.is_some();
+        if let Some(m) = &self.model {
+            m.set_matmul_threads(prediction_threads(&self.config, self.twin.is_some()));
+        }
+        Ok(())
+    }
+
+    /// Seconds to predict one imagined batch (the SAC batch) alone, with the products split
+    /// as the machine's plan says, and split by rows with the twin; best of 5 rounds.
+    fn time_twin(&self) -> Result<(f64, f64)> {
+        let (Some(model), Some(twin)) = (self.model.as_deref(), self.twin.as_ref()) else {
+            return Ok((0.0, 0.0));
+        };
+        let rows = self.config.sac.batch_size;
+        let obs = vec![0.0; rows * model.obs_dim()];
+        let actions = vec![0.0; rows * model.act_dim()];
+        let alone = ImaginedWorld {
+            model,
+            twin: None,
+            env: self.reward_env.as_ref(),
+            scale: &self.scale,
+        };
+        let split = ImaginedWorld {
+            twin: Some(twin),
+            ..alone
+        };
+        let time = |world: &ImaginedWorld, threads: usize| -> Result<f64> {
+            model.set_matmul_threads(threads);
+            let start = Instant::now();
+            for _ in 0..3 {
+                std::hint::black_box(world.predict(&obs, &actions, rows)?);
+            }
+            Ok(start.elapsed().as_secs_f64() / 3.0)
+        };
+        let (mut best_alone, mut best_split) = (f64::INFINITY, f64::INFINITY);
+        for _ in 0..5 {
+            best_alone = best_alone.min(time(&alone, self.config.matmul_threads)?);
+            best_split = best_split.min(time(&split, 1)?);
+        }
+        Ok((best_alone, best_split))
+    }
+
+    /// How this run uses its threads (decided when it started).
+    pub fn thread_plan(&self) -> &ThreadPlan {
+        &self.threads
     }
 
     /// The config.

@@ -160,7 +160,7 @@ impl ImaginedWorld<'_> {
     }
 
     /// Next states `[rows, obs_dim]` ([`DynamicsModel::predict`]).
-    fn predict(&self, obs: &[f64], actions: &[f64], rows: usize) -> Result<Vec<f64>> {
+    pub(crate) fn predict(&self, obs: &[f64], actions: &[f64], rows: usize) -> Result<Vec<f64>> {
         let f = |m: &dyn DynamicsModel, o: &[f64], a: &[f64], n: usize| Ok(m.predict(o, a, n)?);
         self.per_row(&f, obs, actions, rows)
     }

@@ -2,10 +2,11 @@
 //! non-finite values, bitwise determinism, and a resumed run (checkpoint mid-episode,
 //! restore on a fresh env, continue) equal to an uninterrupted one bit for bit.
 
+use dynode_autodiff::ParallelPlan;
 use dynode_dynamics::ModelConfig;
 use dynode_rl::{
     ActionScale, Algorithm, Checkpoint, MetricsSink, RewardSource, RlConfig, RlError, Sac,
-    SacConfig, Trainer, VecSink,
+    SacConfig, Trainer, TwinPolicy, VecSink,
 };
 
 /// A small, fast config: networks and model shrunk, every phase (random steps, SAC, model
@@ -219,28 +220,49 @@ fn bad_input_is_an_error() {
 }
 
 /// `matmul_threads: 2` predicts half of each imagined batch on a twin of the model in a second
-/// thread (and splits the large products): the run's bits are those of one thread, and a
-/// resumed two-thread run equals the uninterrupted one.
+/// thread (and splits the large products): the run's bits are those of one thread, whether
+/// the twin is forced on, off or decided by timing, and a resumed two-thread run equals the
+/// uninterrupted one.
 #[test]
 fn two_threads_give_the_bits_of_one() {
+    // Split every product, whatever this machine's measured plan says, so the split path is
+    // what is compared.
+    ParallelPlan::install(2, Some(0));
     for algorithm in [Algorithm::MveSac, Algorithm::DynodeSac] {
-        let run = |threads: usize| {
+        let run = |threads: usize, twin: TwinPolicy| {
             let mut c = small(algorithm, 320);
             c.matmul_threads = threads;
+            c.twin = twin;
             let env = dynode_envs::make("cartpole-swingup").unwrap();
             let mut t = Trainer::new(c, env).unwrap();
+            let plan = t.thread_plan().clone();
+            assert_eq!(plan.threads, threads);
+            match (threads, twin) {
+                (1, _) => assert!(!plan.twin && plan.products.is_none(), "{plan:?}"),
+                (_, TwinPolicy::Always) => assert!(plan.twin && plan.twin_secs.is_none()),
+                (_, TwinPolicy::Never) => assert!(!plan.twin),
+                (_, TwinPolicy::Measure) => {
+                    let (alone, split) = plan.twin_secs.expect("the twin timed");
+                    assert!(alone > 0.0 && split > 0.0, "{plan:?}");
+                    assert_eq!(plan.twin, alone >= 1.1 * split, "{plan:?}");
+                }
+            }
             let mut sink = VecSink::new();
             t.train(&mut sink).unwrap();
             let mut ckpt = t.checkpoint();
             ckpt.config.matmul_threads = 1;
+            ckpt.config.twin = TwinPolicy::Measure;
             (sink, ckpt)
         };
-        let (s1, c1) = run(1);
-        let (s2, c2) = run(2);
-        assert_eq!(s1, s2, "{algorithm:?}: metrics differ");
-        assert!(c1 == c2, "{algorithm:?}: final states differ");
+        let (s1, c1) = run(1, TwinPolicy::Measure);
+        for twin in [TwinPolicy::Always, TwinPolicy::Never, TwinPolicy::Measure] {
+            let (s2, c2) = run(2, twin);
+            assert_eq!(s1, s2, "{algorithm:?}, {twin:?}: metrics differ");
+            assert!(c1 == c2, "{algorithm:?}, {twin:?}: final states differ");
+        }
     }
     let mut c = small(Algorithm::DynodeSac, 320);
     c.matmul_threads = 2;
+    c.twin = TwinPolicy::Always;
     resume_equals_uninterrupted(c, 260, false);
 }

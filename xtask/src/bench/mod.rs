@@ -126,10 +126,9 @@ pub fn run(args: BenchArgs) -> Result<()> {
         details.extend(m.details.into_iter().map(|d| format!("# {}: {d}", w.name)));
     }
     if args.threads > 1 {
-        println!(
-            "# matrix products of at least 2^20 multiply-adds on {} threads",
-            args.threads
-        );
+        // The plan the workloads ran with (measured on this machine when first asked for).
+        let plan = dynode_autodiff::ParallelPlan::for_threads(args.threads);
+        println!("# {}", plan.summary());
     }
     for d in details {
         println!("{d}");

@@ -275,6 +275,9 @@ fn whole_run(mut config: RlConfig, budget: u64) -> Measurement {
     let env = dynode_envs::make("cartpole-swingup").expect("registered task");
     let (obs, act) = (env.observation_spec().dim(), env.action_spec().dim());
     let mut trainer = Trainer::new(config.clone(), env).expect("valid config");
+    if config.matmul_threads >= 2 {
+        eprintln!("threads: {}", trainer.thread_plan());
+    }
     trainer
         .run_until(config.learning_starts, &mut NullSink)
         .expect("random steps");
