@@ -655,7 +655,7 @@ pub struct RunSpec {
 impl RunSpec {
     /// The run's directory relative to a sweep's output: `runs/<task>/<model>/n<samples>/seed<seed>`.
     pub fn rel_dir(&self) -> PathBuf {
-        PathBuf::from("runs")
+        PathBuf::from(crate::rundir::files::RUNS)
             .join(&self.task)
             .join(self.model.name())
             .join(format!("n{}", self.samples))

@@ -384,6 +384,12 @@ pub fn collect(paths: &[PathBuf]) -> Result<Collection> {
 }
 
 fn find_runs(p: &Path, out: &mut Vec<PathBuf>) -> Result<()> {
+    // A sweep's or reproduction's output: its config.ron is the experiment's, its runs are
+    // below `runs/`.
+    let runs = p.join(files::RUNS);
+    if p.join(files::CONFIG).is_file() && runs.is_dir() {
+        return find_runs(&runs, out);
+    }
     if p.join(files::CONFIG).is_file() {
         out.push(p.to_path_buf());
         return Ok(());
@@ -439,6 +445,25 @@ mod tests {
             },
             spec_hash: spec_hash.into(),
         }
+    }
+
+    /// `collect` on a reproduction's output (its own config.ron beside `runs/`) finds the runs
+    /// below `runs/`, not one unfinished run at the top.
+    #[test]
+    fn an_experiment_output_is_collected_through_its_runs_folder() {
+        let out = scratch("experiment-output");
+        std::fs::write(out.join(files::CONFIG), "(name: \"the experiment\")").unwrap();
+        let spec = quick_run();
+        let run = out.join(spec.rel_dir());
+        std::fs::create_dir_all(&run).unwrap();
+        std::fs::write(run.join(files::CONFIG), to_ron(&spec)).unwrap();
+        // No spec hash: the check against config.ron is the other tests' subject.
+        save_summary(&run.join(files::SUMMARY), &model_summary(&spec, "")).unwrap();
+        let c = collect(std::slice::from_ref(&out)).unwrap();
+        assert_eq!(c.dirs, vec![run]);
+        assert!(c.unfinished.is_empty(), "{:?}", c.unfinished);
+        assert_eq!(c.groups.len(), 1);
+        std::fs::remove_dir_all(&out).unwrap();
     }
 
     /// A diverged model's summary (NaN loss, infinite errors: JSON `null`) reads back, as NaN.

@@ -59,6 +59,9 @@ pub mod files {
     pub const RECORDING: &str = "recording.rrd";
     /// The lock of the directory's owner process (its pid inside).
     pub const LOCK: &str = "dynode.lock";
+    /// The folder of a sweep's or reproduction's output that holds its run directories
+    /// (`OUT/runs/<task>/...`; `OUT/config.ron` is then the experiment's config, not a run's).
+    pub const RUNS: &str = "runs";
     /// Files written through [`super::write_atomic`], whose stale temporary files a claim
     /// removes.
     pub(crate) const ATOMIC: [&str; 4] = [CONFIG, METRICS, CHECKPOINT, SUMMARY];

@@ -89,7 +89,7 @@ impl AgentRunSpec {
     /// The run's directory relative to an output directory:
     /// `runs/<task>/<algorithm>/seed<seed>`.
     pub fn rel_dir(&self) -> PathBuf {
-        PathBuf::from("runs")
+        PathBuf::from(crate::rundir::files::RUNS)
             .join(&self.task)
             .join(self.rl.algorithm.name())
             .join(format!("seed{}", self.rl.seed))
