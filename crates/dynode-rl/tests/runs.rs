@@ -217,6 +217,9 @@ fn bad_input_is_an_error() {
     assert!(serde_json::from_str::<RlConfig>(r#"{"sac": {"tua": 0.1}}"#).is_err());
     let parsed: RlConfig = serde_json::from_str(r#"{"algorithm": "dynode-sac"}"#).unwrap();
     assert_eq!(parsed.algorithm, Algorithm::DynodeSac);
+    assert_eq!(parsed.twin, TwinPolicy::Measure);
+    let parsed: RlConfig = serde_json::from_str(r#"{"twin": "never"}"#).unwrap();
+    assert_eq!(parsed.twin, TwinPolicy::Never);
 }
 
 /// `matmul_threads: 2` predicts half of each imagined batch on a twin of the model in a second
