@@ -138,10 +138,24 @@ pub fn eval_protocol(c: &Collection) -> String {
     }
 }
 
+/// Whether the runs include one of the paper's tasks (then the table is laid out as the
+/// paper's Table 1, with its values beside ours); runs on a user's own data only are not
+/// compared with the paper.
+fn compares_with_paper(c: &Collection) -> bool {
+    c.tasks()
+        .iter()
+        .chain(c.unavailable.keys())
+        .any(|t| PAPER_TABLE1.iter().any(|r| r.2 == Some(t.as_str())))
+}
+
 /// The rows of Table 1 at one sample size: the paper's (of tasks we may not have), then our
-/// other tasks.
+/// other tasks; only ours when the runs include none of the paper's tasks.
 fn table_rows(c: &Collection, samples: usize) -> Vec<TableRow> {
-    let paper_rows: Vec<&PaperRow> = PAPER_TABLE1.iter().filter(|r| r.0 == samples).collect();
+    let paper_rows: Vec<&PaperRow> = if compares_with_paper(c) {
+        PAPER_TABLE1.iter().filter(|r| r.0 == samples).collect()
+    } else {
+        Vec::new()
+    };
     let mut rows: Vec<TableRow> = paper_rows
         .iter()
         .map(|r| (r.1.to_string(), r.2.map(String::from), Some(r.3)))
@@ -224,19 +238,26 @@ fn header(columns: &[String]) -> String {
 /// the MPE relative to "no change" with the normalised MPE ([`relative_markdown`]).
 pub fn table1_markdown(c: &Collection) -> String {
     let models = c.models();
+    let with_paper = compares_with_paper(c);
     let mut md = String::new();
-    let _ = writeln!(
+    let _ = write!(
         md,
         "MPE (mean absolute open-loop prediction error {}). Ours: median [25%, 75% quantiles] \
          over seeds (n = seeds; a diverged seed, MPE not finite or above {DIVERGED_RATIO} x the \
-         \"no change\" MPE, ranks above every other and reads `div.`). Paper: mean ± std over 5 \
-         seeds, Martinez Alvarez et al., Table 1 (200 steps, 10 sequences).\n",
+         \"no change\" MPE, ranks above every other and reads `div.`).",
         eval_protocol(c)
     );
+    if with_paper {
+        md.push_str(
+            " Paper: mean ± std over 5 seeds, Martinez Alvarez et al., Table 1 (200 steps, 10 \
+             sequences).",
+        );
+    }
+    md.push_str("\n\n");
     let mut columns = vec!["samples".to_string(), "task".to_string()];
     for m in &models {
         columns.push(format!("{m} (ours)"));
-        if PAPER_MODELS.contains(&m.as_str()) {
+        if with_paper && PAPER_MODELS.contains(&m.as_str()) {
             columns.push(format!("{m} (paper)"));
         }
     }
@@ -253,7 +274,11 @@ pub fn table1_markdown(c: &Collection) -> String {
                         .map_or_else(|| "—".into(), |s| median_cell(&s)),
                 };
                 let _ = write!(row, " {ours_cell} |");
-                if let Some(k) = PAPER_MODELS.iter().position(|p| p == m) {
+                if let Some(k) = PAPER_MODELS
+                    .iter()
+                    .position(|p| p == m)
+                    .filter(|_| with_paper)
+                {
                     let p = paper
                         .map(|p| format!("{:.3} ± {:.3}", p[k].0, p[k].1))
                         .unwrap_or_else(|| "—".into());
@@ -628,7 +653,11 @@ pub fn write_report(c: &Collection, out: &Path, fig4_samples: usize) -> Result<R
     };
     let mut files = ReportFiles::default();
     if !c.groups.is_empty() || (c.agents.is_empty() && !c.unavailable.is_empty()) {
-        let mut md = String::from("# Table 1: model accuracy (MPE)\n\n");
+        let mut md = String::from(if compares_with_paper(c) {
+            "# Table 1: model accuracy (MPE)\n\n"
+        } else {
+            "# Model accuracy (MPE)\n\n"
+        });
         md.push_str(&table1_markdown(c));
         let agreement = crate::agreement::Agreement::of(c);
         if !agreement.ratios.is_empty() {

@@ -79,6 +79,12 @@ fn fit_predict_export_and_load_agree() {
     dynode(&["report", s(&run), "--out", s(&report)]).unwrap();
     let table = std::fs::read_to_string(report.join("table1.md")).unwrap();
     assert!(table.contains("pendulum"), "{table}");
+    // A user's own system is not laid out against the paper's Table 1.
+    assert!(table.starts_with("# Model accuracy (MPE)\n"), "{table}");
+    assert!(
+        !table.contains("(paper)") && !table.contains("CartPole"),
+        "{table}"
+    );
     assert!(report.join("fig4.png").is_file());
 
     // Predictions for every row of the log, from each episode's first state.
