@@ -109,25 +109,7 @@ impl ParallelPlan {
                 source: PlanSource::Measured,
             };
         }
-        static_plans(|plans| {
-            if let Some(plan) = plans.iter().find(|p| p.threads == threads) {
-                return plan.clone();
-            }
-            let plan = match Self::env_override() {
-                Ok(Some(min_macs)) => ParallelPlan {
-                    threads,
-                    min_macs,
-                    rungs: Vec::new(),
-                    source: PlanSource::Environment,
-                },
-                _ => Self::measure(threads),
-            };
-            if let Some(slot) = FAST.get(threads) {
-                slot.store(plan.min_macs.unwrap_or(NEVER), Ordering::Relaxed);
-            }
-            plans.push(plan.clone());
-            plan
-        })
+        static_plans(|plans| planned(plans, threads).clone())
     }
 
     /// Makes products on `threads` threads split from `min_macs` multiply-adds (`None`:
@@ -146,9 +128,7 @@ impl ParallelPlan {
                 source: PlanSource::Installed,
             });
         });
-        if let Some(slot) = FAST.get(threads) {
-            slot.store(min_macs.unwrap_or(NEVER), Ordering::Relaxed);
-        }
+        publish(threads, min_macs);
     }
 
     /// Times the ladder now, on one thread and on `threads` threads (not cached: see
@@ -237,6 +217,36 @@ fn static_plans<R>(f: impl FnOnce(&mut Vec<ParallelPlan>) -> R) -> R {
     f(&mut PLANS.lock().unwrap_or_else(|e| e.into_inner()))
 }
 
+/// The plan for `threads` among `plans`, made (measured or taken from the environment) and
+/// published to [`FAST`] when there is none yet.
+fn planned(plans: &mut Vec<ParallelPlan>, threads: usize) -> &ParallelPlan {
+    let i = match plans.iter().position(|p| p.threads == threads) {
+        Some(i) => i,
+        None => {
+            let plan = match ParallelPlan::env_override() {
+                Ok(Some(min_macs)) => ParallelPlan {
+                    threads,
+                    min_macs,
+                    rungs: Vec::new(),
+                    source: PlanSource::Environment,
+                },
+                _ => ParallelPlan::measure(threads),
+            };
+            publish(threads, plan.min_macs);
+            plans.push(plan);
+            plans.len() - 1
+        }
+    };
+    &plans[i]
+}
+
+/// Makes `min_macs` the threshold the product kernel reads for `threads` without a lock.
+fn publish(threads: usize, min_macs: Option<usize>) {
+    if let Some(slot) = FAST.get(threads) {
+        slot.store(min_macs.unwrap_or(NEVER), Ordering::Relaxed);
+    }
+}
+
 /// The smallest rung's size from which every larger rung gains at least [`MIN_GAIN`].
 fn threshold(rungs: &[Rung]) -> Option<usize> {
     let mut from = None;
@@ -292,8 +302,9 @@ pub(crate) fn split_from(threads: usize) -> usize {
         return NEVER;
     }
     match FAST.get(threads).map(|s| s.load(Ordering::Relaxed)) {
-        // No plan yet, or more threads than the lock-free table holds.
-        Some(0) | None => ParallelPlan::for_threads(threads).min_macs.unwrap_or(NEVER),
+        // No plan yet, or more threads than the lock-free table holds (then under the lock,
+        // without copying the plan).
+        Some(0) | None => static_plans(|plans| planned(plans, threads).min_macs).unwrap_or(NEVER),
         Some(from) => from,
     }
 }

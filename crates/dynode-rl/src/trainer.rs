@@ -137,7 +137,9 @@ impl Trainer {
         };
         sac.tape().set_matmul_threads(config.matmul_threads);
         let twin = match (&model, config.model_config()) {
-            (Some(_), Some(m)) if config.matmul_threads >= 2 => {
+            (Some(_), Some(m))
+                if config.matmul_threads >= 2 && config.twin != TwinPolicy::Never =>
+            {
                 let twin = build_model(&m, od, ad, env.control_timestep())?;
                 twin.set_matmul_threads(1);
                 Some(Mutex::new(twin))
@@ -207,8 +209,8 @@ impl Trainer {
             return Ok(());
         }
         match self.config.twin {
-            TwinPolicy::Always => {}
-            TwinPolicy::Never => self.twin = None,
+            // `Never` built no twin.
+            TwinPolicy::Always | TwinPolicy::Never => {}
             TwinPolicy::Measure => {
                 let (alone, split) = self.time_twin()?;
                 self.threads.twin_secs = Some((alone, split));
