@@ -329,28 +329,36 @@ pub fn paired_markdown(c: &Collection) -> String {
     if models.is_empty() || !c.models().iter().any(|m| m == BASELINE) {
         return String::new();
     }
+    let rows = our_rows(c);
+    // A user's own systems have no paper values: no paper columns then.
+    let with_paper = rows.iter().any(|r| r.paper.is_some());
     let mut md = format!(
         "\n## Each model against the NN, paired by seed (same data per seed)\n\n\
          wins: seeds where the model's MPE is lower than the NN's (a seed where only the NN \
          diverged is a win; both diverged: a tie, left out of the test). p: exact two-sided \
          sign test (n seeds give at best p = 2/2^n: 0.0625 for 5). ratio: median over seeds of model MPE \
          / NN MPE, [95% percentile bootstrap interval, {} resamples, fixed seed]; below 1 the \
-         model is better. paper: the paper's ratio of means.\n\n",
-        crate::stats::BOOTSTRAP_RESAMPLES
+         model is better.{}\n\n",
+        crate::stats::BOOTSTRAP_RESAMPLES,
+        if with_paper {
+            " paper: the paper's ratio of means."
+        } else {
+            ""
+        }
     );
-    md.push_str(&header(
-        &[
-            "samples",
-            "task",
-            "model",
-            "wins",
-            "sign test p",
-            "MPE ratio vs nn",
-            "paper ratio",
-            "same direction as the paper",
-        ]
-        .map(String::from),
-    ));
+    let mut columns = vec![
+        "samples",
+        "task",
+        "model",
+        "wins",
+        "sign test p",
+        "MPE ratio vs nn",
+    ];
+    if with_paper {
+        columns.extend(["paper ratio", "same direction as the paper"]);
+    }
+    let columns: Vec<String> = columns.into_iter().map(String::from).collect();
+    md.push_str(&header(&columns));
     // Per sample size: (cells with a paper value, the paper's model better, ours, agree).
     let mut tally: BTreeMap<usize, [usize; 4]> = BTreeMap::new();
     for OurRow {
@@ -358,7 +366,7 @@ pub fn paired_markdown(c: &Collection) -> String {
         label,
         task,
         paper,
-    } in our_rows(c)
+    } in rows
     {
         for m in &models {
             let Some(p) = paired(c, &task, m, samples) else {
@@ -397,16 +405,23 @@ pub fn paired_markdown(c: &Collection) -> String {
             } else {
                 String::new()
             };
-            let _ = writeln!(
+            let _ = write!(
                 md,
-                "| {samples} | {label} | {m} | {}/{}{ties} | {} | {}{interval} | {} | {} |",
+                "| {samples} | {label} | {m} | {}/{}{ties} | {} | {}{interval} |",
                 p.wins,
                 p.n,
                 fmt_p(p.p),
                 fmt_ratio(p.ratio),
-                paper_ratio.map_or_else(|| "—".into(), fmt_ratio),
-                agree.unwrap_or("—"),
             );
+            if with_paper {
+                let _ = write!(
+                    md,
+                    " {} | {} |",
+                    paper_ratio.map_or_else(|| "—".into(), fmt_ratio),
+                    agree.unwrap_or("—"),
+                );
+            }
+            let _ = writeln!(md);
         }
     }
     if !tally.is_empty() {
@@ -846,6 +861,31 @@ mod tests {
         let files = write_report(&c, &dir, 1000).unwrap();
         assert_eq!(files.plots.len(), 2);
         let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// Runs on a system the paper does not have (a user's own data): the paired comparison
+    /// has no paper columns, instead of columns that read "—" in every row.
+    #[test]
+    fn own_systems_get_no_paper_columns_in_the_paired_comparison() {
+        let mut c = Collection::default();
+        for (model, mpe) in [("nn", 0.3), ("dynode-euler", 0.2)] {
+            let g = (0..3).map(|s| RunSummary {
+                task: "pendulum".into(),
+                ..run(model, 500, s, mpe + 0.01 * s as f64)
+            });
+            c.groups
+                .insert(("pendulum".into(), model.into(), 500), g.collect());
+        }
+        let md = paired_markdown(&c);
+        assert!(
+            md.contains("| 500 | pendulum | dynode-euler | 3/3 | 0.25 |"),
+            "{md}"
+        );
+        assert!(!md.contains("paper"), "{md}");
+        let row = lines_starting(&md, "| 500 | pendulum |")[0];
+        assert_eq!(row.matches('|').count(), 7, "six columns: {row}");
+        // The paper's tasks keep them.
+        assert!(paired_markdown(&diverging()).contains("| paper ratio |"));
     }
 
     #[test]
