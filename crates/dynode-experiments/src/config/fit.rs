@@ -7,7 +7,10 @@ use std::path::Path;
 use dynode_dynamics::{ModelConfig, ModelKind};
 use serde::{Deserialize, Serialize};
 
-use super::{ConfigError, ConfigFile, EvalConfig, OutputConfig, RunSpec, check_model, check_name};
+use super::{
+    ConfigError, ConfigFile, EvalConfig, EvalWindows, OutputConfig, RunSpec, check_model,
+    check_name,
+};
 use crate::logdata::{FitData, LogRun, LogSource};
 
 /// A model fitted to logged data.
@@ -26,7 +29,8 @@ pub struct FitConfig {
     #[serde(default)]
     pub seed: u64,
     /// The held-out evaluation: up to `sequences` consecutive sequences of `steps` steps from
-    /// the held-out episodes (`seed` and `windows` are unused: the logs are the sequences).
+    /// the held-out episodes (the logs are the sequences, so `seed` and `windows`, which
+    /// choose the built-in tasks' sequences, are refused if set).
     #[serde(default = "default_eval")]
     pub eval: EvalConfig,
     /// Checkpoints, metrics and recording.
@@ -48,6 +52,17 @@ impl ConfigFile for FitConfig {
         self.data
             .check()
             .map_err(|(f, why)| ConfigError::invalid(path, format!("data.{f}"), why))?;
+        // Settings that would be silently ignored are errors: they choose simulated sequences.
+        if self.eval.seed != super::default_eval_seed() {
+            let why = "logged data are evaluated on their held-out episodes, not on seeded \
+                       simulated ones: remove `seed` from `eval`";
+            return Err(ConfigError::invalid(path, "eval.seed", why));
+        }
+        if self.eval.windows != EvalWindows::FreshResets {
+            let why = "logged data are evaluated on consecutive sequences of their held-out \
+                       episodes; `windows` applies to the built-in tasks only: remove it";
+            return Err(ConfigError::invalid(path, "eval.windows", why));
+        }
         check_fit(&self.model, &self.eval, &self.output, path)
     }
 }
@@ -99,5 +114,35 @@ impl FitConfig {
         };
         spec.validate(path)?;
         Ok((spec, data))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const FIT: &str = r#"(
+        name: "pendulum",
+        data: (path: "log.csv", state: ["x", "v"], action: ["u"], time: Some("t")),
+        model: (kind: Nn),
+        eval: (steps: 20),
+    )"#;
+
+    #[test]
+    fn evaluation_settings_that_logged_data_ignore_are_errors() {
+        let path = Path::new("fit.ron");
+        let ok = FitConfig::from_ron(FIT, path).unwrap();
+        assert_eq!(ok.eval.steps, 20);
+        for (field, eval) in [
+            ("eval.seed", "eval: (steps: 20, seed: 7),"),
+            (
+                "eval.windows",
+                "eval: (steps: 20, windows: Offsets(episode_steps: 1000)),",
+            ),
+        ] {
+            let text = FIT.replace("eval: (steps: 20),", eval);
+            let e = FitConfig::from_ron(&text, path).unwrap_err().to_string();
+            assert!(e.contains("fit.ron") && e.contains(field), "{e}");
+        }
     }
 }
