@@ -373,6 +373,42 @@ mod tests {
         assert_eq!(c.rl.model_training, reference.model_training);
     }
 
+    /// The default protocol, chosen by the protocol study (docs/reproduction.md, "The default").
+    const DEFAULT_PROTOCOL: &str = "authors-code";
+
+    /// Table 1, Figure 2 and Figure 4 run the chosen candidate's tasks, models, data and
+    /// evaluation at 5 seeds (so one `--out` shares their runs), and their quick profiles the
+    /// same protocol with fewer iterations and seeds.
+    #[test]
+    fn the_shipped_profiles_run_the_default_protocol() {
+        let path = crate::config::configs_dir().join(format!("protocols/{DEFAULT_PROTOCOL}.ron"));
+        let chosen = ModelAccuracyConfig::load(&path).unwrap_or_else(|e| panic!("{e}"));
+        for t in [Target::Table1, Target::Fig2, Target::Fig4] {
+            for quick in [false, true] {
+                let (path, text) = shipped_config(t, quick);
+                let c = ModelAccuracyConfig::from_ron(text, Path::new(path)).unwrap();
+                assert_eq!((&c.data, &c.eval), (&chosen.data, &chosen.eval), "{path}");
+                assert_eq!(c.models.len(), chosen.models.len(), "{path}");
+                for (m, d) in c.models.iter().zip(&chosen.models) {
+                    if quick {
+                        let fewer = dynode_dynamics::ModelConfig {
+                            iterations: d.iterations,
+                            ..m.clone()
+                        };
+                        assert_eq!(&fewer, d, "{path}: only the iterations differ");
+                        assert!(m.iterations < d.iterations, "{path}");
+                    } else {
+                        assert_eq!(m, d, "{path}");
+                    }
+                }
+                if !quick {
+                    assert_eq!(c.tasks, chosen.tasks, "{path}");
+                    assert_eq!(c.seeds, [0, 1, 2, 3, 4], "{path}");
+                }
+            }
+        }
+    }
+
     /// The protocol study's candidate configs (configs/protocols) parse and validate, and
     /// differ from today's protocol in what their header says.
     #[test]

@@ -895,7 +895,9 @@ pub(crate) mod tests {
     fn a_run_dir_keeps_the_identity_of_the_config_it_stores() {
         // An older version's config.ron, without a field this version writes (its default).
         let dir = scratch("stored-identity");
-        let spec = quick_run();
+        // Older versions wrote no `data` when it held the default (rollouts of at most 200).
+        let mut spec = quick_run();
+        spec.data = crate::config::DataConfig::default();
         let text = to_ron(&spec);
         let full_data = "    data: (\n        max_len: 200,\n    ),\n";
         assert!(text.contains(full_data), "{text}");
