@@ -73,6 +73,12 @@ fn reproduce_reports_only_its_configs_runs_and_replaces_stale_outputs() {
         "one sample size: the earlier fig2.png is stale and removed"
     );
     assert!(out.join("fig4.png").exists());
+    let fig4 = std::fs::read_to_string(out.join("fig4.md")).unwrap();
+    assert!(
+        fig4.contains("| task | model | h=1 | h=10 | h=20 |")
+            && fig4.contains("| mountaincar-continuous | nn | "),
+        "Figure 4's numbers over the runs' 20 steps: {fig4}"
+    );
     // Config a's runs stay on disk (nothing is deleted), only unreported.
     assert!(
         out.join("runs/mountaincar-continuous/nn/n200/seed0/summary.json")

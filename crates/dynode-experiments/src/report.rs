@@ -474,6 +474,131 @@ pub fn relative_markdown(c: &Collection) -> String {
     md
 }
 
+/// The horizons [`fig4_markdown`] tabulates: the paper's axis marks 1, 10, 50, 100, 200 that
+/// the runs reach, and the runs' last horizon.
+fn fig4_horizons(len: usize) -> Vec<usize> {
+    let mut hs: Vec<usize> = [1, 10, 50, 100, 200]
+        .into_iter()
+        .filter(|&h| h <= len)
+        .collect();
+    if len > 0 && hs.last() != Some(&len) {
+        hs.push(len);
+    }
+    hs
+}
+
+/// Figure 4 in numbers, for the runs trained on `samples` transitions: per task and model the
+/// cumulative MPE up to horizon h (the error over the first h predicted steps, the figure's
+/// curve) as median [25%, 75%] over seeds at a few horizons, with a run counted as diverged
+/// at h by Table 1's rule; then each model against the NN, paired by seed, over the whole
+/// horizon: at how many horizons its paired median ratio is below 1, and the wins, sign
+/// test and ratio at the last horizon. Empty when no runs have `samples`.
+pub fn fig4_markdown(c: &Collection, samples: usize) -> String {
+    let models = c.models();
+    let tasks: Vec<String> = c
+        .tasks()
+        .into_iter()
+        .filter(|t| models.iter().any(|m| c.group(t, m, samples).is_some()))
+        .collect();
+    let len = tasks
+        .iter()
+        .flat_map(|t| models.iter().filter_map(|m| c.group(t, m, samples)))
+        .flatten()
+        .map(|r| r.eval.mpe_up_to.len())
+        .min()
+        .unwrap_or(0);
+    if len == 0 {
+        return String::new();
+    }
+    // A run's cumulative error up to horizon index i, +∞ when diverged there.
+    let ranked = |r: &crate::results::RunSummary, i: usize| {
+        let v = r.eval.mpe_up_to[i];
+        if crate::stats::diverged(v, r.no_change_mpe) {
+            f64::INFINITY
+        } else {
+            v
+        }
+    };
+    let hs = fig4_horizons(len);
+    let mut md = format!(
+        "# Figure 4 in numbers: cumulative MPE vs horizon, {samples} training samples\n\n\
+         Cumulative MPE up to h: the error over the first h predicted steps (evaluation {}), \
+         median [25%, 75%] over seeds; a run counts as diverged at h when its error there is \
+         not finite or over {DIVERGED_RATIO} x its no-change MPE (`div.`).\n\n",
+        eval_protocol(c)
+    );
+    let mut columns = vec!["task".to_string(), "model".to_string()];
+    columns.extend(hs.iter().map(|h| format!("h={h}")));
+    md.push_str(&header(&columns));
+    for t in &tasks {
+        for m in &models {
+            let Some(g) = c.group(t, m, samples) else {
+                continue;
+            };
+            let cells: Vec<String> = hs
+                .iter()
+                .map(|&h| median_cell(&SeedStats::new(g.iter().map(|r| (ranked(r, h - 1), false)))))
+                .collect();
+            let _ = writeln!(md, "| {t} | {m} | {} |", cells.join(" | "));
+        }
+    }
+    let others: Vec<&String> = models.iter().filter(|m| *m != BASELINE).collect();
+    if others.is_empty() || !models.iter().any(|m| m == BASELINE) {
+        return md;
+    }
+    let _ = write!(
+        md,
+        "\n## Each model against the NN over the horizon, paired by seed\n\n\
+         ahead at: horizons h = 1..{len} where the median over seeds of model / NN \
+         (cumulative MPE up to h, same seed) is below 1. At h = {len}: wins out of the seeds, \
+         exact two-sided sign test, median ratio [95% bootstrap interval].\n\n"
+    );
+    md.push_str(&header(
+        &["task", "model", "ahead at", "wins", "sign test p", "ratio"].map(String::from),
+    ));
+    for t in &tasks {
+        let Some(nn) = c.group(t, BASELINE, samples) else {
+            continue;
+        };
+        for m in &others {
+            let Some(g) = c.group(t, m, samples) else {
+                continue;
+            };
+            let pairs: Vec<_> = g
+                .iter()
+                .filter_map(|r| Some((r, nn.iter().find(|n| n.seed == r.seed)?)))
+                .collect();
+            if pairs.is_empty() {
+                continue;
+            }
+            let at = |i: usize| {
+                let (a, b): (Vec<f64>, Vec<f64>) = pairs
+                    .iter()
+                    .map(|(r, n)| (ranked(r, i), ranked(n, i)))
+                    .unzip();
+                crate::stats::Paired::new(&a, &b)
+            };
+            let ahead = (0..len).filter(|&i| at(i).ratio < 1.0).count();
+            let last = at(len - 1);
+            let ties = match last.ties {
+                0 => String::new(),
+                t => format!(" ({t} tied)"),
+            };
+            let _ = writeln!(
+                md,
+                "| {t} | {m} | {ahead} of {len} | {}/{}{ties} | {} | {} [{}, {}] |",
+                last.wins,
+                last.n,
+                fmt_p(last.p),
+                fmt_ratio(last.ratio),
+                fmt_ratio(last.ratio_ci.0),
+                fmt_ratio(last.ratio_ci.1),
+            );
+        }
+    }
+    md
+}
+
 /// Every finished run as CSV: task, model, samples, seed, mpe, normalized_mpe, no_change_mpe,
 /// mpe_over_no_change (mpe / no_change_mpe), diverged ([`crate::stats::diverged`]: `true` or
 /// `false`), iterations, final_loss, train_seconds.
@@ -564,6 +689,8 @@ pub struct ReportFiles {
     pub table: Option<PathBuf>,
     /// `runs.csv` (when there are model runs).
     pub csv: Option<PathBuf>,
+    /// `fig4.md`, Figure 4 in numbers (when there are model runs).
+    pub fig4_table: Option<PathBuf>,
     /// `agents.md` (when there are agent runs).
     pub agent_table: Option<PathBuf>,
     /// `agents.csv` (when there are agent runs).
@@ -580,12 +707,18 @@ pub struct ReportFiles {
 impl ReportFiles {
     /// The files written: tables, CSVs, then plots.
     pub fn written(&self) -> Vec<PathBuf> {
-        [&self.table, &self.csv, &self.agent_table, &self.agent_csv]
-            .into_iter()
-            .flatten()
-            .chain(&self.plots)
-            .cloned()
-            .collect()
+        [
+            &self.table,
+            &self.csv,
+            &self.fig4_table,
+            &self.agent_table,
+            &self.agent_csv,
+        ]
+        .into_iter()
+        .flatten()
+        .chain(&self.plots)
+        .cloned()
+        .collect()
     }
 
     /// Prints a `wrote:` line per file written (saying which replaced a different earlier one)
@@ -610,9 +743,10 @@ impl ReportFiles {
 }
 
 /// Every file [`write_report`] may write.
-const REPORT_FILES: [&str; 7] = [
+const REPORT_FILES: [&str; 8] = [
     "table1.md",
     "runs.csv",
+    "fig4.md",
     "fig2.png",
     "fig4.png",
     "agents.md",
@@ -644,7 +778,7 @@ fn plot_noted(
 }
 
 /// Writes into `out`, for model runs: `table1.md`, `runs.csv`, `fig2.png` (when there are
-/// several sample sizes) and `fig4.png`; for agent runs: `agents.md`, `agents.csv` and
+/// several sample sizes), `fig4.png` and `fig4.md` (its numbers, [`fig4_markdown`]); for agent runs: `agents.md`, `agents.csv` and
 /// `fig8.png`. `fig4_samples` picks the training-set size of Figure 4 (the paper: 1000; the
 /// closest size present is used).
 pub fn write_report(c: &Collection, out: &Path, fig4_samples: usize) -> Result<ReportFiles> {
@@ -701,6 +835,12 @@ pub fn write_report(c: &Collection, out: &Path, fig4_samples: usize) -> Result<R
         plot_noted(&mut files, out.join("fig4.png"), |p| {
             crate::plot::fig4(c, n4, p)
         })?;
+        let fig4 = fig4_markdown(c, n4);
+        if !fig4.is_empty() {
+            let path = out.join("fig4.md");
+            write_noted(&mut files, &path, fig4.as_bytes())?;
+            files.fig4_table = Some(path);
+        }
     }
     if !c.agents.is_empty() {
         let mut md = String::from("# Agents: SAC, MVE-SAC, DyNODE-SAC\n\n");
@@ -911,6 +1051,64 @@ mod tests {
             md.contains("- cheetah-run: needs the `mujoco` feature"),
             "{md}"
         );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn figure_4_in_numbers_tabulates_the_curves_and_counts_the_horizons_ahead() {
+        assert_eq!(fig4_horizons(200), [1, 10, 50, 100, 200]);
+        assert_eq!(fig4_horizons(60), [1, 10, 50, 60]);
+        assert_eq!(fig4_horizons(3), [1, 3]);
+        // The NN's cumulative error grows (0.01 h; seed 4 diverges from h = 151 on), DyNODE's
+        // stays at 0.5: the NN is ahead up to h = 49, level at 50, behind from 51 on.
+        let mut c = Collection::default();
+        let curve = |model: &str, seed: u64, f: &dyn Fn(usize) -> f64| {
+            let mut r = run(model, 1000, seed, f(199));
+            r.eval.mpe_up_to = (0..200).map(f).collect();
+            r
+        };
+        let nn: Vec<RunSummary> = (0..5)
+            .map(|s| {
+                curve("nn", s, &|i| {
+                    if s == 4 && i >= 150 {
+                        1e6
+                    } else {
+                        0.01 * (i + 1) as f64
+                    }
+                })
+            })
+            .collect();
+        let dynode: Vec<RunSummary> = (0..5).map(|s| curve("dynode-euler", s, &|_| 0.5)).collect();
+        c.groups
+            .insert(("reacher-easy".into(), "nn".into(), 1000), nn);
+        c.groups
+            .insert(("reacher-easy".into(), "dynode-euler".into(), 1000), dynode);
+        let md = fig4_markdown(&c, 1000);
+        assert!(
+            md.contains("| task | model | h=1 | h=10 | h=50 | h=100 | h=200 |"),
+            "{md}"
+        );
+        assert!(
+            md.contains("| reacher-easy | nn | 0.010 [0.010, 0.010] (n=5) |"),
+            "{md}"
+        );
+        // At h = 200 the diverged seed is shown, not averaged in.
+        assert!(
+            md.contains("| 2.000 [2.000, 2.000] (n=5; 1 diverged) |"),
+            "{md}"
+        );
+        assert!(
+            md.contains(
+                "| reacher-easy | dynode-euler | 150 of 200 | 5/5 | 0.0625 | 0.25 [0, 0.25] |"
+            ),
+            "{md}"
+        );
+        assert_eq!(fig4_markdown(&c, 200), "", "no runs at 200 samples");
+        // write_report writes it beside fig4.png and removes it when there is nothing to show.
+        let dir = std::env::temp_dir().join(format!("dynode-report-fig4-{}", std::process::id()));
+        let files = write_report(&c, &dir, 1000).unwrap();
+        assert_eq!(files.fig4_table, Some(dir.join("fig4.md")));
+        assert_eq!(std::fs::read_to_string(dir.join("fig4.md")).unwrap(), md);
         let _ = std::fs::remove_dir_all(&dir);
     }
 }
