@@ -378,7 +378,7 @@ mod tests {
 
     /// Table 1, Figure 2 and Figure 4 run the chosen candidate's tasks, models, data and
     /// evaluation at 5 seeds (so one `--out` shares their runs), and their quick profiles the
-    /// same protocol with fewer iterations and seeds.
+    /// same protocol with fewer iterations and seeds; Figure 3 its NN and DyNODE-RK4 models.
     #[test]
     fn the_shipped_profiles_run_the_default_protocol() {
         let path = crate::config::configs_dir().join(format!("protocols/{DEFAULT_PROTOCOL}.ron"));
@@ -405,6 +405,21 @@ mod tests {
                     assert_eq!(c.tasks, chosen.tasks, "{path}");
                     assert_eq!(c.seeds, [0, 1, 2, 3, 4], "{path}");
                 }
+            }
+        }
+        // Figure 3 trains the default's NN and DyNODE-RK4 (its own data: one random rollout).
+        for quick in [false, true] {
+            let (path, text) = shipped_config(Target::Fig3, quick);
+            let c = Fig3Config::from_ron(text, Path::new(path)).unwrap();
+            assert_eq!(c.models.len(), 2, "{path}");
+            for (m, d) in c.models.iter().zip([&chosen.models[0], &chosen.models[2]]) {
+                assert_eq!(m.kind, d.kind, "{path}");
+                let same_iterations = dynode_dynamics::ModelConfig {
+                    iterations: d.iterations,
+                    ..m.clone()
+                };
+                assert_eq!(&same_iterations, d, "{path}: only the iterations may differ");
+                assert_eq!(m.iterations < d.iterations, quick, "{path}");
             }
         }
     }
