@@ -418,7 +418,10 @@ mod tests {
                     iterations: d.iterations,
                     ..m.clone()
                 };
-                assert_eq!(&same_iterations, d, "{path}: only the iterations may differ");
+                assert_eq!(
+                    &same_iterations, d,
+                    "{path}: only the iterations may differ"
+                );
                 assert_eq!(m.iterations < d.iterations, quick, "{path}");
             }
         }
