@@ -10,7 +10,7 @@ use plotters::style::FontStyle;
 
 use crate::paper::{PAPER_MODELS, PAPER_TABLE1};
 use crate::results::Collection;
-use crate::stats::{SeedStats, diverged, mean_std, standard_error};
+use crate::stats::{SeedStats, mean_std, standard_error};
 
 static FONT: &[u8] = include_bytes!("../assets/DejaVuSansMono.ttf");
 
@@ -452,10 +452,8 @@ pub fn fig4(c: &Collection, samples: usize, path: &Path) -> Result<()> {
                     let h = g.iter().map(|s| s.eval.mpe_up_to.len()).min()?;
                     let pts: Vec<(f64, SeedStats)> = (0..h)
                         .map(|i| {
-                            let s = SeedStats::new(g.iter().map(|s| {
-                                let v = s.eval.mpe_up_to[i];
-                                (v, diverged(v, s.no_change_mpe))
-                            }));
+                            let s =
+                                SeedStats::new(g.iter().map(|s| (s.ranked_mpe_up_to(i), false)));
                             ((i + 1) as f64, s)
                         })
                         .collect();

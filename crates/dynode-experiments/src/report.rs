@@ -67,6 +67,14 @@ fn fmt_p(p: f64) -> String {
     s.trim_end_matches('0').trim_end_matches('.').to_string()
 }
 
+/// ` (2 tied)` after a paired comparison's wins, or nothing when no seed tied.
+fn ties_note(p: &crate::stats::Paired) -> String {
+    match p.ties {
+        0 => String::new(),
+        t => format!(" ({t} tied)"),
+    }
+}
+
 /// `(n=5)`, or `(n=5; 2 diverged)`.
 fn seeds_note(s: &SeedStats) -> String {
     match s.diverged {
@@ -392,10 +400,6 @@ pub fn paired_markdown(c: &Collection) -> String {
                     _ => "—",
                 }
             });
-            let ties = match p.ties {
-                0 => String::new(),
-                t => format!(" ({t} tied)"),
-            };
             let interval = if p.n > 1 {
                 format!(
                     " [{}, {}]",
@@ -407,9 +411,10 @@ pub fn paired_markdown(c: &Collection) -> String {
             };
             let _ = write!(
                 md,
-                "| {samples} | {label} | {m} | {}/{}{ties} | {} | {}{interval} |",
+                "| {samples} | {label} | {m} | {}/{}{} | {} | {}{interval} |",
                 p.wins,
                 p.n,
+                ties_note(&p),
                 fmt_p(p.p),
                 fmt_ratio(p.ratio),
             );
@@ -510,15 +515,6 @@ pub fn fig4_markdown(c: &Collection, samples: usize) -> String {
     if len == 0 {
         return String::new();
     }
-    // A run's cumulative error up to horizon index i, +∞ when diverged there.
-    let ranked = |r: &crate::results::RunSummary, i: usize| {
-        let v = r.eval.mpe_up_to[i];
-        if crate::stats::diverged(v, r.no_change_mpe) {
-            f64::INFINITY
-        } else {
-            v
-        }
-    };
     let hs = fig4_horizons(len);
     let mut md = format!(
         "# Figure 4 in numbers: cumulative MPE vs horizon, {samples} training samples\n\n\
@@ -537,7 +533,11 @@ pub fn fig4_markdown(c: &Collection, samples: usize) -> String {
             };
             let cells: Vec<String> = hs
                 .iter()
-                .map(|&h| median_cell(&SeedStats::new(g.iter().map(|r| (ranked(r, h - 1), false)))))
+                .map(|&h| {
+                    median_cell(&SeedStats::new(
+                        g.iter().map(|r| (r.ranked_mpe_up_to(h - 1), false)),
+                    ))
+                })
                 .collect();
             let _ = writeln!(md, "| {t} | {m} | {} |", cells.join(" | "));
         }
@@ -574,21 +574,18 @@ pub fn fig4_markdown(c: &Collection, samples: usize) -> String {
             let at = |i: usize| {
                 let (a, b): (Vec<f64>, Vec<f64>) = pairs
                     .iter()
-                    .map(|(r, n)| (ranked(r, i), ranked(n, i)))
+                    .map(|(r, n)| (r.ranked_mpe_up_to(i), n.ranked_mpe_up_to(i)))
                     .unzip();
                 crate::stats::Paired::new(&a, &b)
             };
             let ahead = (0..len).filter(|&i| at(i).ratio < 1.0).count();
             let last = at(len - 1);
-            let ties = match last.ties {
-                0 => String::new(),
-                t => format!(" ({t} tied)"),
-            };
             let _ = writeln!(
                 md,
-                "| {t} | {m} | {ahead} of {len} | {}/{}{ties} | {} | {} [{}, {}] |",
+                "| {t} | {m} | {ahead} of {len} | {}/{}{} | {} | {} [{}, {}] |",
                 last.wins,
                 last.n,
+                ties_note(&last),
                 fmt_p(last.p),
                 fmt_ratio(last.ratio),
                 fmt_ratio(last.ratio_ci.0),
@@ -778,8 +775,8 @@ fn plot_noted(
 }
 
 /// Writes into `out`, for model runs: `table1.md`, `runs.csv`, `fig2.png` (when there are
-/// several sample sizes), `fig4.png` and `fig4.md` (its numbers, [`fig4_markdown`]); for agent runs: `agents.md`, `agents.csv` and
-/// `fig8.png`. `fig4_samples` picks the training-set size of Figure 4 (the paper: 1000; the
+/// several sample sizes), `fig4.png` and `fig4.md` (its numbers, [`fig4_markdown`]); for
+/// agent runs: `agents.md`, `agents.csv` and `fig8.png`. `fig4_samples` picks the training-set size of Figure 4 (the paper: 1000; the
 /// closest size present is used).
 pub fn write_report(c: &Collection, out: &Path, fig4_samples: usize) -> Result<ReportFiles> {
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;

@@ -85,6 +85,17 @@ impl RunSummary {
             self.eval.mpe
         }
     }
+
+    /// The cumulative MPE up to horizon `i + 1` (Figure 4's curve) for ranking: +∞ when it
+    /// diverged there by the same rule.
+    pub fn ranked_mpe_up_to(&self, i: usize) -> f64 {
+        let v = self.eval.mpe_up_to[i];
+        if diverged(v, self.no_change_mpe) {
+            f64::INFINITY
+        } else {
+            v
+        }
+    }
 }
 
 impl SummaryFile for RunSummary {
