@@ -306,7 +306,8 @@ struct SweepArgs {
 
 #[derive(Args, Debug)]
 struct ReportArgs {
-    /// Run directories, or directories containing them (searched recursively).
+    /// Run directories, directories containing them (searched recursively), or earlier
+    /// reports' runs.csv files (their numbers only: no Figure 4 from them).
     #[arg(required = true)]
     runs: Vec<PathBuf>,
     /// Output directory for table1.md, runs.csv and the PNGs.

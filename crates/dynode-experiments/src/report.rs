@@ -126,14 +126,18 @@ fn mean_cell(s: &SeedStats) -> String {
 /// 10 held-out sequences", or each distinct protocol with its number of runs when they differ.
 pub fn eval_protocol(c: &Collection) -> String {
     let mut seen: BTreeMap<(usize, usize), usize> = BTreeMap::new();
+    // Runs read from a runs.csv have no curves: their protocol is not known.
+    let mut unrecorded = 0;
     for r in c.groups.values().flatten() {
-        *seen
-            .entry((r.eval.per_step.len(), r.eval.per_sequence.len()))
-            .or_default() += 1;
+        match (r.eval.per_step.len(), r.eval.per_sequence.len()) {
+            (0, 0) => unrecorded += 1,
+            k => *seen.entry(k).or_default() += 1,
+        }
     }
     let one =
         |(steps, seqs): (usize, usize)| format!("over {steps} steps, {seqs} held-out sequences");
-    match seen.len() {
+    let known = match seen.len() {
+        0 if unrecorded > 0 => return "of a protocol runs.csv does not record".into(),
         0 => "(no finished runs)".into(),
         1 => one(*seen.keys().next().expect("one")),
         _ => {
@@ -143,6 +147,10 @@ pub fn eval_protocol(c: &Collection) -> String {
                 .collect();
             format!("— runs differ: {}", parts.join("; "))
         }
+    };
+    match unrecorded {
+        0 => known,
+        n => format!("{known}; not recorded for the {n} runs read from runs.csv"),
     }
 }
 
@@ -774,6 +782,36 @@ fn plot_noted(
     Ok(())
 }
 
+/// Whether every model run trained on `samples` transitions has its curves (runs read from a
+/// runs.csv have none).
+fn has_curves(c: &Collection, samples: usize) -> bool {
+    c.groups
+        .iter()
+        .filter(|(k, _)| k.2 == samples)
+        .flat_map(|(_, g)| g)
+        .all(|r| !r.eval.mpe_up_to.is_empty())
+}
+
+/// Table 1's note on runs read from earlier reports' runs.csv files: which files, and that
+/// Figure 4 and the evaluation protocol need run directories.
+fn from_csv(c: &Collection) -> String {
+    let mut md = String::new();
+    if c.csv_files.is_empty() {
+        return md;
+    }
+    let _ = writeln!(
+        md,
+        "
+Runs read from earlier reports' runs.csv (numbers only: a run directory of the same \
+         task, model, samples and seed is preferred; Figure 4 is drawn only at a size where \
+         every run has a directory):"
+    );
+    for f in &c.csv_files {
+        let _ = writeln!(md, "- {}", f.display());
+    }
+    md
+}
+
 /// Writes into `out`, for model runs: `table1.md`, `runs.csv`, `fig2.png` (when there are
 /// several sample sizes), `fig4.png` and `fig4.md` (its numbers, [`fig4_markdown`]); for
 /// agent runs: `agents.md`, `agents.csv` and `fig8.png`. `fig4_samples` picks the training-set size of Figure 4 (the paper: 1000; the
@@ -811,6 +849,7 @@ pub fn write_report(c: &Collection, out: &Path, fig4_samples: usize) -> Result<R
             md.push_str(&agreement.markdown());
         }
         md.push_str(&unfinished());
+        md.push_str(&from_csv(c));
         let table = out.join("table1.md");
         write_noted(&mut files, &table, md.as_bytes())?;
         let csv = out.join("runs.csv");
@@ -829,14 +868,18 @@ pub fn write_report(c: &Collection, out: &Path, fig4_samples: usize) -> Result<R
             .iter()
             .min_by_key(|&&s| s.abs_diff(fig4_samples))
             .expect("non-empty");
-        plot_noted(&mut files, out.join("fig4.png"), |p| {
-            crate::plot::fig4(c, n4, p)
-        })?;
-        let fig4 = fig4_markdown(c, n4);
-        if !fig4.is_empty() {
-            let path = out.join("fig4.md");
-            write_noted(&mut files, &path, fig4.as_bytes())?;
-            files.fig4_table = Some(path);
+        // Figure 4 draws every run's curve: not when some run at its size was read from a
+        // runs.csv, which keeps no curves (table1.md says so, `from_csv`).
+        if has_curves(c, n4) {
+            plot_noted(&mut files, out.join("fig4.png"), |p| {
+                crate::plot::fig4(c, n4, p)
+            })?;
+            let fig4 = fig4_markdown(c, n4);
+            if !fig4.is_empty() {
+                let path = out.join("fig4.md");
+                write_noted(&mut files, &path, fig4.as_bytes())?;
+                files.fig4_table = Some(path);
+            }
         }
     }
     if !c.agents.is_empty() {
@@ -1107,5 +1150,85 @@ mod tests {
         assert_eq!(files.fig4_table, Some(dir.join("fig4.md")));
         assert_eq!(std::fs::read_to_string(dir.join("fig4.md")).unwrap(), md);
         let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// A report made again from its own runs.csv ([`crate::results::read_runs_csv`]) has the
+    /// same numbers, bit for bit (NaN and a diverged 7e8 included): the same runs.csv and
+    /// Figure 2, Table 1 the same but for the protocol it cannot know and the note naming the
+    /// CSV; no Figure 4 where a run has no curves. A CSV that is not one, or was edited so
+    /// that `diverged` no longer follows from the numbers, is refused with the line and column.
+    #[test]
+    fn a_report_is_made_again_from_its_runs_csv() {
+        let root = std::env::temp_dir().join(format!("dynode-report-csv-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
+        let (first, again) = (root.join("first"), root.join("again"));
+        write_report(&diverging(), &first, 1000).unwrap();
+        let csv = first.join("runs.csv");
+        let c = crate::results::collect(std::slice::from_ref(&csv)).unwrap();
+        assert_eq!(c.csv_files, vec![csv.clone()]);
+        let files = write_report(&c, &again, 1000).unwrap();
+        let read = |d: &Path, f: &str| std::fs::read(d.join(f)).unwrap();
+        assert_eq!(read(&again, "runs.csv"), read(&first, "runs.csv"));
+        assert_eq!(read(&again, "fig2.png"), read(&first, "fig2.png"));
+        assert!(files.fig4_table.is_none() && !again.join("fig4.png").exists());
+        let table = |d: &Path| String::from_utf8(read(d, "table1.md")).unwrap();
+        let (t1, t2) = (table(&first), table(&again));
+        assert!(t1.contains("over 3 steps, 1 held-out sequences"), "{t1}");
+        let note = format!(
+            "\nRuns read from earlier reports' runs.csv (numbers only: a run directory of the \
+             same task, model, samples and seed is preferred; Figure 4 is drawn only at a size \
+             where every run has a directory):\n- {}\n",
+            csv.display()
+        );
+        assert_eq!(
+            t2,
+            t1.replace(
+                "over 3 steps, 1 held-out sequences",
+                "of a protocol runs.csv does not record"
+            ) + &note
+        );
+        // With a size whose runs all have curves, Figure 4 is drawn at it.
+        let mut c = c;
+        for model in ["nn", "dynode-euler"] {
+            let g = (0..5).map(|s| run(model, 1000, s, 0.3)).collect();
+            c.groups
+                .insert(("reacher-easy".into(), model.into(), 1000), g);
+        }
+        let files = write_report(&c, &again, 1000).unwrap();
+        assert!(files.fig4_table.is_some() && again.join("fig4.png").is_file());
+        let mixed = table(&again);
+        assert!(
+            mixed.contains(
+                "over 3 steps, 1 held-out sequences; not recorded for the 20 runs read from \
+                 runs.csv"
+            ),
+            "{mixed}"
+        );
+
+        let text = String::from_utf8(read(&first, "runs.csv")).unwrap();
+        let refused = |name: &str, body: String| {
+            let p = root.join(name);
+            std::fs::write(&p, body).unwrap();
+            crate::results::collect(&[p]).unwrap_err().to_string()
+        };
+        // The first diverged run (the NN's NaN seed) said not to be.
+        let edited = text.replacen(",true,", ",false,", 1);
+        let e = refused("edited.csv", edited);
+        assert!(
+            e.contains("line ") && e.contains("`diverged` says false"),
+            "{e}"
+        );
+        let e = refused("number.csv", text.replacen(",10,", ",ten,", 1));
+        assert!(
+            e.contains("column `iterations`: \"ten\" is not a whole number"),
+            "{e}"
+        );
+        let e = refused("short.csv", text.replacen(",0.1,", ",", 1));
+        assert!(e.contains("fields, the header has 12"), "{e}");
+        let e = refused("other.csv", "step,loss\n1,0.5\n".into());
+        assert!(e.contains("no column `task`"), "{e}");
+        let e = refused("notes.txt", String::new());
+        assert!(e.contains("neither a run directory nor"), "{e}");
+        let _ = std::fs::remove_dir_all(&root);
     }
 }

@@ -279,6 +279,9 @@ pub struct Collection {
     pub unavailable: BTreeMap<String, String>,
     /// Agent runs grouped by (task, algorithm), each group sorted by seed.
     pub agents: BTreeMap<(String, String), Vec<AgentSummary>>,
+    /// Earlier reports' `runs.csv` files whose runs were read ([`read_runs_csv`]): their runs
+    /// have numbers but no curves.
+    pub csv_files: Vec<PathBuf>,
 }
 
 impl Collection {
@@ -355,9 +358,20 @@ impl Collection {
 /// reads the summaries of the finished ones, of both kinds.
 pub fn collect(paths: &[PathBuf]) -> Result<Collection> {
     let mut dirs = Vec::new();
+    let mut csv_files = Vec::new();
     for p in paths {
         if !p.exists() {
             bail!("{}: no such run directory", p.display());
+        }
+        if p.is_file() {
+            if p.extension().is_some_and(|e| e == "csv") {
+                csv_files.push(p.clone());
+                continue;
+            }
+            bail!(
+                "{}: neither a run directory nor an earlier report's runs.csv",
+                p.display()
+            );
         }
         find_runs(p, &mut dirs)?;
     }
@@ -382,6 +396,17 @@ pub fn collect(paths: &[PathBuf]) -> Result<Collection> {
                 .push(*s),
         }
     }
+    // After the directories: a seed that is both in a directory and in a CSV is the
+    // directory's (the sort is stable, the dedup keeps the first), which has the curves.
+    for f in &csv_files {
+        for s in read_runs_csv(f)? {
+            c.groups
+                .entry((s.task.clone(), s.model.clone(), s.samples))
+                .or_default()
+                .push(s);
+        }
+    }
+    c.csv_files = csv_files;
     for g in c.groups.values_mut() {
         g.sort_by_key(|s| s.seed);
         g.dedup_by_key(|s| s.seed);
@@ -392,6 +417,125 @@ pub fn collect(paths: &[PathBuf]) -> Result<Collection> {
     }
     c.dirs = dirs;
     Ok(c)
+}
+
+/// The columns [`read_runs_csv`] needs, by name (an earlier report's `runs.csv`,
+/// [`crate::report::runs_csv`], has them all; their order does not matter).
+const RUNS_CSV_COLUMNS: [&str; 11] = [
+    "task",
+    "model",
+    "samples",
+    "seed",
+    "mpe",
+    "normalized_mpe",
+    "no_change_mpe",
+    "diverged",
+    "iterations",
+    "final_loss",
+    "train_seconds",
+];
+
+/// Reads the model runs of an earlier report's `runs.csv` ([`crate::report::runs_csv`]) back
+/// as summaries, so that a report can be made again, or combined with new runs, from the
+/// aggregated results a study commits instead of its run directories. A run read so has its
+/// MPE, normalised MPE, no-change MPE, iterations, final loss and training time, and no
+/// curves (per step, per horizon, per dimension, per sequence are empty: Figure 4 needs the
+/// run directories). Its `diverged` column must agree with Table 1's rule applied to its
+/// numbers, which catches an edited file or one written under another rule.
+pub fn read_runs_csv(path: &Path) -> Result<Vec<RunSummary>> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let mut lines = text.lines().enumerate();
+    let header: Vec<&str> = lines
+        .next()
+        .map(|(_, l)| l.split(',').collect())
+        .unwrap_or_default();
+    let mut at = BTreeMap::new();
+    for name in RUNS_CSV_COLUMNS {
+        let Some(i) = header.iter().position(|h| *h == name) else {
+            bail!(
+                "{}: no column `{name}` in the header line: not a runs.csv of `dynode report` \
+                 (it needs {})",
+                path.display(),
+                RUNS_CSV_COLUMNS.join(",")
+            );
+        };
+        at.insert(name, i);
+    }
+    let mut out = Vec::new();
+    for (k, line) in lines {
+        if line.trim().is_empty() {
+            continue;
+        }
+        let f: Vec<&str> = line.split(',').collect();
+        if f.len() != header.len() {
+            bail!(
+                "{}: line {}: {} fields, the header has {}",
+                path.display(),
+                k + 1,
+                f.len(),
+                header.len()
+            );
+        }
+        let field = |name: &str| f[at[name]];
+        let bad = |name: &str, what: &str| {
+            anyhow::anyhow!(
+                "{}: line {}, column `{name}`: {:?} is not {what}",
+                path.display(),
+                k + 1,
+                field(name)
+            )
+        };
+        let float = |name: &str| {
+            field(name)
+                .parse::<f64>()
+                .map_err(|_| bad(name, "a number"))
+        };
+        let int = |name: &str| {
+            field(name)
+                .parse::<u64>()
+                .map_err(|_| bad(name, "a whole number"))
+        };
+        let s = RunSummary {
+            task: field("task").to_string(),
+            model: field("model").to_string(),
+            samples: usize::try_from(int("samples")?).map_err(|_| bad("samples", "a size"))?,
+            seed: int("seed")?,
+            iterations: int("iterations")?,
+            final_loss: float("final_loss")?,
+            num_parameters: 0,
+            no_change_mpe: float("no_change_mpe")?,
+            eval: EvalReport {
+                mpe: float("mpe")?,
+                normalized_mpe: float("normalized_mpe")?,
+                per_step: Vec::new(),
+                mpe_up_to: Vec::new(),
+                per_dim: Vec::new(),
+                per_sequence: Vec::new(),
+            },
+            timing: Timing {
+                train_seconds: float("train_seconds")?,
+                eval_seconds: f64::NAN,
+            },
+            spec_hash: String::new(),
+        };
+        let said: bool = field("diverged")
+            .parse()
+            .map_err(|_| bad("diverged", "true or false"))?;
+        if said != s.diverged() {
+            bail!(
+                "{}: line {}: `diverged` says {said}, but mpe {} and no_change_mpe {} say {} by \
+                 Table 1's rule (an edited file, or one written under another rule)",
+                path.display(),
+                k + 1,
+                s.eval.mpe,
+                s.no_change_mpe,
+                s.diverged()
+            );
+        }
+        out.push(s);
+    }
+    Ok(out)
 }
 
 fn find_runs(p: &Path, out: &mut Vec<PathBuf>) -> Result<()> {
