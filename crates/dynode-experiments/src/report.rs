@@ -604,14 +604,12 @@ pub fn fig4_markdown(c: &Collection, samples: usize) -> String {
     md
 }
 
-/// Every finished run as CSV: task, model, samples, seed, mpe, normalized_mpe, no_change_mpe,
-/// mpe_over_no_change (mpe / no_change_mpe), diverged ([`crate::stats::diverged`]: `true` or
-/// `false`), iterations, final_loss, train_seconds.
+/// Every finished run as CSV, the columns of `results::RUNS_CSV_COLUMNS` in their order:
+/// task, model, samples, seed, mpe, normalized_mpe, no_change_mpe, mpe_over_no_change (mpe /
+/// no_change_mpe), diverged ([`crate::stats::diverged`]: `true` or `false`), iterations,
+/// final_loss, train_seconds. The row's format string below follows that order.
 pub fn runs_csv(c: &Collection) -> String {
-    let mut s = String::from(
-        "task,model,samples,seed,mpe,normalized_mpe,no_change_mpe,mpe_over_no_change,diverged,\
-         iterations,final_loss,train_seconds\n",
-    );
+    let mut s = crate::results::RUNS_CSV_COLUMNS.join(",") + "\n";
     for g in c.groups.values() {
         for r in g {
             let _ = writeln!(

@@ -419,9 +419,10 @@ pub fn collect(paths: &[PathBuf]) -> Result<Collection> {
     Ok(c)
 }
 
-/// The columns [`read_runs_csv`] needs, by name (an earlier report's `runs.csv`,
-/// [`crate::report::runs_csv`], has them all; their order does not matter).
-const RUNS_CSV_COLUMNS: [&str; 11] = [
+/// The columns of a `runs.csv`, in the order [`crate::report::runs_csv`] writes them. The
+/// reader, [`read_runs_csv`], finds them by name (their order does not matter to it) and needs
+/// all but the derived `mpe_over_no_change` (mpe / no_change_mpe).
+pub(crate) const RUNS_CSV_COLUMNS: [&str; 12] = [
     "task",
     "model",
     "samples",
@@ -429,11 +430,15 @@ const RUNS_CSV_COLUMNS: [&str; 11] = [
     "mpe",
     "normalized_mpe",
     "no_change_mpe",
+    "mpe_over_no_change",
     "diverged",
     "iterations",
     "final_loss",
     "train_seconds",
 ];
+
+/// The columns of [`RUNS_CSV_COLUMNS`] computed from others, which a runs.csv need not have.
+const RUNS_CSV_DERIVED: [&str; 1] = ["mpe_over_no_change"];
 
 /// Reads the model runs of an earlier report's `runs.csv` ([`crate::report::runs_csv`]) back
 /// as summaries, so that a report can be made again, or combined with new runs, from the
@@ -451,13 +456,18 @@ pub fn read_runs_csv(path: &Path) -> Result<Vec<RunSummary>> {
         .map(|(_, l)| l.split(',').collect())
         .unwrap_or_default();
     let mut at = BTreeMap::new();
-    for name in RUNS_CSV_COLUMNS {
+    let needed = || {
+        RUNS_CSV_COLUMNS
+            .into_iter()
+            .filter(|c| !RUNS_CSV_DERIVED.contains(c))
+    };
+    for name in needed() {
         let Some(i) = header.iter().position(|h| *h == name) else {
             bail!(
                 "{}: no column `{name}` in the header line: not a runs.csv of `dynode report` \
                  (it needs {})",
                 path.display(),
-                RUNS_CSV_COLUMNS.join(",")
+                needed().collect::<Vec<_>>().join(",")
             );
         };
         at.insert(name, i);
