@@ -137,7 +137,9 @@ pub fn eval_protocol(c: &Collection) -> String {
     let one =
         |(steps, seqs): (usize, usize)| format!("over {steps} steps, {seqs} held-out sequences");
     let known = match seen.len() {
-        0 if unrecorded > 0 => return "of a protocol runs.csv does not record".into(),
+        0 if unrecorded > 0 => {
+            return "over steps and held-out sequences that runs.csv does not record".into();
+        }
         0 => "(no finished runs)".into(),
         1 => one(*seen.keys().next().expect("one")),
         _ => {
@@ -1182,7 +1184,7 @@ mod tests {
             t2,
             t1.replace(
                 "over 3 steps, 1 held-out sequences",
-                "of a protocol runs.csv does not record"
+                "over steps and held-out sequences that runs.csv does not record"
             ) + &note
         );
         // With a size whose runs all have curves, Figure 4 is drawn at it.
