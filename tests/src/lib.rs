@@ -1,16 +1,16 @@
 //! Shared helpers for the workspace-level integration tests in `tests/tests/`.
 
-use std::path::PathBuf;
-
 /// The dynamics crate's view of an env trajectory: the one conversion, in the experiments crate.
 pub use dynode_experiments::data::to_rollout;
 
-/// A fresh, empty directory under the system temp dir, unique to this process and `name`.
-pub fn tmp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("dynode-tests-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+/// A fresh, empty directory under the system temp dir (`dynode-tests-NAME-...`), removed when
+/// the returned value is dropped, so when the test ends, passed or failed. Keep it for the
+/// test's scope: `let root = tmp("x"); let root = root.path();`.
+pub fn tmp(name: &str) -> tempfile::TempDir {
+    tempfile::Builder::new()
+        .prefix(&format!("dynode-tests-{name}-"))
+        .tempdir()
+        .expect("a scratch directory under the system temp dir")
 }
 
 /// Runs the `dynode` CLI in-process with `args` (without the program name); its stdout is

@@ -47,6 +47,7 @@ const RUNS: [&str; 2] = [
 #[test]
 fn train_agent_is_deterministic_and_resumes_bit_for_bit() {
     let root = tmp("train");
+    let root = root.path();
     let config = root.join("agents.ron");
     std::fs::write(&config, AGENTS).unwrap();
     let (a, b, cut) = (root.join("a"), root.join("b"), root.join("cut"));
@@ -171,7 +172,6 @@ fn train_agent_is_deterministic_and_resumes_bit_for_bit() {
             .starts_with(b"\x89PNG")
     );
     assert!(!rep.join("table1.md").exists());
-    let _ = std::fs::remove_dir_all(&root);
 }
 
 /// `--slurm` writes a job array of `train-agent` tasks (one per run) and runs nothing;
@@ -179,6 +179,7 @@ fn train_agent_is_deterministic_and_resumes_bit_for_bit() {
 #[test]
 fn train_agent_slurm_script_and_index() {
     let root = tmp("slurm");
+    let root = root.path();
     let config = root.join("agents.ron");
     std::fs::write(&config, AGENTS).unwrap();
     let (script, out) = (root.join("job.sh"), root.join("out"));
@@ -226,6 +227,7 @@ fn train_agent_slurm_script_and_index() {
 #[test]
 fn corrupt_agent_config_and_checkpoint_give_clear_errors() {
     let root = tmp("corrupt");
+    let root = root.path();
     let config = root.join("agents.ron");
     let sac_only = AGENTS.replace(r#"["sac", "dynode-sac"]"#, r#"["sac"]"#);
     std::fs::write(&config, &sac_only).unwrap();
@@ -343,7 +345,6 @@ fn corrupt_agent_config_and_checkpoint_give_clear_errors() {
         .unwrap_err()
     );
     assert!(msg.contains("holds a different run"), "{msg}");
-    let _ = std::fs::remove_dir_all(&root);
 }
 
 /// Even smaller than configs/quick/fig3.ron.
@@ -369,6 +370,7 @@ const FIG3: &str = r#"(
 #[test]
 fn tiny_fig3_and_fig8_reproductions() {
     let root = tmp("figs");
+    let root = root.path();
     let c3 = root.join("fig3.ron");
     std::fs::write(&c3, FIG3).unwrap();
     let out3 = root.join("fig3");
@@ -418,12 +420,12 @@ fn tiny_fig3_and_fig8_reproductions() {
     );
     let png = std::fs::read(out8.join("fig8.png")).unwrap();
     assert!(png.starts_with(b"\x89PNG") && png.len() > 10_000);
-    let _ = std::fs::remove_dir_all(&root);
 }
 
 #[test]
 fn oversized_and_do_nothing_agent_settings_are_refused() {
     let root = tmp("agent-sizes");
+    let root = root.path();
     let bad = root.join("bad.ron");
     let out = root.join("out");
     for (from, to, field, reason) in [
@@ -506,12 +508,12 @@ fn oversized_and_do_nothing_agent_settings_are_refused() {
         msg.contains("field `data.episodes`") && msg.contains("limit: 8 GiB"),
         "{msg}"
     );
-    let _ = std::fs::remove_dir_all(&root);
 }
 
 #[test]
 fn agent_resume_skip_and_report_refuse_files_of_other_runs() {
     let root = tmp("crosscheck");
+    let root = root.path();
     let config = root.join("agents.ron");
     let two_seeds = AGENTS
         .replace(r#"["sac", "dynode-sac"]"#, r#"["sac"]"#)
@@ -579,5 +581,4 @@ fn agent_resume_skip_and_report_refuse_files_of_other_runs() {
         dynode(&["report", s(&out), "--out", s(&rep)]).unwrap_err()
     );
     assert!(msg.contains(&want), "{msg}");
-    let _ = std::fs::remove_dir_all(&root);
 }

@@ -63,6 +63,7 @@ fn results(dir: &Path) -> RunSummary {
 #[test]
 fn test_profile_produces_outputs_and_reruns_identically() {
     let root = tmp("profile");
+    let root = root.path();
     let config = root.join("e2e.ron");
     std::fs::write(&config, TEST_PROFILE).unwrap();
     let (a, b) = (root.join("a"), root.join("b"));
@@ -196,12 +197,12 @@ fn test_profile_produces_outputs_and_reruns_identically() {
         assert!(views.contains(&v), "no view {v:?} in {views:?}");
     }
     assert_eq!(views.len(), 8, "{views:?}");
-    let _ = std::fs::remove_dir_all(&root);
 }
 
 #[test]
 fn interrupted_run_resumes_bit_for_bit() {
     let root = tmp("resume");
+    let root = root.path();
     let (full, cut) = (root.join("full"), root.join("cut"));
     let common = [
         "train-model",
@@ -248,12 +249,12 @@ fn interrupted_run_resumes_bit_for_bit() {
     let rep: dynode_dynamics::EvalReport =
         serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
     assert_eq!(rep.mpe, results(&full).eval.mpe);
-    let _ = std::fs::remove_dir_all(&root);
 }
 
 #[test]
 fn corrupt_config_and_checkpoint_give_clear_errors_and_keep_results() {
     let root = tmp("corrupt");
+    let root = root.path();
     let good = root.join("good.ron");
     let small = TEST_PROFILE
         .replace(
@@ -382,7 +383,6 @@ fn corrupt_config_and_checkpoint_give_clear_errors_and_keep_results() {
     // The other interrupted runs were resumed and finished.
     let other = out.join("runs/mountaincar-continuous/nn/n300/seed0");
     assert!(other.join("summary.json").exists());
-    let _ = std::fs::remove_dir_all(&root);
 }
 
 /// A tiny one-run profile (well under a second) for the bad-input tests.
@@ -406,6 +406,7 @@ fn error_of(args: &[&str]) -> String {
 #[test]
 fn oversized_and_do_nothing_settings_are_refused_before_anything_runs() {
     let root = tmp("sizes");
+    let root = root.path();
     let bad = root.join("bad.ron");
     let out = root.join("out");
     for (from, to, field, reason) in [
@@ -555,12 +556,12 @@ fn oversized_and_do_nothing_settings_are_refused_before_anything_runs() {
     }
     let msg = m(&["evaluate", s(&run), "--sequences", "0"]);
     assert!(msg.contains("must be at least 1"), "{msg}");
-    let _ = std::fs::remove_dir_all(&root);
 }
 
 #[test]
 fn messages_name_the_flag_once_without_doubled_prefixes_or_raw_identifiers() {
     let root = tmp("messages");
+    let root = root.path();
     let out = root.join("out");
     // `--task` errors name the flag, not a config field.
     let msg = error_of(&["train-model", "--task", "nope", "--out", s(&out)]);
@@ -614,13 +615,13 @@ fn messages_name_the_flag_once_without_doubled_prefixes_or_raw_identifiers() {
         help.contains("table1") && !help.contains("4 tasks"),
         "{help}"
     );
-    let _ = std::fs::remove_dir_all(&root);
 }
 
 #[test]
 fn slurm_scripts_quote_hostile_names_and_paths() {
     use dynode_experiments::sweep::shell_quote;
     let root = tmp("slurm");
+    let root = root.path();
     let config = root.join("c $(touch pwned1).ron");
     std::fs::write(
         &config,
@@ -665,7 +666,7 @@ fn slurm_scripts_quote_hostile_names_and_paths() {
     assert!(syntax.success());
     let run = std::process::Command::new("bash")
         .arg(&script_path)
-        .current_dir(&root)
+        .current_dir(root)
         .env("SLURM_ARRAY_TASK_ID", "0")
         .output()
         .unwrap();
@@ -678,7 +679,7 @@ fn slurm_scripts_quote_hostile_names_and_paths() {
             s(&out)
         )
     );
-    for name in std::fs::read_dir(&root).unwrap() {
+    for name in std::fs::read_dir(root).unwrap() {
         let name = name.unwrap().file_name().into_string().unwrap();
         assert!(!name.starts_with("pwned"), "injected: {name}");
     }
@@ -696,7 +697,6 @@ fn slurm_scripts_quote_hostile_names_and_paths() {
         msg.starts_with("--out ") && msg.contains("#SBATCH --output"),
         "{msg}"
     );
-    let _ = std::fs::remove_dir_all(&root);
 }
 
 /// `train-model` arguments of a small MountainCar run (checkpoints at 25 hold two metrics rows).
@@ -728,6 +728,7 @@ fn err_of(r: anyhow::Result<()>) -> String {
 #[test]
 fn resume_skip_evaluate_and_report_refuse_files_of_other_runs() {
     let root = tmp("crosscheck");
+    let root = root.path();
     let (a, b, full) = (root.join("a"), root.join("b"), root.join("full"));
     let euler = "dynode-euler";
     small_run(&full, euler, "300", &[]).unwrap();
@@ -803,13 +804,13 @@ fn resume_skip_evaluate_and_report_refuse_files_of_other_runs() {
         msg.contains(&format!("{} belongs to another run", summary.display())),
         "{msg}"
     );
-    let msg = err_of(dynode(&["report", s(&root), "--out", s(&root.join("rep"))]));
+    let msg = err_of(dynode(&["report", s(root), "--out", s(&root.join("rep"))]));
     assert!(
         msg.contains(&format!("{} belongs to another run", summary.display())),
         "{msg}"
     );
     std::fs::write(&summary, &good_summary).unwrap();
-    dynode(&["report", s(&root), "--out", s(&root.join("rep"))]).unwrap();
+    dynode(&["report", s(root), "--out", s(&root.join("rep"))]).unwrap();
 
     // `evaluate` refuses a checkpoint of another model copied into a run directory.
     let nn = root.join("nn");
@@ -821,12 +822,12 @@ fn resume_skip_evaluate_and_report_refuse_files_of_other_runs() {
             && msg.contains("config.ron is nn"),
         "{msg}"
     );
-    let _ = std::fs::remove_dir_all(&root);
 }
 
 #[test]
 fn outputs_never_replace_directories_or_links() {
     let root = tmp("kinds");
+    let root = root.path();
     let dir = root.join("taken");
     std::fs::create_dir(&dir).unwrap();
     std::fs::write(dir.join("keep"), b"x").unwrap();
@@ -851,11 +852,10 @@ fn outputs_never_replace_directories_or_links() {
         );
     }
     assert!(dir.join("keep").exists() && std::fs::read_link(&link).is_ok());
-    let mut names: Vec<_> = std::fs::read_dir(&root)
+    let mut names: Vec<_> = std::fs::read_dir(root)
         .unwrap()
         .map(|e| e.unwrap().file_name())
         .collect();
     names.sort();
     assert_eq!(names, ["link", "taken"], "no temporary file left");
-    let _ = std::fs::remove_dir_all(&root);
 }

@@ -51,6 +51,7 @@ fn cheetah_run_table1_style_run_through_the_cli() {
         return;
     }
     let root = tmp("cheetah");
+    let root = root.path();
     let data = root.join("data.json");
     dynode(&[
         "collect",
@@ -101,7 +102,6 @@ fn cheetah_run_table1_style_run_through_the_cli() {
     let rep: dynode_dynamics::EvalReport =
         serde_json::from_slice(&std::fs::read(&rep).unwrap()).unwrap();
     assert_eq!(rep.mpe, summary.eval.mpe);
-    let _ = std::fs::remove_dir_all(&root);
 }
 
 #[test]
@@ -111,6 +111,7 @@ fn unavailable_mujoco_tasks_are_reported_not_failed() {
         return;
     }
     let root = tmp("na");
+    let root = root.path();
     let config = root.join("mixed.ron");
     std::fs::write(
         &config,
@@ -153,5 +154,4 @@ fn unavailable_mujoco_tasks_are_reported_not_failed() {
         e.contains("--features mujoco") || e.contains("pip install"),
         "{e}"
     );
-    let _ = std::fs::remove_dir_all(&root);
 }

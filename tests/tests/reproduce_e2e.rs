@@ -26,6 +26,7 @@ fn config(name: &str, samples: &str, sequences: usize, steps: usize) -> String {
 #[test]
 fn reproduce_reports_only_its_configs_runs_and_replaces_stale_outputs() {
     let dir = tmp("reproduce-config");
+    let dir = dir.path();
     let out = dir.join("out");
     let (a, b) = (dir.join("a.ron"), dir.join("b.ron"));
     std::fs::write(&a, config("a", "200, 300", 3, 30)).unwrap();
@@ -86,5 +87,4 @@ fn reproduce_reports_only_its_configs_runs_and_replaces_stale_outputs() {
     );
     let config = std::fs::read_to_string(out.join("config.ron")).unwrap();
     assert!(config.contains("name: \"b\""), "{config}");
-    std::fs::remove_dir_all(&dir).unwrap();
 }

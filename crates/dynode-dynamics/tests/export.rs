@@ -3,19 +3,19 @@
 //! mixed or foreign files are clear errors naming the file, never a panic or a wrong model.
 #![cfg(feature = "export")]
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use dynode_dynamics::export::{
     DESCRIPTION_FILE, ExportError, ExportedModel, Names, WEIGHTS_FILE, export,
 };
 use dynode_dynamics::{Dataset, DynamicsModel, ModelConfig, Rollout, build_model};
 
-/// A scratch directory of this test, emptied first.
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("dynode-export-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+/// A fresh, empty scratch directory of this test, removed when the returned value is dropped.
+fn scratch(name: &str) -> tempfile::TempDir {
+    tempfile::Builder::new()
+        .prefix(&format!("dynode-export-{name}-"))
+        .tempdir()
+        .expect("a scratch directory under the system temp dir")
 }
 
 /// A model of `config` trained a few steps on a damped oscillator with a force input.
@@ -73,9 +73,10 @@ fn a_loaded_export_predicts_the_bits_of_the_trained_model() {
         ("rk4", small(ModelConfig::dynode_rk4())),
     ] {
         let dir = scratch(name);
+        let dir = dir.path();
         let model = trained(&config);
-        write(&dir, model.as_ref());
-        let loaded = ExportedModel::load(&dir).unwrap();
+        write(dir, model.as_ref());
+        let loaded = ExportedModel::load(dir).unwrap();
         assert_eq!(loaded.description.state, ["x", "v"]);
         assert_eq!(loaded.description.obs_dim, 2);
         let (start, actions) = ([0.2, -0.1], [0.5, -0.3, 0.9, 0.0]);
@@ -103,8 +104,9 @@ fn names_of(m: &ExportedModel) -> Names {
 #[test]
 fn damaged_mixed_or_missing_files_are_errors_naming_the_file() {
     let dir = scratch("bad");
+    let dir = dir.path();
     let nn = trained(&small(ModelConfig::nn()));
-    write(&dir, nn.as_ref());
+    write(dir, nn.as_ref());
 
     // A flipped byte in the weights: the checksum catches it.
     let weights = dir.join(WEIGHTS_FILE);
@@ -113,7 +115,7 @@ fn damaged_mixed_or_missing_files_are_errors_naming_the_file() {
     let last = bad.len() - 1;
     bad[last] ^= 1;
     std::fs::write(&weights, &bad).unwrap();
-    let e = ExportedModel::load(&dir).err().unwrap();
+    let e = ExportedModel::load(dir).err().unwrap();
     assert!(matches!(e, ExportError::Checksum { .. }), "{e}");
     assert!(e.to_string().contains("model.safetensors"), "{e}");
 
@@ -132,7 +134,7 @@ fn damaged_mixed_or_missing_files_are_errors_naming_the_file() {
         desc.replace(&sha(&good), &sha(&other_files.weights)),
     )
     .unwrap();
-    let e = ExportedModel::load(&dir).err().unwrap();
+    let e = ExportedModel::load(dir).err().unwrap();
     assert!(matches!(e, ExportError::Weights { .. }), "{e}");
 
     // Not safetensors at all, with a matching checksum.
@@ -142,7 +144,7 @@ fn damaged_mixed_or_missing_files_are_errors_naming_the_file() {
         desc.replace(&sha(&good), &sha(b"not a tensor file")),
     )
     .unwrap();
-    let e = ExportedModel::load(&dir).err().unwrap();
+    let e = ExportedModel::load(dir).err().unwrap();
     assert!(e.to_string().contains("safetensors"), "{e}");
 
     // A newer format version, and a description that is not JSON.
@@ -152,16 +154,15 @@ fn damaged_mixed_or_missing_files_are_errors_naming_the_file() {
         desc.replace("\"version\": 1", "\"version\": 99"),
     )
     .unwrap();
-    let e = ExportedModel::load(&dir).err().unwrap();
+    let e = ExportedModel::load(dir).err().unwrap();
     assert!(e.to_string().contains("version 99"), "{e}");
     std::fs::write(&desc_path, "{").unwrap();
-    let e = ExportedModel::load(&dir).err().unwrap();
+    let e = ExportedModel::load(dir).err().unwrap();
     assert!(matches!(e, ExportError::Description { .. }), "{e}");
     assert!(e.to_string().contains("model.json"), "{e}");
 
     // No export there.
     std::fs::remove_file(&desc_path).unwrap();
-    let e = ExportedModel::load(&dir).err().unwrap();
+    let e = ExportedModel::load(dir).err().unwrap();
     assert!(matches!(e, ExportError::Read { .. }), "{e}");
-    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -84,3 +84,17 @@ pub mod rundir;
 pub mod stats;
 pub mod sweep;
 pub mod tasks;
+
+/// What the unit tests of several modules share.
+#[cfg(test)]
+pub(crate) mod test_support {
+    /// A fresh, empty directory under the system temp dir (`dynode-NAME-...`), removed when the
+    /// returned value is dropped, so when the test ends, passed or failed. Keep it for the
+    /// test's scope: `let dir = scratch("x"); let dir = dir.path();`.
+    pub(crate) fn scratch(name: &str) -> tempfile::TempDir {
+        tempfile::Builder::new()
+            .prefix(&format!("dynode-{name}-"))
+            .tempdir()
+            .expect("a scratch directory under the system temp dir")
+    }
+}

@@ -1187,14 +1187,7 @@ impl Predictions {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn scratch(name: &str) -> PathBuf {
-        let dir =
-            std::env::temp_dir().join(format!("dynode-logdata-{}-{name}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
-        dir
-    }
+    use crate::test_support::scratch;
 
     fn source(path: &Path) -> LogSource {
         LogSource {
@@ -1212,6 +1205,7 @@ mod tests {
     /// The error of reading `csv` (written to a file of `name`) with the standard columns.
     fn error_of(name: &str, csv: &str) -> String {
         let dir = scratch(name);
+        let dir = dir.path();
         let path = dir.join(format!("{name}.csv"));
         std::fs::write(&path, csv).unwrap();
         let e = source(&path).load(States::All).unwrap_err().to_string();
@@ -1252,6 +1246,7 @@ mod tests {
         assert!(e.contains("names column `x` twice"), "{e}");
         // A column not asked for may hold anything.
         let dir = scratch("ok");
+        let dir = dir.path();
         let path = dir.join("ok.csv");
         std::fs::write(&path, format!("{head}0.1,1,1,0,text here\n")).unwrap();
         assert_eq!(source(&path).load(States::All).unwrap().episodes.len(), 1);
@@ -1260,6 +1255,7 @@ mod tests {
     #[test]
     fn episodes_come_from_a_column_files_and_gaps() {
         let dir = scratch("episodes");
+        let dir = dir.path();
         let mut csv = String::from("ep,t,x,v,u\n");
         for (ep, t0) in [("a", 0.0), ("b", 5.0)] {
             for k in 0..6 {
@@ -1271,7 +1267,7 @@ mod tests {
         std::fs::write(dir.join("1.csv"), &csv).unwrap();
         std::fs::write(dir.join("2.csv"), "ep,t,x,v,u\nz,0,0,0,0\nz,0.1,1,0,0\n").unwrap();
         std::fs::write(dir.join("readme.txt"), "not data").unwrap();
-        let mut src = source(&dir);
+        let mut src = source(dir);
         src.episode = Some("ep".into());
         let data = src.load(States::All).unwrap();
         let lens: Vec<usize> = data.episodes.iter().map(Episode::len).collect();
@@ -1296,6 +1292,7 @@ mod tests {
     #[test]
     fn too_few_rows_for_the_window_or_the_evaluation_is_an_error() {
         let dir = scratch("few");
+        let dir = dir.path();
         let path = dir.join("few.csv");
         let rows: String = (0..10)
             .map(|k| format!("{},{k},0,0\n", 0.1 * k as f64))
@@ -1325,6 +1322,7 @@ mod tests {
     #[test]
     fn npz_and_npy_columns_are_read_by_name_with_rows_as_indices() {
         let dir = scratch("arrays");
+        let dir = dir.path();
         let n = 12;
         let mut x: Vec<f64> = (0..n).map(|k| k as f64).collect();
         let t: Vec<f64> = (0..n).map(|k| 0.05 * k as f64).collect();
@@ -1404,6 +1402,7 @@ mod tests {
     #[test]
     fn structured_npy_fields_are_columns_by_name() {
         let dir = scratch("records");
+        let dir = dir.path();
         let path = dir.join("log.npy");
         let n = 10;
         std::fs::write(&path, record_npy(n, 5.0)).unwrap();

@@ -918,6 +918,7 @@ pub fn write_report(c: &Collection, out: &Path, fig4_samples: usize) -> Result<R
 mod tests {
     use super::*;
     use crate::results::{RunSummary, Timing};
+    use crate::test_support::scratch;
     use dynode_dynamics::EvalReport;
 
     /// A finished run's summary with MPE `mpe` (its curves constant at it) and a no-change MPE
@@ -1037,10 +1038,10 @@ mod tests {
         assert!(nn[2].contains(",NaN,0.9,NaN,true,"), "{csv}");
         assert!(nn[3].contains(",true,"), "{csv}");
         // The figures draw with the diverged seeds (log axes, +inf quantiles at the top).
-        let dir = std::env::temp_dir().join(format!("dynode-report-div-{}", std::process::id()));
-        let files = write_report(&c, &dir, 1000).unwrap();
+        let dir = scratch("report-div");
+        let dir = dir.path();
+        let files = write_report(&c, dir, 1000).unwrap();
         assert_eq!(files.plots.len(), 2);
-        let _ = std::fs::remove_dir_all(&dir);
     }
 
     /// Runs on a system the paper does not have (a user's own data): the paired comparison
@@ -1083,15 +1084,15 @@ mod tests {
             md.is_empty() || !md.contains("Cheetah"),
             "no sample sizes, no rows"
         );
-        let dir = std::env::temp_dir().join(format!("dynode-report-na-{}", std::process::id()));
-        let files = write_report(&c, &dir, 1000).unwrap();
+        let dir = scratch("report-na");
+        let dir = dir.path();
+        let files = write_report(&c, dir, 1000).unwrap();
         assert!(files.table.is_some() && files.agent_table.is_none());
         let md = std::fs::read_to_string(dir.join("table1.md")).unwrap();
         assert!(
             md.contains("- cheetah-run: needs the `mujoco` feature"),
             "{md}"
         );
-        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]
@@ -1145,11 +1146,11 @@ mod tests {
         );
         assert_eq!(fig4_markdown(&c, 200), "", "no runs at 200 samples");
         // write_report writes it beside fig4.png and removes it when there is nothing to show.
-        let dir = std::env::temp_dir().join(format!("dynode-report-fig4-{}", std::process::id()));
-        let files = write_report(&c, &dir, 1000).unwrap();
+        let dir = scratch("report-fig4");
+        let dir = dir.path();
+        let files = write_report(&c, dir, 1000).unwrap();
         assert_eq!(files.fig4_table, Some(dir.join("fig4.md")));
         assert_eq!(std::fs::read_to_string(dir.join("fig4.md")).unwrap(), md);
-        let _ = std::fs::remove_dir_all(&dir);
     }
 
     /// A report made again from its own runs.csv ([`crate::results::read_runs_csv`]) has the
@@ -1159,8 +1160,8 @@ mod tests {
     /// that `diverged` no longer follows from the numbers, is refused with the line and column.
     #[test]
     fn a_report_is_made_again_from_its_runs_csv() {
-        let root = std::env::temp_dir().join(format!("dynode-report-csv-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&root);
+        let root = scratch("report-csv");
+        let root = root.path();
         let (first, again) = (root.join("first"), root.join("again"));
         write_report(&diverging(), &first, 1000).unwrap();
         let csv = first.join("runs.csv");
@@ -1229,6 +1230,5 @@ mod tests {
         assert!(e.contains("no column `task`"), "{e}");
         let e = refused("notes.txt", String::new());
         assert!(e.contains("neither a run directory nor"), "{e}");
-        let _ = std::fs::remove_dir_all(&root);
     }
 }

@@ -577,14 +577,7 @@ mod tests {
     use crate::config::{ConfigFile as _, to_ron};
     use crate::rundir::tests::quick_run;
     use crate::rundir::{save_json, save_summary};
-
-    fn scratch(name: &str) -> PathBuf {
-        let dir =
-            std::env::temp_dir().join(format!("dynode-results-{}-{name}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
-        dir
-    }
+    use crate::test_support::scratch;
 
     fn model_summary(spec: &RunSpec, spec_hash: &str) -> RunSummary {
         RunSummary {
@@ -617,6 +610,7 @@ mod tests {
     #[test]
     fn an_experiment_output_is_collected_through_its_runs_folder() {
         let out = scratch("experiment-output");
+        let out = out.path();
         std::fs::write(out.join(files::CONFIG), "(name: \"the experiment\")").unwrap();
         let spec = quick_run();
         let run = out.join(spec.rel_dir());
@@ -624,20 +618,20 @@ mod tests {
         std::fs::write(run.join(files::CONFIG), to_ron(&spec)).unwrap();
         // No spec hash: the check against config.ron is the other tests' subject.
         save_summary(&run.join(files::SUMMARY), &model_summary(&spec, "")).unwrap();
-        let c = collect(std::slice::from_ref(&out)).unwrap();
+        let c = collect(&[out.to_path_buf()]).unwrap();
         assert_eq!(c.dirs, vec![run]);
         assert!(c.unfinished.is_empty(), "{:?}", c.unfinished);
         assert_eq!(c.groups.len(), 1);
-        std::fs::remove_dir_all(&out).unwrap();
     }
 
     /// A diverged model's summary (NaN loss, infinite errors: JSON `null`) reads back, as NaN.
     #[test]
     fn summaries_with_non_finite_values_stay_readable() {
         let dir = scratch("nan");
+        let dir = dir.path();
         let spec = quick_run();
         save_summary(&dir.join(files::SUMMARY), &model_summary(&spec, "h")).unwrap();
-        let back = read_summary(&dir).unwrap();
+        let back = read_summary(dir).unwrap();
         assert!(back.final_loss.is_nan() && back.eval.mpe.is_nan());
         assert_eq!(back.eval.per_step[0], 1.0);
         assert!(back.eval.per_step[1].is_nan() && back.eval.per_dim[0].is_nan());
@@ -645,9 +639,8 @@ mod tests {
         // The kind is written, first, and an agent reader refuses the file.
         let text = std::fs::read_to_string(dir.join(files::SUMMARY)).unwrap();
         assert!(text.starts_with("{\n  \"kind\": \"model\",\n"), "{text}");
-        let e = read_agent_summary(&dir).unwrap_err().to_string();
+        let e = read_agent_summary(dir).unwrap_err().to_string();
         assert!(e.contains("of another kind (model)"), "{e}");
-        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     /// Summaries of older versions have no `"kind"`: the kind is read off their fields (an
@@ -655,6 +648,7 @@ mod tests {
     #[test]
     fn summaries_without_a_kind_are_told_apart_by_their_fields() {
         let model_dir = scratch("old-model");
+        let model_dir = model_dir.path();
         let spec = quick_run();
         std::fs::write(model_dir.join(files::CONFIG), to_ron(&spec)).unwrap();
         // The old format: the struct alone, no `kind`, no spec hash.
@@ -666,12 +660,13 @@ mod tests {
         .unwrap();
         let old = std::fs::read_to_string(model_dir.join(files::SUMMARY)).unwrap();
         assert!(!old.contains("\"kind\""));
-        let Summary::Model(s) = Summary::read(&model_dir).unwrap() else {
+        let Summary::Model(s) = Summary::read(model_dir).unwrap() else {
             panic!("an old model summary read as an agent's");
         };
         assert_eq!((s.samples, s.seed), (spec.samples, spec.seed));
 
         let agent_dir = scratch("old-agent");
+        let agent_dir = agent_dir.path();
         let agent = crate::config::agent::AgentConfig::from_ron(
             include_str!("../../../configs/quick/fig8.ron"),
             Path::new("configs/quick/fig8.ron"),
@@ -692,11 +687,11 @@ mod tests {
             "timing": {"train_seconds": 1.0, "steps_per_second": 10.0},
         });
         std::fs::write(agent_dir.join(files::SUMMARY), old_agent.to_string()).unwrap();
-        let Summary::Agent(a) = Summary::read(&agent_dir).unwrap() else {
+        let Summary::Agent(a) = Summary::read(agent_dir).unwrap() else {
             panic!("an old agent summary read as a model's");
         };
         assert_eq!(a.best_eval_return, Some(2.5));
-        assert_eq!(read_agent_summary(&agent_dir).unwrap(), *a);
+        assert_eq!(read_agent_summary(agent_dir).unwrap(), *a);
 
         // A kind that is neither is corrupt.
         std::fs::write(
@@ -704,7 +699,7 @@ mod tests {
             r#"{"kind": "robot", "algorithm": "sac"}"#,
         )
         .unwrap();
-        let e = Summary::read(&agent_dir).unwrap_err().to_string();
+        let e = Summary::read(agent_dir).unwrap_err().to_string();
         assert!(e.contains("is corrupt") && e.contains("\"kind\""), "{e}");
         for d in [model_dir, agent_dir] {
             std::fs::remove_dir_all(d).unwrap();

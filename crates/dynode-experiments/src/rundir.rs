@@ -857,13 +857,7 @@ pub fn check_summary_in<S: DirSpec>(dir: &Path, s: &S::Summary, path: &Path) -> 
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
-
-    fn scratch(name: &str) -> PathBuf {
-        let dir = std::env::temp_dir().join(format!("dynode-rundir-{}-{name}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
-        dir
-    }
+    use crate::test_support::scratch;
 
     fn listing(dir: &Path) -> Vec<String> {
         let mut v: Vec<String> = std::fs::read_dir(dir)
@@ -895,6 +889,7 @@ pub(crate) mod tests {
     fn a_run_dir_keeps_the_identity_of_the_config_it_stores() {
         // An older version's config.ron, without a field this version writes (its default).
         let dir = scratch("stored-identity");
+        let dir = dir.path();
         // Older versions wrote no `data` when it held the default (rollouts of at most 200).
         let mut spec = quick_run();
         spec.data = crate::config::DataConfig::default();
@@ -903,33 +898,32 @@ pub(crate) mod tests {
         assert!(text.contains(full_data), "{text}");
         let old = text.replace(full_data, "    data: (),\n");
         write_atomic(&dir.join(files::CONFIG), old.as_bytes()).unwrap();
-        let claimed = claim_dir(&spec, &dir).unwrap();
+        let claimed = claim_dir(&spec, dir).unwrap();
         // The same run, checked against what the directory stores (its checkpoints and summaries
         // were stamped with it), not against this version's canonical text.
         assert_eq!(claimed.spec_hash(), spec_hash_of_text(&old));
-        assert_eq!(stored_spec_hash(&dir).unwrap(), spec_hash_of_text(&old));
+        assert_eq!(stored_spec_hash(dir).unwrap(), spec_hash_of_text(&old));
         assert_ne!(claimed.spec_hash(), hash_of(&spec));
         drop(claimed);
-        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]
     fn a_run_dir_is_shared_across_experiments_but_not_across_specs() {
         let dir = scratch("claim");
+        let dir = dir.path();
         let table1 = quick_run();
-        claim_dir(&table1, &dir).unwrap();
+        claim_dir(&table1, dir).unwrap();
         let mut fig2 = table1.clone();
         fig2.experiment = "fig2".into();
-        claim_dir(&fig2, &dir).unwrap();
+        claim_dir(&fig2, dir).unwrap();
         let kept = std::fs::read_to_string(dir.join(files::CONFIG)).unwrap();
         assert_eq!(kept, to_ron(&table1), "the first experiment's label stays");
         assert_eq!(hash_of(&fig2), hash_of(&table1), "the label is not the run");
         let mut other = fig2.clone();
         other.samples += 1;
         assert_ne!(hash_of(&other), hash_of(&table1));
-        let err = claim_dir(&other, &dir).unwrap_err().to_string();
+        let err = claim_dir(&other, dir).unwrap_err().to_string();
         assert!(err.contains("holds a different run"), "{err}");
-        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]
@@ -942,8 +936,9 @@ pub(crate) mod tests {
     #[test]
     fn a_second_lock_names_the_holder_and_a_dropped_lock_is_free() {
         let dir = scratch("lock");
-        let held = lock_dir(&dir).unwrap();
-        let e = lock_dir(&dir).unwrap_err().to_string();
+        let dir = dir.path();
+        let held = lock_dir(dir).unwrap();
+        let e = lock_dir(dir).unwrap_err().to_string();
         let want = format!(
             "{} is in use by pid {} (lock file {})",
             dir.display(),
@@ -952,19 +947,19 @@ pub(crate) mod tests {
         );
         assert!(e.starts_with(&want), "{e}");
         drop(held);
-        lock_dir(&dir).unwrap();
-        std::fs::remove_dir_all(&dir).unwrap();
+        lock_dir(dir).unwrap();
     }
 
     #[test]
     fn temporary_names_are_unique_and_never_left_behind() {
         let dir = scratch("tmp");
+        let dir = dir.path();
         // No extension: no `X..tmp` beside it.
         let target = dir.join("X");
         write_atomic(&target, b"one").unwrap();
         write_atomic(&target, b"two").unwrap();
         assert_eq!(std::fs::read(&target).unwrap(), b"two");
-        assert_eq!(listing(&dir), ["X"]);
+        assert_eq!(listing(dir), ["X"]);
         // A write failing half-way (as on a full disk) removes its temporary file and keeps the
         // old content.
         let e = write_atomic_with(&target, |f| {
@@ -979,13 +974,13 @@ pub(crate) mod tests {
         );
         assert_eq!(msg.matches("os error").count(), 1, "{msg}");
         assert_eq!(std::fs::read(&target).unwrap(), b"two");
-        assert_eq!(listing(&dir), ["X"]);
-        std::fs::remove_dir_all(&dir).unwrap();
+        assert_eq!(listing(dir), ["X"]);
     }
 
     #[test]
     fn only_regular_files_are_replaced() {
         let dir = scratch("kinds");
+        let dir = dir.path();
         let sub = dir.join("sub");
         std::fs::create_dir(&sub).unwrap();
         let real = dir.join("real");
@@ -1005,13 +1000,13 @@ pub(crate) mod tests {
         assert!(e.contains("refusing to replace a device"), "{e}");
         assert!(sub.is_dir() && std::fs::read_link(&link).unwrap() == real);
         assert_eq!(std::fs::read(&real).unwrap(), b"kept");
-        assert_eq!(listing(&dir), ["link", "real", "sub"]);
-        std::fs::remove_dir_all(&dir).unwrap();
+        assert_eq!(listing(dir), ["link", "real", "sub"]);
     }
 
     #[test]
     fn claiming_removes_stale_temporary_files_only() {
         let dir = scratch("stale");
+        let dir = dir.path();
         let stale = [
             "checkpoint.json.4242.0.tmp",
             "metrics.csv.1.17.tmp",
@@ -1029,12 +1024,11 @@ pub(crate) mod tests {
         for f in stale.iter().chain(&kept) {
             std::fs::write(dir.join(f), b"partial").unwrap();
         }
-        let _claimed = claim_dir(&quick_run(), &dir).unwrap();
+        let _claimed = claim_dir(&quick_run(), dir).unwrap();
         let mut want: Vec<String> = kept.iter().map(|s| s.to_string()).collect();
         want.extend([files::CONFIG.to_string(), files::LOCK.to_string()]);
         want.sort();
-        assert_eq!(listing(&dir), want);
-        std::fs::remove_dir_all(&dir).unwrap();
+        assert_eq!(listing(dir), want);
     }
 
     #[test]

@@ -591,6 +591,7 @@ pub fn shell_quote(s: &str) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::test_support::scratch;
 
     /// Runs `script` with bash in `dir` and returns the argv its `exec` line passes to the
     /// fake binary `dynode` (which prints each argument on its own line).
@@ -612,13 +613,6 @@ mod tests {
         assert!(run.status.success(), "{run:?}\n{script}");
         let text = String::from_utf8(run.stdout).unwrap();
         text.lines().map(str::to_string).collect()
-    }
-
-    /// A fresh (absent) scratch directory of this test process.
-    fn scratch(tag: &str) -> PathBuf {
-        let root = std::env::temp_dir().join(format!("dynode-{tag}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&root);
-        root
     }
 
     /// Writes an executable bash script `body` to `path`.
@@ -646,6 +640,7 @@ mod tests {
     #[test]
     fn hostile_names_and_paths_neither_inject_nor_end_the_sbatch_block() {
         let root = scratch("slurm");
+        let root = root.path();
         // A directory name with spaces, `$(...)`, backquotes and quotes, for the binary and
         // the config.
         let odd = root.join("a b $(touch pwned1) `touch pwned2` 'q' \"d\"");
@@ -692,11 +687,11 @@ mod tests {
                 [s(&config), "--out", s(&out), "--index", "3", "--jobs", "1"].map(String::from),
             );
             // The config path has a newline: compare the argv, not the printed lines.
-            let printed = argv_of(&script, &root).join("\n");
+            let printed = argv_of(&script, root).join("\n");
             assert_eq!(printed, expected.join("\n"), "{script}");
             assert!(out.join("slurm").is_dir());
         }
-        let mut names: Vec<_> = std::fs::read_dir(&root)
+        let mut names: Vec<_> = std::fs::read_dir(root)
             .unwrap()
             .chain(std::fs::read_dir(&odd).unwrap())
             .map(|e| e.unwrap().file_name().into_string().unwrap())
@@ -725,7 +720,6 @@ mod tests {
                 "{e}"
             );
         }
-        let _ = std::fs::remove_dir_all(&root);
     }
 
     /// `bash FILE` (no `SLURM_ARRAY_TASK_ID`) is the submit step: it submits the pending runs
@@ -734,6 +728,7 @@ mod tests {
     #[test]
     fn the_submit_step_submits_pending_runs_then_the_aggregation_afterok() {
         let root = scratch("submit");
+        let root = root.path();
         let bin = root.join("bin dir");
         std::fs::create_dir_all(&bin).unwrap();
         let log = root.join("sbatch.log");
@@ -769,7 +764,7 @@ mod tests {
             let path = format!("{}:{}", bin.display(), std::env::var("PATH").unwrap());
             let run = std::process::Command::new("bash")
                 .arg("./job.sh")
-                .current_dir(&root)
+                .current_dir(root)
                 .env("PATH", path)
                 .env_remove("SLURM_ARRAY_TASK_ID")
                 .output()
@@ -784,7 +779,6 @@ mod tests {
             assert!(agg.contains("reproduce fig8 --config "), "{agg}");
             assert!(agg.contains(" --jobs 1 --quiet\n"), "{agg}");
         }
-        let _ = std::fs::remove_dir_all(&root);
     }
 
     fn s(p: &Path) -> &str {

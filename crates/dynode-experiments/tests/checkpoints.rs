@@ -125,6 +125,7 @@ fn listing_in_rust(npz: &Path, st: &Path) -> Vec<String> {
 #[test]
 fn agent_checkpoints_are_array_files_that_numpy_reads_and_resume_exactly() {
     let root = scratch("agent");
+    let root = root.path();
     let config = root.join("agent.ron");
     std::fs::write(&config, agent_config(500, &["dynode-sac"], false)).unwrap();
     let (full, cut, legacy) = (root.join("full"), root.join("cut"), root.join("legacy"));
@@ -256,12 +257,12 @@ fn agent_checkpoints_are_array_files_that_numpy_reads_and_resume_exactly() {
         assert_eq!(array_files(&a), array_files(&b));
         assert_eq!(array_files(&b).len(), 2);
     }
-    let _ = std::fs::remove_dir_all(&root);
 }
 
 #[test]
 fn model_checkpoints_keep_their_weights_in_safetensors_and_old_ones_still_resume() {
     let root = scratch("model");
+    let root = root.path();
     let (full, cut, legacy) = (root.join("full"), root.join("cut"), root.join("legacy"));
     let args = |out: &Path| {
         vec![
@@ -331,5 +332,4 @@ fn model_checkpoints_keep_their_weights_in_safetensors_and_old_ones_still_resume
         assert_eq!(results(&full), results(out));
         assert_eq!(array_files(&full), array_files(out));
     }
-    let _ = std::fs::remove_dir_all(&root);
 }

@@ -59,6 +59,7 @@ fn fit_args<'a>(data: &'a str, out: &'a str, model: &'a str) -> Vec<&'a str> {
 #[test]
 fn fit_predict_export_and_load_agree() {
     let dir = scratch("fit-e2e");
+    let dir = dir.path();
     let data = pendulum();
     let run = dir.join("rk4");
     let line = dynode(&fit_args(s(&data), s(&run), "dynode-rk4")).unwrap();
@@ -160,6 +161,7 @@ fn fit_predict_export_and_load_agree() {
 #[test]
 fn bad_input_is_refused_before_anything_is_written() {
     let dir = scratch("fit-bad");
+    let dir = dir.path();
     let out = dir.join("run");
     let bad = dir.join("bad.csv");
     std::fs::write(&bad, "t,x,v,u\n0,0,0,0\n0.1,0.5,x1,0\n").unwrap();

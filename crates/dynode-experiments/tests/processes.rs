@@ -101,6 +101,7 @@ fn second_is_refused(mut first: Command, mut second: Command, locked: &Path) {
 #[test]
 fn a_second_process_on_a_run_dir_or_out_is_refused() {
     let root = scratch("lock");
+    let root = root.path();
     let (spec, agents) = (root.join("run.ron"), root.join("agents.ron"));
     std::fs::write(&spec, model_spec(600)).unwrap();
     std::fs::write(&agents, agent_config(1200, &["sac", "dynode-sac"], true)).unwrap();
@@ -132,7 +133,6 @@ fn a_second_process_on_a_run_dir_or_out_is_refused() {
         let run = format!("runs/mountaincar-continuous/{algo}/seed0/summary.json");
         assert!(out.join(run).exists(), "{algo}");
     }
-    let _ = std::fs::remove_dir_all(&root);
 }
 
 /// A JSON file without the wall-clock fields (`timing`, `train_seconds`), which differ between
@@ -233,6 +233,7 @@ fn killed_runs_resume_to_identical_results() {
     let seed = std::env::var("DYNODE_FAULT_SEED").map_or(0, |s| s.parse().expect("seed"));
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let root = scratch("faults");
+    let root = root.path();
     let (spec, agents) = (root.join("run.ron"), root.join("agents.ron"));
     std::fs::write(&spec, model_spec(400)).unwrap();
     std::fs::write(&agents, agent_config(1200, &["sac", "dynode-sac"], true)).unwrap();
@@ -252,5 +253,4 @@ fn killed_runs_resume_to_identical_results() {
         &mut rng,
     );
     eprintln!("{n} kills of each kind: {model} model run dirs, {agent} agent run dirs resumed");
-    let _ = std::fs::remove_dir_all(&root);
 }

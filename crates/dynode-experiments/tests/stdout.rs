@@ -67,6 +67,7 @@ fn a_full_stdout_is_one_clear_error() {
 #[test]
 fn reproduce_with_a_closed_stdout_still_writes_its_files() {
     let root = scratch("stdout-reproduce");
+    let root = root.path();
     let config = root.join("tiny.ron");
     std::fs::write(
         &config,
@@ -111,7 +112,6 @@ fn reproduce_with_a_closed_stdout_still_writes_its_files() {
             );
         }
     }
-    let _ = std::fs::remove_dir_all(&root);
 }
 
 #[test]
@@ -145,6 +145,7 @@ fn usage_errors_are_clap_s_own_with_exit_code_2() {
 #[test]
 fn a_failed_run_is_reported_once() {
     let root = scratch("sweep-failure");
+    let root = root.path();
     let config = root.join("c.ron");
     std::fs::write(
         &config,
@@ -185,5 +186,4 @@ fn a_failed_run_is_reported_once() {
         out.join("runs/mountaincar-continuous/nn/n60/seed0/summary.json")
             .exists()
     );
-    std::fs::remove_dir_all(&root).unwrap();
 }

@@ -2,17 +2,17 @@
 //! config.
 #![allow(dead_code)] // each test file uses part of it
 
-use std::path::PathBuf;
-
 /// The binary under test (only this crate's own tests get its path from cargo).
 pub const DYNODE: &str = env!("CARGO_BIN_EXE_dynode");
 
-/// A fresh, empty directory under the system temp dir, unique to this process and `name`.
-pub fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("dynode-proc-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+/// A fresh, empty directory under the system temp dir (`dynode-proc-NAME-...`), removed when
+/// the returned value is dropped, so when the test ends, passed or failed. Keep it for the
+/// test's scope: `let root = scratch("x"); let root = root.path();`.
+pub fn scratch(name: &str) -> tempfile::TempDir {
+    tempfile::Builder::new()
+        .prefix(&format!("dynode-proc-{name}-"))
+        .tempdir()
+        .expect("a scratch directory under the system temp dir")
 }
 
 /// Agent runs on mountaincar-continuous of `algorithms` with frequent checkpoints (every 100
