@@ -701,8 +701,5 @@ mod tests {
         .unwrap();
         let e = Summary::read(agent_dir).unwrap_err().to_string();
         assert!(e.contains("is corrupt") && e.contains("\"kind\""), "{e}");
-        for d in [model_dir, agent_dir] {
-            std::fs::remove_dir_all(d).unwrap();
-        }
     }
 }
