@@ -30,7 +30,7 @@ use crate::output::Output;
 use crate::reproduce::{Settings, Target};
 use crate::run::{self, RunOptions, RunOutcome};
 use crate::rundir::{read_spec, write_atomic};
-use crate::sweep::{Selection, SlurmCommand};
+use crate::sweep::{Job, Selection, SlurmCommand};
 use crate::{data, report, sweep};
 
 #[derive(Parser, Debug)]
@@ -254,26 +254,12 @@ struct TrainAgentArgs {
     /// Output directory (runs go to DIR/runs/<task>/<algorithm>/seed<seed>).
     #[arg(long)]
     out: PathBuf,
-    /// Parallel runs (default: the number of cores).
-    #[arg(long)]
-    jobs: Option<usize>,
-    /// Write a Slurm job-array script to this file instead of running.
-    #[arg(long)]
-    slurm: Option<PathBuf>,
-    /// Run only the run with this index (0-based; used by the Slurm script).
-    #[arg(long)]
-    index: Option<usize>,
-    /// Print the indices of the runs without a summary yet, comma-separated, and run nothing
-    /// (what the Slurm script's submit step submits).
-    #[arg(long, conflicts_with_all = ["slurm", "index"])]
-    pending: bool,
+    #[command(flatten)]
+    runs: RunsArgs,
     /// Stop every run at the first multiple of output.log_every env steps at or after this
     /// many (with a checkpoint), as if interrupted.
     #[arg(long)]
     stop_after: Option<u64>,
-    /// No progress output.
-    #[arg(long)]
-    quiet: bool,
 }
 
 #[derive(Args, Debug)]
@@ -283,6 +269,17 @@ struct SweepArgs {
     /// Output directory (runs go to DIR/runs/<task>/<model>/n<samples>/seed<seed>).
     #[arg(long)]
     out: PathBuf,
+    #[command(flatten)]
+    runs: RunsArgs,
+    /// Stop every run after this many iterations (with a checkpoint), as if interrupted.
+    #[arg(long)]
+    stop_after: Option<u64>,
+}
+
+/// The options `sweep` and `train-agent` share: which of the config's runs run here (all, one
+/// or none) and how.
+#[derive(Args, Debug)]
+struct RunsArgs {
     /// Parallel runs (default: the number of cores).
     #[arg(long)]
     jobs: Option<usize>,
@@ -296,12 +293,27 @@ struct SweepArgs {
     /// (what the Slurm script's submit step submits).
     #[arg(long, conflicts_with_all = ["slurm", "index"])]
     pending: bool,
-    /// Stop every run after this many iterations (with a checkpoint), as if interrupted.
-    #[arg(long)]
-    stop_after: Option<u64>,
-    /// No progress bar.
+    /// No progress output.
     #[arg(long)]
     quiet: bool,
+}
+
+impl RunsArgs {
+    /// The runs `--slurm`, `--pending` and `--index` select, for the Slurm script's `command`.
+    fn selection(&self, command: SlurmCommand) -> Selection<'_> {
+        Selection {
+            command,
+            slurm: self.slurm.as_deref(),
+            index: self.index,
+            pending: self.pending,
+        }
+    }
+
+    /// Runs `specs` (the selected runs) here, under `out`.
+    fn run_locally<J: Job>(&self, specs: &[J], out: &Path, stop_after: Option<u64>) -> Result<()> {
+        let whole = self.index.is_none();
+        sweep::run_locally(specs, out, whole, self.jobs, stop_after, self.quiet)
+    }
 }
 
 #[derive(Args, Debug)]
@@ -815,29 +827,18 @@ fn evaluate_cmd(a: EvaluateArgs, out: &mut Output) -> Result<()> {
 
 fn sweep_cmd(a: SweepArgs, out: &mut Output) -> Result<()> {
     let config = ModelAccuracyConfig::load(&a.config)?;
-    let selection = Selection {
-        command: SlurmCommand::Sweep,
-        slurm: a.slurm.as_deref(),
-        index: a.index,
-        pending: a.pending,
-    };
+    let selection = a.runs.selection(SlurmCommand::Sweep);
     let Some(specs) = selection.select(&config.name, &a.config, &a.out, config.runs(), out)? else {
         return Ok(());
     };
-    let whole = a.index.is_none();
-    sweep::run_locally(&specs, &a.out, whole, a.jobs, a.stop_after, a.quiet)
+    a.runs.run_locally(&specs, &a.out, a.stop_after)
 }
 
 fn train_agent(a: TrainAgentArgs, out: &mut Output) -> Result<()> {
     let config = AgentConfig::load(&a.config)?;
     // The name rules of every experiment config (agent configs too).
     crate::config::validate_name(&config.name, &a.config)?;
-    let selection = Selection {
-        command: SlurmCommand::TrainAgent,
-        slurm: a.slurm.as_deref(),
-        index: a.index,
-        pending: a.pending,
-    };
+    let selection = a.runs.selection(SlurmCommand::TrainAgent);
     let Some(specs) = selection.select(&config.name, &a.config, &a.out, config.runs(), out)? else {
         return Ok(());
     };
@@ -846,9 +847,8 @@ fn train_agent(a: TrainAgentArgs, out: &mut Output) -> Result<()> {
     for t in tasks {
         crate::tasks::check_available(t)?;
     }
-    let whole = a.index.is_none();
-    sweep::run_locally(&specs, &a.out, whole, a.jobs, a.stop_after, a.quiet)?;
-    if !a.quiet {
+    a.runs.run_locally(&specs, &a.out, a.stop_after)?;
+    if !a.runs.quiet {
         outln!(
             out,
             "{} agent runs in {}/runs/<task>/<algorithm>/seed<seed>; aggregate with `dynode \
