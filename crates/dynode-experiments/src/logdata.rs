@@ -613,11 +613,26 @@ impl LogSource {
         if self.action.is_empty() {
             return Err(("action", "need at least one action column".into()));
         }
-        let mut all: Vec<&String> = self.state.iter().chain(&self.action).collect();
-        all.extend(self.time.iter().chain(&self.episode));
-        for (i, n) in all.iter().enumerate() {
-            if all[..i].contains(n) {
-                return Err(("state", format!("column `{n}` is named twice")));
+        // Every column once, with the field that names it: an error points at the later use.
+        let all: Vec<(&'static str, &String)> = (self.state.iter().map(|n| ("state", n)))
+            .chain(self.action.iter().map(|n| ("action", n)))
+            .chain(self.time.iter().map(|n| ("time", n)))
+            .chain(self.episode.iter().map(|n| ("episode", n)))
+            .collect();
+        for (i, (field, n)) in all.iter().enumerate() {
+            if n.trim().is_empty() {
+                return Err((
+                    field,
+                    "an empty column name (two commas in a row, or one at the end?)".into(),
+                ));
+            }
+            if let Some((first, _)) = all[..i].iter().find(|(_, m)| m == n) {
+                let also = if first == field {
+                    String::new()
+                } else {
+                    format!(" (also a {first} column)")
+                };
+                return Err((field, format!("column `{n}` is named twice{also}")));
             }
         }
         match (self.time.is_some(), self.dt) {
@@ -700,6 +715,12 @@ impl LogSource {
             hasher_input.extend(&bytes);
             let table = Table::read(&file)?;
             episodes.extend(self.episodes_of(&table, states)?);
+        }
+        if episodes.iter().all(|e| e.states.is_empty()) {
+            return Err(DataFileError::TooFew {
+                path: self.path.clone(),
+                reason: "no data rows (a header only?): nothing to learn from".into(),
+            });
         }
         let timed = self.time.is_some();
         let dt = match self.dt {
@@ -877,6 +898,13 @@ impl LoggedData {
     /// training) are held out; a single episode is cut in time at `1 - fraction` of its rows.
     pub fn split(&self, fraction: f64, s: usize, a: usize) -> Split {
         let n = self.episodes.len();
+        if n == 0 {
+            // `LogSource::load` refuses data without rows; nothing to split.
+            return Split {
+                train: Vec::new(),
+                held_out: Vec::new(),
+            };
+        }
         if n == 1 {
             let e = &self.episodes[0];
             let rows = e.len() + 1;
@@ -928,15 +956,16 @@ pub fn to_dataset(
 /// names the source and the longest episode.
 pub fn check_window(source: &Path, train: &[Episode], window: usize) -> Result<(), DataFileError> {
     let longest = train.iter().max_by_key(|e| e.len());
+    let rows = longest.map_or(0, |e| e.len() + 1);
     match longest {
         Some(e) if e.len() >= window => Ok(()),
         _ => Err(DataFileError::TooFew {
             path: source.to_path_buf(),
             reason: format!(
                 "a training window of {window} steps needs an episode of {} rows; the longest \
-                 training episode has {} rows{} (gaps and episode changes end episodes)",
+                 training episode has {rows} row{}{} (gaps and episode changes end episodes)",
                 window + 1,
-                longest.map_or(0, |e| e.len() + 1),
+                if rows == 1 { "" } else { "s" },
                 longest.map_or(String::new(), |e| format!(", {}", e.describe())),
             ),
         }),
@@ -1317,6 +1346,17 @@ mod tests {
         // Rows 0..8 train, 8..10 held out (one sequence of one step).
         assert_eq!((fit.train.transitions(), fit.held_out.sequences), (7, 1));
         assert!(fit.train.is_timed() && !fit.held_out.dts.is_empty());
+
+        // A file with a header and no rows is an error naming it, whether the step comes from
+        // a time column or from `dt` (this used to panic in the split).
+        std::fs::write(&path, "t,x,v,u\n").unwrap();
+        let mut untimed = source(&path);
+        untimed.time = None;
+        untimed.dt = Some(0.1);
+        for src in [source(&path), untimed] {
+            let e = LogRun::read(src, 2, 1, 1).unwrap_err().to_string();
+            assert!(e.contains("few.csv: no data rows"), "{e}");
+        }
     }
 
     #[test]
@@ -1436,7 +1476,20 @@ mod tests {
         s.dt = Some(0.05);
         s.check().unwrap();
         s.action = vec!["x".into()];
-        assert!(s.check().unwrap_err().1.contains("named twice"));
+        let (field, why) = s.check().unwrap_err();
+        assert_eq!(field, "action");
+        assert!(
+            why.contains("`x` is named twice (also a state column)"),
+            "{why}"
+        );
+        s.action = vec!["u".into()];
+        s.episode = Some("u".into());
+        assert_eq!(s.check().unwrap_err().0, "episode");
+        s.episode = None;
+        s.state = vec!["x".into(), String::new()];
+        let (field, why) = s.check().unwrap_err();
+        assert_eq!(field, "state");
+        assert!(why.contains("empty column name"), "{why}");
         let e = source(Path::new("/nonexistent/x.csv"))
             .load(States::All)
             .unwrap_err();
