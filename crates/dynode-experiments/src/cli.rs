@@ -582,6 +582,14 @@ fn execute_run(
 
 /// The finished run in `dir` and its model.
 fn finished_run(dir: &Path) -> Result<(RunSpec, Box<dyn dynode_dynamics::DynamicsModel>)> {
+    if !dir.join(crate::rundir::files::CONFIG).is_file() {
+        bail!(
+            "{}: not a run directory (no {}): name the --out directory of a finished `dynode \
+             fit` or `dynode train-model` run",
+            dir.display(),
+            crate::rundir::files::CONFIG
+        );
+    }
     let spec: RunSpec = read_spec(dir)?;
     if !dir.join(crate::rundir::files::SUMMARY).is_file() {
         bail!(

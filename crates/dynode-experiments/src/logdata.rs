@@ -719,7 +719,7 @@ impl LogSource {
         if episodes.iter().all(|e| e.states.is_empty()) {
             return Err(DataFileError::TooFew {
                 path: self.path.clone(),
-                reason: "no data rows (a header only?): nothing to learn from".into(),
+                reason: "no data rows (a header only?): nothing to fit or predict".into(),
             });
         }
         let timed = self.time.is_some();
@@ -727,7 +727,7 @@ impl LogSource {
             Some(dt) => dt,
             None => median_step(&episodes).ok_or_else(|| DataFileError::TooFew {
                 path: self.path.clone(),
-                reason: "no episode has two rows: no step to learn from".into(),
+                reason: "no episode has two rows: no step to fit or predict".into(),
             })?,
         };
         if timed {

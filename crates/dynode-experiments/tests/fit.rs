@@ -182,6 +182,19 @@ fn bad_input_is_refused_before_anything_is_written() {
         "{e}"
     );
     assert!(!out.exists(), "nothing written for bad input");
+    // A model directory that is not a run's is named as such (not as a missing file).
+    let e = dynode(&[
+        "predict",
+        "--model",
+        s(dir),
+        "--data",
+        s(&bad),
+        "--out",
+        s(&dir.join("p.csv")),
+    ])
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("not a run directory (no config.ron)"), "{e}");
 
     // Data that change under a run are never mixed into it.
     let data = dir.join("log.csv");
