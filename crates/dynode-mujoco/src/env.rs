@@ -150,9 +150,8 @@ impl MujocoEnv {
     /// dm_control's cheetah-run on `suite/cheetah.xml` of the installed dm_control.
     pub fn cheetah_run() -> Result<Self, MujocoError> {
         let sim = Sim::load_xml(&locate::suite_xml("cheetah.xml")?)?;
-        let want = [
-            "rootx", "rootz", "rooty", "bthigh", "bshin", "bfoot", "fthigh", "fshin", "ffoot",
-        ];
+        // The task's state names begin with its joints' (positions, then velocities).
+        let want = &crate::CHEETAH_STATE[..9];
         let s = sim.sizes();
         if joint_names(&sim) != want || s.nq != 9 || s.nv != 9 || s.nu != 6 {
             return Err(model_err(format!(
@@ -169,17 +168,7 @@ impl MujocoEnv {
     /// dm_control's walker-walk on `suite/walker.xml` of the installed dm_control.
     pub fn walker_walk() -> Result<Self, MujocoError> {
         let mut sim = Sim::load_xml(&locate::suite_xml("walker.xml")?)?;
-        let joints = [
-            "rootz",
-            "rootx",
-            "rooty",
-            "right_hip",
-            "right_knee",
-            "right_ankle",
-            "left_hip",
-            "left_knee",
-            "left_ankle",
-        ];
+        let joints = &crate::WALKER_STATE[..9];
         let bodies = [
             "torso",
             "right_thigh",
