@@ -820,9 +820,10 @@ pub fn write_report(c: &Collection, out: &Path, fig4_samples: usize) -> Result<R
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     if c.groups.is_empty() && c.agents.is_empty() && c.unavailable.is_empty() {
         anyhow::bail!(
-            "no finished runs found ({} run directories, {} unfinished)",
+            "no finished runs found ({} run directories, {} unfinished, {} runs.csv files)",
             c.dirs.len(),
-            c.unfinished.len()
+            c.unfinished.len(),
+            c.csv_files.len()
         );
     }
     let unfinished = || {
@@ -1230,5 +1231,31 @@ mod tests {
         assert!(e.contains("no column `task`"), "{e}");
         let e = refused("notes.txt", String::new());
         assert!(e.contains("neither a run directory nor"), "{e}");
+        // A row without a model name is refused, not reported as a model named "".
+        let mut lines: Vec<String> = text.lines().map(String::from).collect();
+        let mut cells: Vec<&str> = lines[1].split(',').collect();
+        cells[1] = "";
+        lines[1] = cells.join(",");
+        let e = refused("nameless.csv", lines.join("\n") + "\n");
+        assert!(e.contains("line 2, column `model`: empty"), "{e}");
+        // The same runs read twice are one set; a run read twice with different results is
+        // an error, not one of them dropped.
+        let twice = crate::results::collect(&[csv.clone(), csv.clone()]).unwrap();
+        let once = crate::results::collect(std::slice::from_ref(&csv)).unwrap();
+        assert_eq!(runs_csv(&twice), runs_csv(&once));
+        let mut lines: Vec<String> = text.lines().map(String::from).collect();
+        let finite = (1..lines.len())
+            .find(|&i| lines[i].split(',').nth(4).is_some_and(|m| m == "0.3"))
+            .expect("a run with MPE 0.3");
+        lines[finite] = lines[finite].replacen(",0.3,", ",0.31,", 1);
+        let other = root.join("other-version.csv");
+        std::fs::write(&other, lines.join("\n") + "\n").unwrap();
+        let e = crate::results::collect(&[csv.clone(), other])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("read twice with different MPEs (0.3 and 0.31)"),
+            "{e}"
+        );
     }
 }

@@ -407,8 +407,24 @@ pub fn collect(paths: &[PathBuf]) -> Result<Collection> {
         }
     }
     c.csv_files = csv_files;
-    for g in c.groups.values_mut() {
+    for ((task, model, samples), g) in c.groups.iter_mut() {
         g.sort_by_key(|s| s.seed);
+        // The same run read twice must be the same result: two inputs that disagree on a seed
+        // (another protocol's CSV, an edited file) would otherwise lose one silently.
+        for w in g.windows(2) {
+            let (a, b) = (&w[0], &w[1]);
+            let same = |x: f64, y: f64| x == y || (x.is_nan() && y.is_nan());
+            if a.seed == b.seed && !same(a.eval.mpe, b.eval.mpe) {
+                bail!(
+                    "{task} {model} at {samples} samples, seed {}: read twice with different \
+                     MPEs ({} and {}); the inputs hold different runs of it (another protocol \
+                     or version?): report them apart",
+                    a.seed,
+                    a.eval.mpe,
+                    b.eval.mpe
+                );
+            }
+        }
         g.dedup_by_key(|s| s.seed);
     }
     for g in c.agents.values_mut() {
@@ -506,6 +522,11 @@ pub fn read_runs_csv(path: &Path) -> Result<Vec<RunSummary>> {
                 .parse::<u64>()
                 .map_err(|_| bad(name, "a whole number"))
         };
+        for name in ["task", "model"] {
+            if field(name).trim().is_empty() {
+                bail!("{}: line {}, column `{name}`: empty", path.display(), k + 1);
+            }
+        }
         let s = RunSummary {
             task: field("task").to_string(),
             model: field("model").to_string(),
