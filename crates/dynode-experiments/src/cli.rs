@@ -196,8 +196,9 @@ enum ModelPreset {
 
 #[derive(Args, Debug)]
 struct TrainModelArgs {
-    /// A run config (RON, e.g. a run directory's config.ron); other flags are then ignored.
-    #[arg(long)]
+    /// A run config (RON, e.g. a run directory's config.ron); the task, model, samples, seed,
+    /// iterations and hidden flags are then not allowed (the config says them).
+    #[arg(long, conflicts_with_all = ["task", "model", "model_config", "samples", "seed", "iterations", "hidden"])]
     config: Option<PathBuf>,
     /// Task name.
     #[arg(long, default_value = "cartpole-swingup")]

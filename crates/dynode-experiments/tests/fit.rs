@@ -195,6 +195,23 @@ fn bad_input_is_refused_before_anything_is_written() {
     .unwrap_err()
     .to_string();
     assert!(e.contains("not a run directory (no config.ron)"), "{e}");
+    // A run config says the run: a flag beside it that it would ignore is refused.
+    let e = dynode(&[
+        "train-model",
+        "--config",
+        s(&bad),
+        "--seed",
+        "3",
+        "--out",
+        s(&out),
+    ])
+    .unwrap_err()
+    .to_string();
+    assert!(
+        e.contains("'--config <CONFIG>' cannot be used with '--seed"),
+        "{e}"
+    );
+    assert!(!out.exists(), "nothing written for bad input");
 
     // Data that change under a run are never mixed into it.
     let data = dir.join("log.csv");
