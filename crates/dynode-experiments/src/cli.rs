@@ -541,9 +541,14 @@ fn fit_cmd(a: FitArgs, out: &mut Output) -> Result<()> {
         format!("of {} s", data.dt)
     };
     let about = format!(
-        "{} training transitions {steps}, {} held-out sequences of {} steps: ",
+        "{} training transitions {steps}, {} held-out sequence{} of {} steps: ",
         data.train.transitions(),
         data.held_out.sequences,
+        if data.held_out.sequences == 1 {
+            ""
+        } else {
+            "s"
+        },
         data.held_out.steps,
     );
     execute_run(&spec, &a.out, a.stop_after, &about, out)
@@ -818,14 +823,23 @@ fn evaluate_cmd(a: EvaluateArgs, out: &mut Output) -> Result<()> {
         anyhow::anyhow!("--{field} {v}: {why}")
     })?;
     let (iteration, rep) = run::reevaluate(&a.run, &spec, &eval)?;
+    // The sequences evaluated: logged data may hold fewer than asked for.
+    let evaluated = rep.per_sequence.len();
+    let fewer = if evaluated < eval.sequences {
+        format!(
+            " (the held-out data hold {evaluated} of the {} asked for)",
+            eval.sequences
+        )
+    } else {
+        String::new()
+    };
     outln!(
         out,
-        "{} (iteration {}): MPE {:.4}, normalized MPE {:.4} over {} x {} steps",
+        "{} (iteration {}): MPE {:.4}, normalized MPE {:.4} over {evaluated} x {} steps{fewer}",
         spec.label(),
         iteration,
         rep.mpe,
         rep.normalized_mpe,
-        eval.sequences,
         eval.steps
     );
     if let Some(out) = a.out {

@@ -75,6 +75,10 @@ fn fit_predict_export_and_load_agree() {
     let again: RunSummary =
         serde_json::from_slice(&std::fs::read(run.join("summary.json")).unwrap()).unwrap();
     assert_eq!(again, summary);
+    // Re-evaluated asking for more sequences than the held-out episodes hold: the line says
+    // how many were evaluated, not how many were asked for.
+    let line = dynode(&["evaluate", s(&run), "--sequences", "100000"]).unwrap();
+    assert!(line.contains("of the 100000 asked for)"), "{line}");
     // The report of the built-in tasks, on this run.
     let report = dir.join("report");
     dynode(&["report", s(&run), "--out", s(&report)]).unwrap();
