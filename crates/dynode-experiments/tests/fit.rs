@@ -173,34 +173,32 @@ fn bad_input_is_refused_before_anything_is_written() {
     args[4] = "x,v";
     args[6] = "u";
     args.drain(9..11); // no episode column
-    let e = dynode(&args).unwrap_err().to_string();
+    let refused = |args: &[&str]| dynode(args).unwrap_err().to_string();
+    let e = refused(&args);
     assert!(
         e.contains("bad.csv: line 3, column `v`: `x1` is not a number"),
         "{e}"
     );
-    let e = dynode(&fit_args(s(&bad), s(&out), "nn"))
-        .unwrap_err()
-        .to_string();
+    let e = refused(&fit_args(s(&bad), s(&out), "nn"));
     assert!(
         e.contains("no column `theta` (the state column asked for)"),
         "{e}"
     );
     assert!(!out.exists(), "nothing written for bad input");
     // A model directory that is not a run's is named as such (not as a missing file).
-    let e = dynode(&[
+    let p = dir.join("p.csv");
+    let e = refused(&[
         "predict",
         "--model",
         s(dir),
         "--data",
         s(&bad),
         "--out",
-        s(&dir.join("p.csv")),
-    ])
-    .unwrap_err()
-    .to_string();
+        s(&p),
+    ]);
     assert!(e.contains("not a run directory (no config.ron)"), "{e}");
     // A run config says the run: a flag beside it that it would ignore is refused.
-    let e = dynode(&[
+    let e = refused(&[
         "train-model",
         "--config",
         s(&bad),
@@ -208,9 +206,7 @@ fn bad_input_is_refused_before_anything_is_written() {
         "3",
         "--out",
         s(&out),
-    ])
-    .unwrap_err()
-    .to_string();
+    ]);
     assert!(
         e.contains("'--config <CONFIG>' cannot be used with '--seed"),
         "{e}"
