@@ -407,13 +407,13 @@ pub fn collect(paths: &[PathBuf]) -> Result<Collection> {
         }
     }
     c.csv_files = csv_files;
+    let same = |x: f64, y: f64| x == y || (x.is_nan() && y.is_nan());
     for ((task, model, samples), g) in c.groups.iter_mut() {
         g.sort_by_key(|s| s.seed);
         // The same run read twice must be the same result: two inputs that disagree on a seed
         // (another protocol's CSV, an edited file) would otherwise lose one silently.
         for w in g.windows(2) {
             let (a, b) = (&w[0], &w[1]);
-            let same = |x: f64, y: f64| x == y || (x.is_nan() && y.is_nan());
             if a.seed == b.seed && !same(a.eval.mpe, b.eval.mpe) {
                 bail!(
                     "{task} {model} at {samples} samples, seed {}: read twice with different \
