@@ -29,7 +29,7 @@ use crate::outln;
 use crate::output::Output;
 use crate::reproduce::{Settings, Target};
 use crate::run::{self, RunOptions, RunOutcome};
-use crate::rundir::{read_spec, write_atomic};
+use crate::rundir::{read_spec, write_output};
 use crate::sweep::{Job, Selection, SlurmCommand};
 use crate::{data, report, sweep};
 
@@ -150,7 +150,7 @@ struct PredictArgs {
     #[arg(long)]
     data: PathBuf,
     /// Output file: `.csv` (file, row, episode, time, states) or `.npy` (`float64 [rows,
-    /// states]`). Refused if it exists.
+    /// states]`). Refused if it exists; missing directories are created.
     #[arg(long)]
     out: PathBuf,
 }
@@ -179,7 +179,7 @@ struct CollectArgs {
     /// Seed (combined with the task name, as for training data).
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Output JSON file.
+    /// Output JSON file (missing directories are created).
     #[arg(long)]
     out: PathBuf,
 }
@@ -242,7 +242,7 @@ struct EvaluateArgs {
     /// Evaluation seed (default: the run's protocol).
     #[arg(long)]
     eval_seed: Option<u64>,
-    /// Write the evaluation report here as JSON.
+    /// Write the evaluation report here as JSON (missing directories are created).
     #[arg(long)]
     out: Option<PathBuf>,
 }
@@ -282,7 +282,7 @@ struct SweepArgs {
 #[derive(Args, Debug)]
 struct RunsArgs {
     /// Parallel runs (default: the number of cores).
-    #[arg(long)]
+    #[arg(long, value_parser = at_least_one)]
     jobs: Option<usize>,
     /// Write a Slurm job-array script to this file instead of running.
     #[arg(long)]
@@ -343,7 +343,7 @@ struct ReproduceArgs {
     #[arg(long)]
     out: PathBuf,
     /// Parallel runs (default: the number of cores).
-    #[arg(long)]
+    #[arg(long, value_parser = at_least_one)]
     jobs: Option<usize>,
     /// Use this experiment config instead of the shipped one.
     #[arg(long)]
@@ -642,7 +642,7 @@ fn predict_cmd(a: PredictArgs, out: &mut Output) -> Result<()> {
     } else {
         pred.to_npy()?
     };
-    write_atomic(&a.out, &bytes)?;
+    write_output(&a.out, &bytes)?;
     let episodes = pred.rows.last().map_or(0, |r| r.episode + 1);
     outln!(
         out,
@@ -677,6 +677,15 @@ fn export_cmd(a: ExportArgs, out: &mut Output) -> Result<()> {
     Ok(())
 }
 
+/// A count that must be at least 1 (`--jobs`): 0 is refused, not quietly read as 1.
+fn at_least_one(s: &str) -> std::result::Result<usize, String> {
+    match s.parse::<usize>() {
+        Ok(0) => Err("must be at least 1".into()),
+        Ok(n) => Ok(n),
+        Err(e) => Err(e.to_string()),
+    }
+}
+
 /// The canonical name of a `--task` flag's value; the error names the flag.
 fn task_flag(task: &str) -> Result<&'static str> {
     crate::tasks::canonical(task).with_context(|| format!("--task {task}"))
@@ -694,13 +703,8 @@ fn collect(a: CollectArgs, out: &mut Output) -> Result<()> {
     }
     let mut env = crate::tasks::make(name)?;
     let trajs = data::training_data(env.as_mut(), name, a.samples, a.max_len, a.seed)?;
-    if let Some(p) = a.out.parent()
-        && !p.as_os_str().is_empty()
-    {
-        std::fs::create_dir_all(p).with_context(|| format!("creating {}", p.display()))?;
-    }
     let json = serde_json::to_vec(&trajs).context("serialising trajectories")?;
-    write_atomic(&a.out, &json)?;
+    write_output(&a.out, &json)?;
     outln!(
         out,
         "{} rollouts, {} transitions of {name} -> {}",
@@ -843,7 +847,7 @@ fn evaluate_cmd(a: EvaluateArgs, out: &mut Output) -> Result<()> {
         eval.steps
     );
     if let Some(out) = a.out {
-        write_atomic(&out, &serde_json::to_vec_pretty(&rep)?)?;
+        write_output(&out, &serde_json::to_vec_pretty(&rep)?)?;
     }
     Ok(())
 }

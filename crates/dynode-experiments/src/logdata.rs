@@ -1279,6 +1279,14 @@ mod tests {
         let path = dir.join("ok.csv");
         std::fs::write(&path, format!("{head}0.1,1,1,0,text here\n")).unwrap();
         assert_eq!(source(&path).load(States::All).unwrap().episodes.len(), 1);
+        // Nor is the action of an episode's last row read (no transition follows it): loggers
+        // leave it empty or NaN, and it is accepted and never used.
+        for last in ["", "NaN"] {
+            std::fs::write(&path, format!("{head}0.1,1,1,0.5,ok\n0.2,2,1,{last},ok\n")).unwrap();
+            let data = source(&path).load(States::All).unwrap();
+            assert_eq!(data.episodes.len(), 1);
+            assert_eq!(data.episodes[0].actions, [0.0, 0.5], "{last:?}");
+        }
     }
 
     #[test]

@@ -537,6 +537,17 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     write_atomic_with(path, |f| f.write_all(bytes))
 }
 
+/// [`write_atomic`] for a file the user named (`--out FILE`, `--slurm FILE`): its missing parent
+/// directories are created first, as the commands that write a directory create it.
+pub fn write_output(path: &Path, bytes: &[u8]) -> Result<()> {
+    if let Some(p) = path.parent()
+        && !p.as_os_str().is_empty()
+    {
+        std::fs::create_dir_all(p).with_context(|| format!("creating {}", p.display()))?;
+    }
+    write_atomic(path, bytes)
+}
+
 /// [`write_atomic`] with the content written by `write` (a failure of `write`, like any other,
 /// removes the temporary file).
 fn write_atomic_with(

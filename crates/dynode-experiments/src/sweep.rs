@@ -15,7 +15,7 @@ use crate::config::agent::AgentRunSpec;
 use crate::outln;
 use crate::output::{Output, note};
 use crate::run::{RunOptions, RunOutcome, execute};
-use crate::rundir::{lock_dir, write_atomic};
+use crate::rundir::{lock_dir, write_atomic, write_output};
 
 /// One run a sweep can execute: a model run ([`RunSpec`]) or an agent run ([`AgentRunSpec`]).
 pub trait Job: Clone + Sync {
@@ -385,7 +385,7 @@ pub fn write_slurm(job: &SlurmJob, file: &Path, stdout: &mut Output) -> Result<(
     let logs = job.out.join("slurm");
     std::fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;
     write_atomic(&logs.join("aggregate.sh"), aggregate.as_bytes())?;
-    write_atomic(file, script.as_bytes())?;
+    write_output(file, script.as_bytes())?;
     outln!(
         stdout,
         "wrote {} ({} array tasks) and {}; submit with `bash {}` (the missing runs as a job \

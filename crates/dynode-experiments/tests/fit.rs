@@ -77,8 +77,19 @@ fn fit_predict_export_and_load_agree() {
     assert_eq!(again, summary);
     // Re-evaluated asking for more sequences than the held-out episodes hold: the line says
     // how many were evaluated, not how many were asked for.
-    let line = dynode(&["evaluate", s(&run), "--sequences", "100000"]).unwrap();
+    // Its report goes to a file in directories that do not exist yet: they are created.
+    let eval_json = dir.join("new/eval.json");
+    let line = dynode(&[
+        "evaluate",
+        s(&run),
+        "--sequences",
+        "100000",
+        "--out",
+        s(&eval_json),
+    ])
+    .unwrap();
     assert!(line.contains("of the 100000 asked for)"), "{line}");
+    assert!(eval_json.is_file());
     // The report of the built-in tasks, on this run.
     let report = dir.join("report");
     dynode(&["report", s(&run), "--out", s(&report)]).unwrap();
@@ -114,7 +125,7 @@ fn fit_predict_export_and_load_agree() {
         predict(&csv).unwrap_err().to_string().contains("exists"),
         "never replaces a file"
     );
-    let npy = dir.join("pred.npy");
+    let npy = dir.join("predictions/of/pendulum.npy");
     predict(&npy).unwrap();
 
     // Export, then load it as a downstream crate would and predict the first episode.

@@ -127,6 +127,20 @@ fn usage_errors_are_clap_s_own_with_exit_code_2() {
         "{err}"
     );
     assert_eq!(err.matches("error:").count(), 1, "{err}");
+    // `--jobs 0` is refused (it used to run with one worker), for sweep and reproduce alike.
+    for cmd in [&["sweep", "x.ron"][..], &["reproduce", "table1"]] {
+        let o = Command::new(DYNODE)
+            .args(cmd)
+            .args(["--out", "/nonexistent/out", "--jobs", "0"])
+            .output()
+            .unwrap();
+        assert_eq!(o.status.code(), Some(2), "{cmd:?}");
+        let err = stderr(&o);
+        assert!(
+            err.starts_with("error: invalid value '0' for '--jobs <JOBS>': must be at least 1"),
+            "{cmd:?}: {err}"
+        );
+    }
     // Other errors: one `error:` prefix, the OS error once.
     let o = Command::new(DYNODE)
         .args(["sweep", "/nonexistent/x.ron", "--out", "/nonexistent/out"])
