@@ -826,6 +826,13 @@ fn evaluate_cmd(a: EvaluateArgs, out: &mut Output) -> Result<()> {
         };
         anyhow::anyhow!("--{field} {v}: {why}")
     })?;
+    // Checked before the evaluation, which may take a while.
+    if let Some(out) = a.out.as_ref().filter(|o| o.is_dir()) {
+        bail!(
+            "--out {}: a directory; name a file for the JSON report",
+            out.display()
+        );
+    }
     let (iteration, rep) = run::reevaluate(&a.run, &spec, &eval)?;
     // The sequences evaluated: logged data may hold fewer than asked for.
     let evaluated = rep.per_sequence.len();

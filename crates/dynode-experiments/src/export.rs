@@ -18,6 +18,13 @@ use crate::rundir::write_atomic;
 /// export is refused, never overwritten.
 pub fn export(model: &dyn DynamicsModel, names: &Names, out: &Path) -> Result<Vec<PathBuf>> {
     let export = dynode_dynamics::export::export(model, names)?;
+    if out.exists() && !out.is_dir() {
+        bail!(
+            "{}: exists and is not a directory (an export is a directory holding {WEIGHTS_FILE} \
+             and {DESCRIPTION_FILE})",
+            out.display()
+        );
+    }
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let files = [
         (out.join(WEIGHTS_FILE), export.weights),

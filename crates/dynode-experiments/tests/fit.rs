@@ -90,6 +90,9 @@ fn fit_predict_export_and_load_agree() {
     .unwrap();
     assert!(line.contains("of the 100000 asked for)"), "{line}");
     assert!(eval_json.is_file());
+    // A directory is no file for the report: refused before evaluating (no line printed).
+    let e = dynode(&["evaluate", s(&run), "--out", s(dir)]).unwrap_err();
+    assert!(e.to_string().contains("a directory; name a file"), "{e:#}");
     // The report of the built-in tasks, on this run.
     let report = dir.join("report");
     dynode(&["report", s(&run), "--out", s(&report)]).unwrap();
@@ -132,6 +135,12 @@ fn fit_predict_export_and_load_agree() {
     let exported = dir.join("exported");
     dynode(&["export", "--model", s(&run), "--out", s(&exported)]).unwrap();
     let model = ExportedModel::load(&exported).unwrap();
+    // An export is a directory: a file at --out is named, not an OS error.
+    let e = dynode(&["export", "--model", s(&run), "--out", s(&eval_json)]).unwrap_err();
+    assert!(
+        e.to_string().contains("exists and is not a directory"),
+        "{e:#}"
+    );
     assert_eq!(model.description.state, ["theta", "omega"]);
     assert_eq!(model.description.time.as_deref(), Some("t"));
     let source = LogSource {
