@@ -201,6 +201,13 @@ fn backward_node<T: Scalar>(inner: &mut Inner<T>, i: NodeId, g: &[T], scratch: &
                 );
             }
         }
+        Op::Silu { x, s } => {
+            if rg[x] {
+                let (vx, vs) = (val.get(x), val.get(s));
+                let (dst, first) = sink.target(ops, shapes, x);
+                kernels::silu_grad(dst, first, g, vx, vs);
+            }
+        }
         Op::Unary { kind, x } => {
             if rg[x] {
                 let (vx, vy) = (val.get(x), val.get(i));

@@ -384,11 +384,25 @@ simd_kernel! {
                 if x > zero { g } else { g * (y + one) }
             }),
             Unary::Silu => accumulate3(dst, first, g, x, y, |g, x, _| {
-                let s = sigmoid(x);
-                g * s * (one + x * (one - s))
+                silu_derivative(g, x, sigmoid(x))
             }),
             Unary::Softplus => accumulate3(dst, first, g, x, y, |g, x, _| g * sigmoid(x)),
         }
+    }
+}
+
+/// `g · silu'(x)` from `s = sigmoid(x)`: one expression for [`unary_grad`] (which recomputes
+/// `s`) and [`silu_grad`] (which reads the forward's), so both give the same bits.
+#[inline(always)]
+fn silu_derivative<T: Scalar>(g: T, x: T, s: T) -> T {
+    g * s * (T::ONE + x * (T::ONE - s))
+}
+
+simd_kernel! {
+    /// Gradient of SiLU added into `dst`, from its input `x` and the forward's `s =
+    /// sigmoid(x)` (an `Op::Silu` node): no `exp` in the backward pass.
+    pub(crate) fn silu_grad[T: Scalar](dst: &mut [T], first: bool, g: &[T], x: &[T], s: &[T]) {
+        accumulate3(dst, first, g, x, s, silu_derivative);
     }
 }
 
@@ -696,6 +710,43 @@ mod tests {
     fn unary_kernels_match_the_scalar_reference_at_every_level() {
         unary_kernels::<f32>();
         unary_kernels::<f64>();
+    }
+
+    /// SiLU as the tape records it with a gradient to form (a sigmoid node, the product, and
+    /// `silu_grad` reading that sigmoid) against the one-node `Unary::Silu` reference: the
+    /// same bits forward and backward.
+    fn split_silu_kernels<T: Scalar>() {
+        let x = data::<T>(ROWS * COLS, 11);
+        let g = data::<T>(ROWS * COLS, 12);
+        let prior = data::<T>(ROWS * COLS, 13);
+        let shape = (ROWS, COLS);
+        for level in SimdLevel::available() {
+            let want_y: Vec<T> = x.iter().map(|&v| ref_unary(Unary::Silu, v)).collect();
+            let (mut s, mut y) = (vec![T::ZERO; x.len()], vec![T::ZERO; x.len()]);
+            with_simd_level(level, || {
+                unary_forward(Unary::Sigmoid, &mut s, &x);
+                binary_forward(Binary::Mul, &mut y, shape, &x, shape, &s, shape);
+            })
+            .unwrap();
+            same_bits(&y, &want_y, "split SiLU forward", level);
+            for first in [true, false] {
+                let want: Vec<T> = (0..x.len())
+                    .map(|k| {
+                        let d = ref_unary_grad(Unary::Silu, g[k], x[k], y[k]);
+                        if first { d } else { prior[k] + d }
+                    })
+                    .collect();
+                let mut dst = prior.clone();
+                with_simd_level(level, || silu_grad(&mut dst, first, &g, &x, &s)).unwrap();
+                same_bits(&dst, &want, &format!("silu_grad (first {first})"), level);
+            }
+        }
+    }
+
+    #[test]
+    fn split_silu_matches_the_one_node_silu_at_every_level() {
+        split_silu_kernels::<f32>();
+        split_silu_kernels::<f64>();
     }
 
     /// The fused layer passes against the separate ones (bias add, `unary_forward`,

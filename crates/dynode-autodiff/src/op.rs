@@ -84,6 +84,11 @@ pub(crate) enum Op<T> {
     /// `kind(x)` elementwise; backward reads both `x` and this node's value (e.g. `exp`,
     /// `tanh` and `sigmoid` differentiate through their output).
     Unary { kind: Unary, x: NodeId },
+    /// SiLU `x · s` with `s = sigmoid(x)` a node of its own (no gradient of its own): backward
+    /// reads the forward's `s` instead of recomputing it (an `exp` and a division per
+    /// element), at one more stored tensor; the same operations as [`Unary::Silu`], so the
+    /// same bits. Pushed only where `x` needs a gradient.
+    Silu { x: NodeId, s: NodeId },
     /// `scale * x + shift` (neg, scalar add/sub/mul/div); backward needs only `scale`.
     Affine { x: NodeId, scale: T },
     /// `x` clamped into `[lo, hi]`; backward passes the gradient where `lo <= x <= hi`.
@@ -113,6 +118,7 @@ impl<T> Op<T> {
             Op::MatMul { .. } => "matmul",
             Op::Linear { .. } => "linear",
             Op::LinearAct { .. } => "linear + activation",
+            Op::Silu { .. } => "silu",
             Op::Binary { kind, .. } => match kind {
                 Binary::Add => "add",
                 Binary::Sub => "sub",

@@ -432,10 +432,30 @@ impl<'t, T: Scalar> Var<'t, T> {
     pub fn elu(self) -> Self {
         self.unary(Unary::Elu)
     }
-    /// SiLU / swish: `x · sigmoid(x)`.
+    /// SiLU / swish: `x · sigmoid(x)`. With a gradient to form, the sigmoid is kept for the
+    /// backward pass (one more stored tensor; the same bits either way).
     #[track_caller]
     pub fn silu(self) -> Self {
-        self.unary(Unary::Silu)
+        if !self.requires_grad() {
+            return self.unary(Unary::Silu);
+        }
+        let shape = self.tape.shape_of(self.id);
+        let x = self.id;
+        // The sigmoid node needs no gradient: the SiLU node's backward differentiates through
+        // `x` alone.
+        let s = self.tape.push(
+            Op::Unary {
+                kind: Unary::Sigmoid,
+                x,
+            },
+            shape,
+            false,
+            |v, out| kernels::unary_forward(Unary::Sigmoid, out, v.get(x)),
+        );
+        let s = s.id;
+        self.tape.push(Op::Silu { x, s }, shape, true, |v, out| {
+            kernels::binary_forward(Binary::Mul, out, shape, v.get(x), shape, v.get(s), shape)
+        })
     }
     /// Softplus `ln(1 + e^x)`, computed stably.
     #[track_caller]
