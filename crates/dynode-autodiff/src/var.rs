@@ -443,16 +443,18 @@ impl<'t, T: Scalar> Var<'t, T> {
         let x = self.id;
         // The sigmoid node needs no gradient: the SiLU node's backward differentiates through
         // `x` alone.
-        let s = self.tape.push(
-            Op::Unary {
-                kind: Unary::Sigmoid,
-                x,
-            },
-            shape,
-            false,
-            |v, out| kernels::unary_forward(Unary::Sigmoid, out, v.get(x)),
-        );
-        let s = s.id;
+        let s = self
+            .tape
+            .push(
+                Op::Unary {
+                    kind: Unary::Sigmoid,
+                    x,
+                },
+                shape,
+                false,
+                |v, out| kernels::unary_forward(Unary::Sigmoid, out, v.get(x)),
+            )
+            .id;
         self.tape.push(Op::Silu { x, s }, shape, true, |v, out| {
             kernels::binary_forward(Binary::Mul, out, shape, v.get(x), shape, v.get(s), shape)
         })
