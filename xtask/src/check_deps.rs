@@ -25,6 +25,8 @@ struct Rule {
 /// (a rule's `optional_external` lets a library use one behind an optional feature).
 const APP_ONLY: &[&str] = &[
     "rerun",
+    "re_sdk",
+    "re_sdk_types",
     "clap",
     "ron",
     "plotters",
@@ -327,8 +329,10 @@ mod tests {
 
     #[test]
     fn logging_in_a_library_is_reported() {
-        let m = metadata(&[("dynode-rl", &["rerun"])]);
-        assert_eq!(violations(&m).unwrap().len(), 1);
+        for sdk in ["rerun", "re_sdk", "re_sdk_types"] {
+            let m = metadata(&[("dynode-rl", &[sdk])]);
+            assert_eq!(violations(&m).unwrap().len(), 1, "{sdk}");
+        }
     }
 
     #[test]

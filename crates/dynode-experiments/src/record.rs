@@ -1,5 +1,6 @@
-//! Rerun recordings (`recording.rrd`, written with the `rerun` crate 0.36.3; open with the
-//! Rerun viewer 0.36 or newer, e.g. `pip install rerun-sdk==0.46.*` then `rerun FILE`).
+//! Rerun recordings (`recording.rrd`, written with the Rerun SDK 0.36.3, crates `re_sdk` and
+//! `re_sdk_types`; open with the Rerun viewer 0.36 or newer, e.g.
+//! `pip install rerun-sdk==0.46.*` then `rerun FILE`).
 //!
 //! Entity layout of a run's recording ([`entities`]):
 //! - `train/loss`, `train/grad_norm`: scalars on the `step` timeline (training iteration);
@@ -34,7 +35,9 @@ use std::path::Path;
 use anyhow::{Context, Result};
 use dynode_dynamics::EvalSet;
 use dynode_envs::{Drawing, Shape, Trajectory};
-use rerun::{Color, LineStrips2D, Points2D, RecordingStream, Scalars, TextDocument};
+use re_sdk::RecordingStream;
+use re_sdk_types::archetypes::{LineStrips2D, Points2D, Scalars, TextDocument};
+use re_sdk_types::components::Color;
 
 use crate::config::agent::AgentRunSpec;
 use crate::config::{RunSpec, to_ron};
@@ -96,7 +99,7 @@ pub fn write_recording(
     log: impl FnOnce(&RecordingStream) -> Result<()>,
 ) -> Result<()> {
     let tmp = path.with_extension("rrd.tmp");
-    let rec = rerun::RecordingStreamBuilder::new(APPLICATION_ID)
+    let rec = re_sdk::RecordingStreamBuilder::new(APPLICATION_ID)
         .recording_id(recording_id)
         .save(&tmp)
         .with_context(|| format!("creating Rerun recording {}", tmp.display()))?;
@@ -409,18 +412,18 @@ pub fn write_phase_space_recording(
 /// recording's data, or the blueprint of its layout), in file order.
 fn for_each_chunk(
     path: &Path,
-    mut f: impl FnMut(rerun::StoreKind, &rerun::log::Chunk),
+    mut f: impl FnMut(re_sdk::StoreKind, &re_sdk::log::Chunk),
 ) -> Result<()> {
-    use rerun::external::re_log_encoding::DecoderApp;
+    use re_sdk::external::re_log_encoding::DecoderApp;
     let file = std::fs::File::open(path).with_context(|| format!("opening {}", path.display()))?;
     let decoder = DecoderApp::decode_eager(std::io::BufReader::new(file))
         .with_context(|| format!("{} is not a Rerun recording", path.display()))?;
     for msg in decoder {
         let msg = msg.with_context(|| format!("decoding {}", path.display()))?;
-        let rerun::log::LogMsg::ArrowMsg(store, arrow) = msg else {
+        let re_sdk::log::LogMsg::ArrowMsg(store, arrow) = msg else {
             continue;
         };
-        let chunk = rerun::log::Chunk::from_arrow_msg(&arrow)
+        let chunk = re_sdk::log::Chunk::from_arrow_msg(&arrow)
             .with_context(|| format!("decoding a chunk of {}", path.display()))?;
         f(store.kind(), &chunk);
     }
@@ -435,11 +438,11 @@ pub fn read_scalars(
     timeline: &str,
 ) -> Result<std::collections::BTreeMap<String, Vec<(i64, f64)>>> {
     let component = Scalars::descriptor_scalars().component;
-    let timeline = rerun::TimelineName::try_new(timeline)
+    let timeline = re_sdk::TimelineName::try_new(timeline)
         .map_err(|e| anyhow::anyhow!("timeline {timeline:?}: {e}"))?;
     let mut out: std::collections::BTreeMap<String, Vec<(i64, f64)>> = Default::default();
     for_each_chunk(path, |kind, chunk| {
-        if kind != rerun::StoreKind::Recording || chunk.components().get_array(component).is_none()
+        if kind != re_sdk::StoreKind::Recording || chunk.components().get_array(component).is_none()
         {
             return;
         }
@@ -464,12 +467,12 @@ pub fn read_scalars(
 /// (e.g. `("TimeSeries", "/eval/seq0/position")`), in file order; empty without a blueprint.
 /// Used by tests to check the default layout.
 pub fn read_views(path: &Path) -> Result<Vec<(String, String)>> {
-    use rerun::external::re_sdk_types::blueprint::archetypes::ViewBlueprint;
+    use re_sdk_types::blueprint::archetypes::ViewBlueprint;
     let class = ViewBlueprint::descriptor_class_identifier().component;
     let origin = ViewBlueprint::descriptor_space_origin().component;
     let mut out = Vec::new();
     for_each_chunk(path, |kind, chunk| {
-        if kind != rerun::StoreKind::Blueprint {
+        if kind != re_sdk::StoreKind::Blueprint {
             return;
         }
         let classes: Vec<_> = chunk.iter_slices::<String>(class).collect();

@@ -1,5 +1,5 @@
 //! The default layout of a model run's recording: a Rerun blueprint sent with the recording
-//! (the Rust SDK's `rerun::blueprint`, stored first in the `.rrd`), so that the viewer opens on
+//! (the Rust SDK's `re_sdk::blueprint`, stored first in the `.rrd`), so that the viewer opens on
 //! the training loss, the gradient norm and the MPE vs horizon (top row), the env drawings of
 //! the real and the imagined sequence 0 side by side (beside them) and one plot per state
 //! dimension with the true and the predicted series of sequence 0 (bottom grid), on the
@@ -8,13 +8,15 @@
 //! The series styles ([`log_series_styles`]) name and colour the curves of each plot.
 
 use anyhow::Result;
-use rerun::blueprint::components::{LoopMode, PanelState, PlayState};
-use rerun::blueprint::{
+use re_sdk::RecordingStream;
+use re_sdk::blueprint::components::{LoopMode, PanelState, PlayState};
+use re_sdk::blueprint::{
     Blueprint, BlueprintActivation, BlueprintPanel, ContainerLike, Grid, Horizontal,
     SelectionPanel, Spatial2DView, TimePanel, TimeSeriesView, Vertical,
 };
-use rerun::time::TimeInt;
-use rerun::{Color, RecordingStream, SeriesLines};
+use re_sdk::time::TimeInt;
+use re_sdk_types::archetypes::SeriesLines;
+use re_sdk_types::components::Color;
 
 use super::{entities, timelines};
 
