@@ -3,7 +3,7 @@
 //! - `check-deps`: the crate dependency invariants of docs/architecture.md, from `cargo metadata`.
 //! - `tidy`: every `.rs` file opens with a `//!` doc comment.
 //! - `bench [NAME...]`: the benchmark workloads, one line `<name> <steps_per_s>` each, in the
-//!   format of the PyTorch reference (`shared/bench/torch_reference.py`), then details.
+//!   format of the PyTorch reference (`xtask/bench-peers/torch_reference.py`), then details.
 //! - `test [ARGS...]`: the README's test command: installs what the MuJoCo tests need
 //!   (`crates/dynode-mujoco/install-mujoco.sh`, idempotent), then
 //!   `cargo test --workspace --features dynode-experiments/mujoco --no-fail-fast ARGS` (the

@@ -1,8 +1,11 @@
 //! # dynode-experiments
 //!
 //! The `dynode` command-line tool: everything users run to reproduce the DyNODE paper
-//! (Martinez Alvarez et al.) on top of the library crates. This is the only crate of the
-//! workspace that does file IO, CLI parsing, logging (Rerun) and plotting.
+//! (Martinez Alvarez et al.) on top of the library crates. This is the crate of the
+//! workspace that does CLI parsing, logging (Rerun), plotting and the run directories' file IO;
+//! the libraries read files only where reading is their concept (`dynode_dynamics::export`,
+//! behind its `export` feature, loads an exported model; `dynode_envs::reference` replays
+//! recorded reference trajectories).
 //!
 //! ## CLI overview (`dynode --help`, `dynode <command> --help`)
 //!
@@ -53,7 +56,10 @@
 //! - [`run`]: the model-run loop; [`agent`]: the agent-run loop (each readable top to bottom);
 //!   [`record`]: their Rerun recordings (one recording helper for every writer).
 //! - [`sweep`]: many runs of either kind, on a worker pool or as a Slurm script.
-//! - [`stats`]: mean, std, standard error; [`paper`]: the paper's Table 1 values;
+//! - [`stats`]: mean, std, standard error, medians and quantiles, divergence, the paired sign
+//!   test and the bootstrap; [`paper`]: the paper's Table 1 values; [`agreement`]: a
+//!   reproduction's ordering and ratios against them; [`curves`]: learning-curve summaries of
+//!   agent runs (Figure 8);
 //!   [`plot`]: PNG figures; [`report`]: tables and CSVs (and the figures, through [`plot`]).
 //! - [`export`]: writes a trained model as safetensors + JSON; the format and
 //!   [`ExportedModel`](dynode_dynamics::export::ExportedModel), which loads it back for
