@@ -19,8 +19,10 @@ pub enum DynamicsError {
     /// The dataset cannot provide what was asked (e.g. no rollout as long as the training window).
     #[error("dataset: {0}")]
     Dataset(String),
-    /// The training loss became NaN or infinite.
-    #[error("non-finite training loss at iteration {iteration}: {source}")]
+    /// The training loss became NaN or infinite. The tape's finding is the error's
+    /// [`source`](std::error::Error::source) (not repeated in this message, so that a printer
+    /// of the error chain shows it once).
+    #[error("non-finite training loss at iteration {iteration}")]
     NonFiniteLoss {
         /// The iteration (0-based) that produced it.
         iteration: u64,

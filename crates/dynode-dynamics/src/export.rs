@@ -43,8 +43,8 @@ pub const EXPORT_VERSION: u32 = 1;
 /// What can go wrong exporting or loading a model; every variant names the file.
 #[derive(Debug, Error)]
 pub enum ExportError {
-    /// A file cannot be read.
-    #[error("reading {path}: {source}")]
+    /// A file cannot be read (the I/O error is the [`source`](std::error::Error::source)).
+    #[error("reading {path}")]
     Read {
         /// The file.
         path: PathBuf,
@@ -71,8 +71,8 @@ pub enum ExportError {
         description: PathBuf,
     },
     /// The weights do not fit the described model (missing, extra or misshapen arrays) or
-    /// are not a safetensors file.
-    #[error("loading {path}: {source}")]
+    /// are not a safetensors file (what is wrong is the [`source`](std::error::Error::source)).
+    #[error("loading {path}")]
     Weights {
         /// The weights file.
         path: PathBuf,

@@ -106,13 +106,13 @@ struct FitArgs {
     #[arg(long)]
     max_gap: Option<f64>,
     /// Fraction of the episodes held out for evaluation.
-    #[arg(long, default_value_t = 0.2)]
+    #[arg(long, default_value_t = 0.2, allow_negative_numbers = true)]
     held_out: f64,
     /// Model preset.
     #[arg(long, value_enum, default_value = "dynode-rk4")]
     model: ModelPreset,
     /// A model config file (RON `ModelConfig`), instead of a preset.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "model")]
     model_config: Option<PathBuf>,
     /// The data set's name in the summary and reports (default: the file's stem).
     #[arg(long)]
@@ -120,8 +120,8 @@ struct FitArgs {
     /// Training iterations (overrides the model config).
     #[arg(long)]
     iterations: Option<u64>,
-    /// Hidden widths, comma-separated (overrides the model config).
-    #[arg(long, value_delimiter = ',')]
+    /// Hidden widths, comma-separated (overrides the model config); given once.
+    #[arg(long, value_delimiter = ',', action = clap::ArgAction::Set)]
     hidden: Option<Vec<usize>>,
     /// Seed.
     #[arg(long)]
@@ -207,7 +207,7 @@ struct TrainModelArgs {
     #[arg(long, value_enum, default_value = "dynode-rk4")]
     model: ModelPreset,
     /// A model config file (RON `ModelConfig`), instead of a preset.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "model")]
     model_config: Option<PathBuf>,
     /// Training transitions.
     #[arg(long, default_value_t = 1000)]
@@ -218,8 +218,8 @@ struct TrainModelArgs {
     /// Training iterations (overrides the model config).
     #[arg(long)]
     iterations: Option<u64>,
-    /// Hidden widths, comma-separated (overrides the model config).
-    #[arg(long, value_delimiter = ',')]
+    /// Hidden widths, comma-separated (overrides the model config); given once.
+    #[arg(long, value_delimiter = ',', action = clap::ArgAction::Set)]
     hidden: Option<Vec<usize>>,
     /// Run directory.
     #[arg(long)]
@@ -336,7 +336,8 @@ struct ReproduceArgs {
     /// Which table or figure.
     #[arg(value_enum)]
     target: Target,
-    /// The quick profile (fewer tasks, seeds and iterations; minutes instead of an hour).
+    /// The quick profile (fewer tasks, seeds and iterations): minutes, where a full profile takes
+    /// hours (Table 1 ~4 h on two cores; README.md lists each).
     #[arg(long)]
     quick: bool,
     /// Output directory: everything the command writes goes under it.
@@ -452,7 +453,17 @@ fn fit_config(a: &FitArgs) -> Result<(FitConfig, PathBuf)> {
         Some(path) => {
             let text = std::fs::read_to_string(path)
                 .with_context(|| format!("reading {}", path.display()))?;
-            (parse_ron::<FitConfig>(&text, path)?, path.clone())
+            match parse_ron::<FitConfig>(&text, path) {
+                Ok(config) => (config, path.clone()),
+                // A run directory's config.ron is the run itself, which train-model runs.
+                Err(e) if parse_ron::<RunSpec>(&text, path).is_ok() => bail!(
+                    "{}: a run's config.ron (one run of a fit), not a fit config: run it with \
+                     `dynode train-model --config {} --out DIR` ({e:#})",
+                    path.display(),
+                    path.display()
+                ),
+                Err(e) => return Err(e.into()),
+            }
         }
         None => {
             let data = a.data.clone().context("--data is required")?;
@@ -897,6 +908,16 @@ fn train_agent(a: TrainAgentArgs, out: &mut Output) -> Result<()> {
 
 fn report_cmd(a: ReportArgs, out: &mut Output) -> Result<()> {
     let c = crate::results::collect(&a.runs)?;
+    // Nothing at all to report is a wrong path, not an empty table (unfinished runs alone are
+    // reported: the report lists them).
+    if c.dirs.is_empty() && c.csv_files.is_empty() {
+        let paths: Vec<String> = a.runs.iter().map(|p| p.display().to_string()).collect();
+        bail!(
+            "{}: no run directory (one holding config.ron) and no runs.csv found; name the \
+             directories a sweep wrote its runs into",
+            paths.join(", ")
+        );
+    }
     report::write_report(&c, &a.out, a.fig4_samples)?.print(out);
     Ok(())
 }

@@ -563,7 +563,18 @@ fn npy_values(bytes: &[u8]) -> Result<(Vec<usize>, Vec<f64>), String> {
     }
     let shape: Vec<usize> = arr.shape().iter().map(|&d| d as usize).collect();
     let descr = arr.dtype().descr();
-    let err = |e: std::io::Error| format!("reading the values: {e}");
+    let err = |e: std::io::Error| {
+        if e.kind() == std::io::ErrorKind::UnexpectedEof {
+            let n: usize = shape.iter().product();
+            format!(
+                "truncated: the header says shape {shape:?} ({n} values of {}), the data ends \
+                 before them",
+                descr.trim_matches('\'')
+            )
+        } else {
+            format!("reading the values: {e}")
+        }
+    };
     let values: Vec<f64> = match descr.as_str() {
         "'<f8'" => arr.into_vec::<f64>().map_err(err)?,
         "'<f4'" => arr
@@ -1420,6 +1431,46 @@ mod tests {
             ..source(&path)
         };
         assert_eq!(src.load(States::All).unwrap().episodes[0].len(), n - 1);
+        // Cut short inside the values: the message gives the shape the header promised.
+        let mut short = std::fs::read(&src.path).unwrap();
+        short.truncate(short.len() - 5);
+        std::fs::write(&src.path, short).unwrap();
+        let e = src.load(States::All).unwrap_err().to_string();
+        assert!(
+            e.contains("truncated: the header says shape [12, 4] (48 values of <f8)"),
+            "{e}"
+        );
+    }
+
+    /// `np.savez_compressed` writes its arrays deflated: read like `np.savez`'s stored ones.
+    #[test]
+    fn deflated_npz_reads_like_a_stored_one() {
+        use std::io::Write as _;
+        let dir = scratch("deflated");
+        let n = 12;
+        let mut zip = zip::ZipWriter::new(std::io::Cursor::new(Vec::new()));
+        let options = zip::write::SimpleFileOptions::default()
+            .compression_method(zip::CompressionMethod::Deflated);
+        for (name, values) in [
+            ("t", (0..n).map(|k| 0.05 * k as f64).collect::<Vec<_>>()),
+            ("x", (0..n).map(|k| k as f64).collect()),
+            ("v", vec![1.0; n]),
+            ("u", vec![0.5; n]),
+        ] {
+            zip.start_file(format!("{name}.npy"), options).unwrap();
+            let mut npy = Vec::new();
+            crate::arrayfile::write_npy(&mut npy, &[n as u64], &values).unwrap();
+            zip.write_all(&npy).unwrap();
+        }
+        let bytes = zip.finish().unwrap().into_inner();
+        let mut archive = zip::ZipArchive::new(std::io::Cursor::new(&bytes[..])).unwrap();
+        let method = archive.by_index(0).unwrap().compression();
+        assert_eq!(method, zip::CompressionMethod::Deflated);
+        let path = dir.path().join("log.npz");
+        std::fs::write(&path, bytes).unwrap();
+        let data = source(&path).load(States::All).unwrap();
+        assert_eq!(data.episodes[0].len(), n - 1);
+        assert_eq!(data.episodes[0].actions[0], 0.5);
     }
 
     /// A structured `.npy` as numpy writes it (`np.save` of a record array): fields `t` (f8),

@@ -311,7 +311,8 @@ fn write_slurm(
             )
         }
         Target::Fig3 => anyhow::bail!(
-            "--slurm: fig3 is one pipeline, not a sweep of runs; run `dynode reproduce fig3` on              one node"
+            "--slurm: fig3 is one pipeline, not a sweep of runs; run `dynode reproduce fig3` on \
+             one node"
         ),
     };
     write_reproduction_config(root, &config_text)?;

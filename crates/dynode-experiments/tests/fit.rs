@@ -231,6 +231,36 @@ fn bad_input_is_refused_before_anything_is_written() {
         e.contains("'--config <CONFIG>' cannot be used with '--seed"),
         "{e}"
     );
+    // A preset named beside a model config file would be ignored: refused.
+    let mut args = fit_args(s(&bad), s(&out), "dynode-euler");
+    args.extend(["--model-config", "m.ron"]);
+    let e = refused(&args);
+    assert!(
+        e.contains("'--model <MODEL>' cannot be used with '--model-config"),
+        "{e}"
+    );
+    // A second --hidden would add layers to the first: refused.
+    let mut args = fit_args(s(&bad), s(&out), "nn");
+    args.extend(["--hidden", "4"]);
+    let e = refused(&args);
+    assert!(
+        e.contains("'--hidden <HIDDEN>' cannot be used multiple times"),
+        "{e}"
+    );
+    // A negative fraction reaches the range check (not clap's "unexpected argument '-0'").
+    let mut args = fit_args(s(&bad), s(&out), "nn");
+    args.extend(["--held-out", "-0.5"]);
+    let e = refused(&args);
+    assert!(e.contains("-0.5: must be in (0, 1)"), "{e}");
+    // A report of nothing (no run directory under the path) is an error, not an empty table.
+    let empty = dir.join("empty");
+    std::fs::create_dir(&empty).unwrap();
+    let e = refused(&["report", s(&empty), "--out", s(&dir.join("rep"))]);
+    assert!(
+        e.contains("no run directory (one holding config.ron)"),
+        "{e}"
+    );
+    assert!(!dir.join("rep").exists());
     assert!(!out.exists(), "nothing written for bad input");
 
     // Data that change under a run are never mixed into it.
@@ -239,6 +269,17 @@ fn bad_input_is_refused_before_anything_is_written() {
     let mut args = fit_args(s(&data), s(&out), "dynode-euler");
     args.extend(["--stop-after", "20"]);
     dynode(&args).unwrap();
+    // The run's config.ron given to fit is named for what it is, with the command that runs it.
+    let spec = out.join("config.ron");
+    let e = format!(
+        "{:#}",
+        dynode(&["fit", "--config", s(&spec), "--out", s(&dir.join("x"))]).unwrap_err()
+    );
+    assert!(
+        e.contains("a run's config.ron (one run of a fit), not a fit config")
+            && e.contains("dynode train-model --config"),
+        "{e}"
+    );
     let mut text = std::fs::read_to_string(&data).unwrap();
     text.push_str("10,0,0,0,0\n10,0.05,0,0,0\n");
     std::fs::write(&data, text).unwrap();

@@ -453,6 +453,17 @@ impl RlConfig {
                 "must be at least 1 (the first update needs data)".into(),
             );
         }
+        // Updates run at the steps `learning_starts..=total_steps` (the step counts the
+        // transition just taken), so beyond the end no update would ever run.
+        if self.learning_starts > self.total_steps {
+            return bad(
+                "learning_starts",
+                format!(
+                    "{}: beyond total_steps ({}), no update would run",
+                    self.learning_starts, self.total_steps
+                ),
+            );
+        }
         if self.log_every == 0 {
             return bad("log_every", "must be at least 1".into());
         }
@@ -489,6 +500,18 @@ impl RlConfig {
                     "model_training.steps and warmup_steps are both 0: the model would never \
                      train"
                         .into(),
+                );
+            }
+            // Expansion starts at the first update at or after `mve.start_step`: beyond the
+            // last update the run would be plain SAC with a model trained for nothing.
+            if self.mve.start_step > self.total_steps {
+                return bad(
+                    "mve.start_step",
+                    format!(
+                        "{}: beyond total_steps ({}), value expansion would never start (use \
+                         algorithm sac for no expansion)",
+                        self.mve.start_step, self.total_steps
+                    ),
                 );
             }
             if self.mve.horizon == 0 {
@@ -567,6 +590,45 @@ mod tests {
         assert_eq!(field(&c), "model.hidden[0]");
         // Value expansion with the paper's sizes is far below the limit.
         RlConfig::new(Algorithm::DynodeSac).validate().unwrap();
+    }
+
+    /// A schedule whose updates, or whose value expansion, would start after the run's last
+    /// step trains nothing (or is plain SAC under another name): refused; at the last step
+    /// itself it still runs once.
+    #[test]
+    fn schedules_beyond_the_run_are_refused() {
+        let field = |c: &RlConfig| match c.validate() {
+            Err(RlError::Config { field, why }) => {
+                assert!(why.contains("beyond total_steps (400)"), "{field}: {why}");
+                field
+            }
+            other => panic!("{other:?}"),
+        };
+        let short = RlConfig {
+            total_steps: 400,
+            learning_starts: 401,
+            ..RlConfig::default()
+        };
+        assert_eq!(field(&short), "learning_starts");
+        RlConfig {
+            learning_starts: 400,
+            ..short.clone()
+        }
+        .validate()
+        .unwrap();
+        let mut c = RlConfig {
+            learning_starts: 100,
+            ..short.clone()
+        };
+        c.algorithm = Algorithm::MveSac;
+        c.mve.start_step = 401;
+        assert_eq!(field(&c), "mve.start_step");
+        c.mve.start_step = 400;
+        c.validate().unwrap();
+        // Plain SAC never expands: its `mve` is ignored.
+        c.algorithm = Algorithm::Sac;
+        c.mve.start_step = 5000;
+        c.validate().unwrap();
     }
 
     #[test]

@@ -210,7 +210,7 @@ fn bad_input_is_an_error() {
     assert!(sac.act(&[0.0; 5], true, &mut rng, &mut [0.0; 2]).is_err());
     // A checkpoint restores only onto the same task.
     let env = dynode_envs::make("cartpole-swingup").unwrap();
-    let t = Trainer::new(small(Algorithm::Sac, 10), env).unwrap();
+    let t = Trainer::new(small(Algorithm::Sac, 200), env).unwrap();
     let other = dynode_envs::make("cartpole-balance").unwrap();
     assert!(Trainer::from_checkpoint(&t.checkpoint(), other).is_err());
     // Unknown config fields are rejected.

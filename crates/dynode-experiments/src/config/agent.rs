@@ -239,7 +239,7 @@ mod tests {
         tasks: ["mountaincar-continuous"],
         algorithms: ["sac", "dynode-sac"],
         seeds: [0, 1],
-        rl: (total_steps: 300, sac: (hidden: [16, 16])),
+        rl: (total_steps: 300, learning_starts: 100, mve: (start_step: 200), sac: (hidden: [16, 16])),
     )"#;
 
     #[test]
