@@ -859,3 +859,182 @@ fn outputs_never_replace_directories_or_links() {
     names.sort();
     assert_eq!(names, ["link", "taken"], "no temporary file left");
 }
+
+/// Every file of `dir` (recursively, relative names) with its bytes.
+fn snapshot(dir: &Path) -> Vec<(PathBuf, Vec<u8>)> {
+    fn walk(root: &Path, p: &Path, acc: &mut Vec<(PathBuf, Vec<u8>)>) {
+        for e in std::fs::read_dir(p).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                walk(root, &p, acc);
+            } else {
+                let rel = p.strip_prefix(root).unwrap().to_path_buf();
+                acc.push((rel, std::fs::read(&p).unwrap()));
+            }
+        }
+    }
+    let mut acc = Vec::new();
+    walk(dir, dir, &mut acc);
+    acc.sort();
+    acc
+}
+
+#[test]
+fn outputs_never_replace_existing_files() {
+    let root = tmp("no-replace");
+    let root = root.path();
+    let run = root.join("run");
+    small_run(&run, "nn", "200", &[]).unwrap();
+    let before = snapshot(&run);
+    // `evaluate --out` onto the run's own files (or any existing file): refused before the
+    // evaluation, the run intact.
+    for f in ["summary.json", "checkpoint.json", "config.ron"] {
+        let target = run.join(f);
+        let msg = err_of(dynode(&["evaluate", s(&run), "--out", s(&target)]));
+        assert!(
+            msg.starts_with(&format!("{}: exists; name another file", target.display())),
+            "{msg}"
+        );
+    }
+    // `collect --out` onto a run's metrics.csv or a user's CSV: refused before collecting.
+    let user = root.join("mine.csv");
+    std::fs::write(&user, "a,b\n1,2\n").unwrap();
+    for target in [run.join("metrics.csv"), user.clone()] {
+        let msg = err_of(dynode(&[
+            "collect",
+            "--task",
+            "mountaincar-continuous",
+            "--samples",
+            "10",
+            "--out",
+            s(&target),
+        ]));
+        assert!(msg.contains(": exists; name another file"), "{msg}");
+    }
+    assert_eq!(snapshot(&run), before, "the run is untouched");
+    assert_eq!(std::fs::read_to_string(&user).unwrap(), "a,b\n1,2\n");
+    // A new file is written, once.
+    let eval = root.join("eval.json");
+    dynode(&["evaluate", s(&run), "--out", s(&eval)]).unwrap();
+    let first = std::fs::read(&eval).unwrap();
+    assert!(err_of(dynode(&["evaluate", s(&run), "--out", s(&eval)])).contains("exists"));
+    assert_eq!(std::fs::read(&eval).unwrap(), first);
+    let data = root.join("data.json");
+    let collect = || {
+        dynode(&[
+            "collect",
+            "--task",
+            "mountaincar-continuous",
+            "--samples",
+            "10",
+            "--out",
+            s(&data),
+        ])
+    };
+    collect().unwrap();
+    assert!(err_of(collect()).contains("exists"));
+
+    // `report --out` a run directory, `reproduce --out` a run directory: refused, nothing
+    // written into it.
+    let msg = err_of(dynode(&["report", s(&run), "--out", s(&run)]));
+    assert!(
+        msg.starts_with(&format!("--out {}: a run directory", run.display())),
+        "{msg}"
+    );
+    let config = root.join("tiny.ron");
+    std::fs::write(&config, TINY).unwrap();
+    let msg = err_of(dynode(&[
+        "reproduce",
+        "table1",
+        "--config",
+        s(&config),
+        "--out",
+        s(&run),
+        "--quiet",
+    ]));
+    assert!(
+        msg.contains("a run directory (it holds config.ron)"),
+        "{msg}"
+    );
+    assert_eq!(snapshot(&run), before, "the run is untouched");
+
+    // `--slurm FILE`: an earlier script of ours is regenerated in place, anything else is
+    // refused before anything is written.
+    let out = root.join("sweep");
+    let script = root.join("job.sh");
+    let slurm = |file: &Path| dynode(&["sweep", s(&config), "--out", s(&out), "--slurm", s(file)]);
+    slurm(&script).unwrap();
+    std::fs::write(
+        &script,
+        std::fs::read_to_string(&script).unwrap() + "# edited\n",
+    )
+    .unwrap();
+    slurm(&script).unwrap();
+    assert!(
+        !std::fs::read_to_string(&script)
+            .unwrap()
+            .contains("# edited")
+    );
+    std::fs::remove_dir_all(&out).unwrap();
+    let msg = err_of(slurm(&user));
+    assert!(msg.contains("mine.csv: exists"), "{msg}");
+    assert_eq!(std::fs::read_to_string(&user).unwrap(), "a,b\n1,2\n");
+    assert!(!out.exists(), "nothing written for a refused --slurm FILE");
+}
+
+#[test]
+fn runs_never_take_over_a_directory_that_is_not_theirs() {
+    let root = tmp("takeover");
+    let root = root.path();
+    // A user's folder with a metrics.csv and a recording; another tool's checkpoint.
+    let user = root.join("user");
+    std::fs::create_dir(&user).unwrap();
+    std::fs::write(user.join("metrics.csv"), "mine\n").unwrap();
+    std::fs::write(user.join("recording.rrd"), "mine").unwrap();
+    let tool = root.join("tool");
+    std::fs::create_dir(&tool).unwrap();
+    std::fs::write(tool.join("checkpoint.json"), "{}").unwrap();
+    for dir in [&user, &tool] {
+        let before = snapshot(dir);
+        let msg = err_of(small_run(dir, "nn", "200", &[]));
+        assert!(
+            msg.contains(&format!(
+                "{} is not empty but holds no config.ron",
+                dir.display()
+            )),
+            "{msg}"
+        );
+        assert_eq!(
+            snapshot(dir),
+            before,
+            "nothing written, not even a lock file"
+        );
+    }
+    // A run whose config.ron was deleted, run again with another seed.
+    let run = root.join("run");
+    small_run(&run, "nn", "200", &["--stop-after", "25"]).unwrap();
+    std::fs::remove_file(run.join("config.ron")).unwrap();
+    let before = snapshot(&run);
+    let msg = err_of(small_run(&run, "nn", "200", &["--seed", "1"]));
+    assert!(
+        msg.contains("holds no config.ron (it holds checkpoint."),
+        "{msg}"
+    );
+    assert_eq!(snapshot(&run), before);
+    // The same for a sweep's run directories.
+    let out = root.join("sweep");
+    let dir = out.join("runs/mountaincar-continuous/nn/n50/seed0");
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(dir.join("metrics.csv"), "mine\n").unwrap();
+    let config = root.join("tiny.ron");
+    std::fs::write(&config, TINY).unwrap();
+    let msg = err_of(dynode(&["sweep", s(&config), "--out", s(&out), "--quiet"]));
+    assert!(
+        msg.contains("holds no config.ron (it holds metrics.csv)"),
+        "{msg}"
+    );
+    assert_eq!(
+        std::fs::read_to_string(dir.join("metrics.csv")).unwrap(),
+        "mine\n"
+    );
+}

@@ -29,7 +29,7 @@ use crate::outln;
 use crate::output::Output;
 use crate::reproduce::{Settings, Target};
 use crate::run::{self, RunOptions, RunOutcome};
-use crate::rundir::{read_spec, write_output};
+use crate::rundir::{check_new_output, read_spec, write_new_output};
 use crate::sweep::{Job, Selection, SlurmCommand};
 use crate::{data, report, sweep};
 
@@ -150,7 +150,7 @@ struct PredictArgs {
     #[arg(long)]
     data: PathBuf,
     /// Output file: `.csv` (file, row, episode, time, states) or `.npy` (`float64 [rows,
-    /// states]`). Refused if it exists; missing directories are created.
+    /// states]`). Refused if it exists (never replaced); missing directories are created.
     #[arg(long)]
     out: PathBuf,
 }
@@ -179,7 +179,8 @@ struct CollectArgs {
     /// Seed (combined with the task name, as for training data).
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Output JSON file (missing directories are created).
+    /// Output JSON file: refused if it exists (never replaced); missing directories are
+    /// created.
     #[arg(long)]
     out: PathBuf,
 }
@@ -242,7 +243,8 @@ struct EvaluateArgs {
     /// Evaluation seed (default: the run's protocol).
     #[arg(long)]
     eval_seed: Option<u64>,
-    /// Write the evaluation report here as JSON (missing directories are created).
+    /// Write the evaluation report here as JSON: refused if the file exists (never replaced);
+    /// missing directories are created.
     #[arg(long)]
     out: Option<PathBuf>,
 }
@@ -284,7 +286,8 @@ struct RunsArgs {
     /// Parallel runs (default: the number of cores).
     #[arg(long, value_parser = at_least_one)]
     jobs: Option<usize>,
-    /// Write a Slurm job-array script to this file instead of running.
+    /// Write a Slurm job-array script to this file instead of running (an earlier dynode
+    /// script there is replaced, any other file refused).
     #[arg(long)]
     slurm: Option<PathBuf>,
     /// Run only the run with this index (0-based; used by the Slurm script).
@@ -323,7 +326,8 @@ struct ReportArgs {
     /// reports' runs.csv files (their numbers only: no Figure 4 from them).
     #[arg(required = true)]
     runs: Vec<PathBuf>,
-    /// Output directory for table1.md, runs.csv and the PNGs.
+    /// Output directory for table1.md, runs.csv and the PNGs (not a run directory, nor the
+    /// data directory of a `dynode fit` run reported).
     #[arg(long)]
     out: PathBuf,
     /// Training-set size of Figure 4 (the closest present is used).
@@ -353,7 +357,8 @@ struct ReproduceArgs {
     quiet: bool,
     /// Write a Slurm script to this file instead of running: `bash FILE` submits the runs
     /// without a summary yet as a job array (one run per task) and an aggregation job
-    /// (afterok) that writes the report; run it again after a failure.
+    /// (afterok) that writes the report; run it again after a failure. An earlier dynode
+    /// script there is replaced, any other file refused.
     #[arg(long)]
     slurm: Option<PathBuf>,
 }
@@ -516,6 +521,7 @@ fn preset(p: ModelPreset) -> ModelConfig {
 
 fn fit_cmd(a: FitArgs, out: &mut Output) -> Result<()> {
     let (config, path) = fit_config(&a)?;
+    check_fit_paths(&config.data.path, &a.out)?;
     // Everything is read and validated here, before any directory is touched.
     let (spec, data) = config.spec(&path)?;
     // The same fit on files that changed since: say so (the run directory refuses the new spec
@@ -552,6 +558,28 @@ fn fit_cmd(a: FitArgs, out: &mut Output) -> Result<()> {
         data.held_out.steps,
     );
     execute_run(&spec, &a.out, a.stop_after, &about, out)
+}
+
+/// Refuses a fit whose run directory `out` would be mixed with its `data`: `out` equal to or
+/// inside a data directory (the run's metrics.csv would be read as data by the next fit of that
+/// directory), or the data inside `out` (the run directory would hold files that are not the
+/// run's).
+fn check_fit_paths(data: &Path, out: &Path) -> Result<()> {
+    let (d, o) = (data.display(), out.display());
+    if data.is_dir() && crate::rundir::is_within(out, data) {
+        bail!(
+            "--out {o}: is the data directory {d} or inside it: the run's files (metrics.csv, \
+             ...) would be read as data by the next fit of {d}; choose an --out directory \
+             outside it"
+        );
+    }
+    if crate::rundir::is_within(data, out) {
+        bail!(
+            "--out {o}: holds the data {d}: a run directory holds only its run's files; choose \
+             an --out directory that does not contain the data, or move the data out of it"
+        );
+    }
+    Ok(())
 }
 
 /// Executes (or resumes, or skips) the model run of `spec` in `dir` and prints its result
@@ -625,13 +653,7 @@ fn predict_cmd(a: PredictArgs, out: &mut Output) -> Result<()> {
     if !matches!(ext.as_deref(), Some("csv" | "npy")) {
         bail!("--out {}: name a .csv or .npy file", a.out.display());
     }
-    if a.out.exists() {
-        bail!(
-            "--out {}: exists; choose another file or delete it (predictions never replace a \
-                 file)",
-            a.out.display()
-        );
-    }
+    check_new_output(&a.out)?;
     let source = crate::logdata::LogSource {
         path: a.data.clone(),
         ..logs.source.clone()
@@ -642,7 +664,7 @@ fn predict_cmd(a: PredictArgs, out: &mut Output) -> Result<()> {
     } else {
         pred.to_npy()?
     };
-    write_output(&a.out, &bytes)?;
+    write_new_output(&a.out, &bytes)?;
     let episodes = pred.rows.last().map_or(0, |r| r.episode + 1);
     outln!(
         out,
@@ -701,10 +723,12 @@ fn collect(a: CollectArgs, out: &mut Output) -> Result<()> {
     if a.max_len == 0 {
         bail!("--max-len 0: must be at least 1 (0 collects nothing)");
     }
+    // Before collecting, which may take a while.
+    check_new_output(&a.out)?;
     let mut env = crate::tasks::make(name)?;
     let trajs = data::training_data(env.as_mut(), name, a.samples, a.max_len, a.seed)?;
     let json = serde_json::to_vec(&trajs).context("serialising trajectories")?;
-    write_output(&a.out, &json)?;
+    write_new_output(&a.out, &json)?;
     outln!(
         out,
         "{} rollouts, {} transitions of {name} -> {}",
@@ -826,12 +850,10 @@ fn evaluate_cmd(a: EvaluateArgs, out: &mut Output) -> Result<()> {
         };
         anyhow::anyhow!("--{field} {v}: {why}")
     })?;
-    // Checked before the evaluation, which may take a while.
-    if let Some(out) = a.out.as_ref().filter(|o| o.is_dir()) {
-        bail!(
-            "--out {}: a directory; name a file for the JSON report",
-            out.display()
-        );
+    // Checked before the evaluation, which may take a while: the report never replaces a file
+    // (`--out RUN/summary.json` would corrupt the run).
+    if let Some(out) = &a.out {
+        check_new_output(out)?;
     }
     let (iteration, rep) = run::reevaluate(&a.run, &spec, &eval)?;
     // The sequences evaluated: logged data may hold fewer than asked for.
@@ -854,7 +876,7 @@ fn evaluate_cmd(a: EvaluateArgs, out: &mut Output) -> Result<()> {
         eval.steps
     );
     if let Some(out) = a.out {
-        write_output(&out, &serde_json::to_vec_pretty(&rep)?)?;
+        write_new_output(&out, &serde_json::to_vec_pretty(&rep)?)?;
     }
     Ok(())
 }
@@ -896,7 +918,24 @@ fn train_agent(a: TrainAgentArgs, out: &mut Output) -> Result<()> {
 }
 
 fn report_cmd(a: ReportArgs, out: &mut Output) -> Result<()> {
+    crate::rundir::refuse_run_dir_as_out("--out", &a.out)?;
     let c = crate::results::collect(&a.runs)?;
+    // Nor into the data directory of a fit reported: its next fit would read runs.csv as data.
+    for d in &c.dirs {
+        if let Ok(spec) = read_spec::<RunSpec>(d)
+            && let Some(logs) = &spec.logs
+            && logs.source.path.is_dir()
+            && crate::rundir::is_within(&a.out, &logs.source.path)
+        {
+            bail!(
+                "--out {}: is the data directory {} of the run {} or inside it: its next fit \
+                 would read the report's files (runs.csv) as data; choose another --out",
+                a.out.display(),
+                logs.source.path.display(),
+                d.display()
+            );
+        }
+    }
     report::write_report(&c, &a.out, a.fig4_samples)?.print(out);
     Ok(())
 }

@@ -229,6 +229,8 @@ pub fn reproduce(settings: &Settings, out: &mut Output) -> Result<()> {
     let (label, text) = reproduction_config(settings)?;
     let path = PathBuf::from(&label);
     let root = &settings.out;
+    // Its config.ron would replace the run's.
+    crate::rundir::refuse_run_dir_as_out("--out", root)?;
     std::fs::create_dir_all(root).with_context(|| format!("creating {}", root.display()))?;
     let _lock = lock_dir(root)?;
     let r = Reproduction {
@@ -314,6 +316,8 @@ fn write_slurm(
             "--slurm: fig3 is one pipeline, not a sweep of runs; run `dynode reproduce fig3` on              one node"
         ),
     };
+    // Before anything is written.
+    sweep::check_slurm_file(file)?;
     write_reproduction_config(root, &config_text)?;
     let job = sweep::SlurmJob {
         command,

@@ -572,13 +572,12 @@ pub fn read_runs_csv(path: &Path) -> Result<Vec<RunSummary>> {
 fn find_runs(p: &Path, out: &mut Vec<PathBuf>) -> Result<()> {
     // A sweep's or reproduction's output: its config.ron is the experiment's, its runs are
     // below `runs/`.
-    let runs = p.join(files::RUNS);
-    if p.join(files::CONFIG).is_file() && runs.is_dir() {
-        return find_runs(&runs, out);
-    }
-    if p.join(files::CONFIG).is_file() {
+    if crate::rundir::is_run_dir(p) {
         out.push(p.to_path_buf());
         return Ok(());
+    }
+    if p.join(files::CONFIG).is_file() {
+        return find_runs(&p.join(files::RUNS), out);
     }
     let mut entries: Vec<PathBuf> = std::fs::read_dir(p)
         .with_context(|| format!("listing {}", p.display()))?

@@ -13,6 +13,15 @@
 //! - **Whole files only.** [`write_atomic`] writes a temporary `NAME.<pid>.<n>.tmp` beside the
 //!   target and renames it over; a failed write removes its temporary file, claiming a
 //!   directory removes those of dead processes, and only regular files are ever replaced.
+//!   A file the user names for a command's output (`--out FILE`) is never replaced at all:
+//!   [`write_new_output`] publishes its temporary file with a hard link, which fails if
+//!   anything is there, so of two writers exactly one wins ([`check_new_output`] refuses an
+//!   existing file before the work starts; only `--slurm FILE` regenerates its own script,
+//!   [`replace_own_output`]).
+//! - **Only empty or own directories become run directories.** [`claim_dir`] refuses a
+//!   directory that holds files but no `config.ron` ([`check_claimable`]) before writing
+//!   anything, and accepts what a claim killed at any point leaves (the lock file, our
+//!   temporary files).
 //!   A checkpoint's array files are written first, under names holding their checksums, then
 //!   `checkpoint.json`, which records their sizes and SHA-256; loading verifies both before
 //!   restoring anything. Array files no `checkpoint.json` refers to any more (an older
@@ -444,8 +453,16 @@ impl<S: DirSpec> RunDir<S> {
 /// `config.ron`, or checks that the one there is the same run (possibly written by another
 /// experiment, whose label it keeps; a directory holding another run, of either kind, is
 /// refused, never overwritten).
+///
+/// A directory without `config.ron` is claimed only if it is missing or holds nothing but what
+/// an interrupted claim leaves ([`check_claimable`]: the lock file, our temporary files); any
+/// other content (a user's files, another tool's, a run whose config.ron was deleted) is
+/// refused before anything is written, the lock file included.
 pub fn claim_dir<T: DirSpec>(spec: &T, dir: &Path) -> Result<RunDir<T>> {
+    check_claimable(dir)?;
     let lock = lock_dir(dir)?;
+    // Again under the lock: something may have been written there since the first look.
+    check_claimable(dir)?;
     remove_stale_tmp(dir)?;
     let path = dir.join(files::CONFIG);
     let claimed = |text: &str, lock| RunDir {
@@ -476,6 +493,115 @@ pub fn claim_dir<T: DirSpec>(spec: &T, dir: &Path) -> Result<RunDir<T>> {
     let text = to_ron(spec);
     write_atomic(&path, text.as_bytes())?;
     Ok(claimed(&text, lock))
+}
+
+/// Checks that `dir` may be claimed as a run directory: it is missing, holds `config.ron`
+/// (whether it is this run's is checked by [`claim_dir`]), or holds nothing but what a claim
+/// killed at any point leaves: the lock file and temporary files of [`write_atomic`] for the
+/// run's own files (a dead process's `config.ron.<pid>.<n>.tmp`, ...). Anything else is
+/// refused, naming what the directory holds: claiming would replace its files (`metrics.csv`,
+/// `recording.rrd`) or mix a new run into them.
+pub fn check_claimable(dir: &Path) -> Result<()> {
+    match std::fs::symlink_metadata(dir) {
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+        Err(e) => return Err(e).with_context(|| format!("inspecting {}", dir.display())),
+        // A symbolic link to a directory is followed, as `create_dir_all` follows it.
+        Ok(_) if dir.is_dir() => {}
+        Ok(m) => bail!(
+            "{}: exists and is a {}, not a run directory; use another --out directory",
+            dir.display(),
+            kind(&m.file_type()).replace("non-regular file", "file")
+        ),
+    }
+    if std::fs::symlink_metadata(dir.join(files::CONFIG)).is_ok() {
+        return Ok(());
+    }
+    let entries = std::fs::read_dir(dir).with_context(|| format!("listing {}", dir.display()))?;
+    let mut foreign = Vec::new();
+    for entry in entries {
+        let entry = entry.with_context(|| format!("listing {}", dir.display()))?;
+        let name = entry.file_name().to_string_lossy().into_owned();
+        let is_file = entry.file_type().is_ok_and(|t| t.is_file());
+        if !(is_file && (name == files::LOCK || is_our_tmp(&name))) {
+            foreign.push(name);
+        }
+    }
+    if foreign.is_empty() {
+        return Ok(());
+    }
+    foreign.sort();
+    let n = foreign.len();
+    let mut listed = foreign
+        .iter()
+        .take(5)
+        .map(String::as_str)
+        .collect::<Vec<_>>()
+        .join(", ");
+    if n > 5 {
+        listed.push_str(&format!(" and {} more", n - 5));
+    }
+    bail!(
+        "{} is not empty but holds no {} (it holds {listed}): refusing to make it a run \
+         directory, which would replace or mix with its files; use a new or empty --out \
+         directory, or, if it is a dynode run whose {} was deleted, put that file back",
+        dir.display(),
+        files::CONFIG,
+        files::CONFIG
+    )
+}
+
+/// Whether `dir` is a run directory as `dynode report` finds them: it holds `config.ron` and is
+/// not the output of a sweep or reproduction (whose config.ron is the experiment's, beside its
+/// `runs/`).
+pub fn is_run_dir(dir: &Path) -> bool {
+    dir.join(files::CONFIG).is_file() && !dir.join(files::RUNS).is_dir()
+}
+
+/// Refuses `out`, the output directory of `flag` (`report --out`, `reproduce --out`), if it is
+/// a run directory ([`is_run_dir`]): the command's files (`runs.csv`, `table1.md`, a
+/// reproduction's `config.ron`) would be mixed into the run or replace its own.
+pub fn refuse_run_dir_as_out(flag: &str, out: &Path) -> Result<()> {
+    if is_run_dir(out) {
+        bail!(
+            "{flag} {}: a run directory (it holds {}): this command's files would be mixed \
+             into it or replace the run's own; choose another directory, e.g. a new one beside \
+             it",
+            out.display(),
+            files::CONFIG
+        );
+    }
+    Ok(())
+}
+
+/// `path` made absolute with its symbolic links and `..` resolved, as far as it exists (the
+/// missing rest is appended, its `..` resolved lexically): for comparing paths that may not
+/// exist yet, such as an `--out` directory.
+pub fn resolved_path(path: &Path) -> PathBuf {
+    use std::path::Component;
+    let abs = std::path::absolute(path).unwrap_or_else(|_| path.to_path_buf());
+    let mut out = PathBuf::new();
+    // Whether `out` exists (and is canonical) so far.
+    let mut real = true;
+    for c in abs.components() {
+        if real && let Ok(r) = std::fs::canonicalize(out.join(c)) {
+            out = r;
+            continue;
+        }
+        real = matches!(c, Component::RootDir | Component::Prefix(_));
+        match c {
+            Component::ParentDir => {
+                out.pop();
+            }
+            Component::CurDir => {}
+            c => out.push(c),
+        }
+    }
+    out
+}
+
+/// Whether `inner` is `outer` or inside it, once both are [`resolved_path`]s.
+pub fn is_within(inner: &Path, outer: &Path) -> bool {
+    resolved_path(inner).starts_with(resolved_path(outer))
 }
 
 /// Reads a run directory's `config.ron`.
@@ -537,15 +663,94 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     write_atomic_with(path, |f| f.write_all(bytes))
 }
 
-/// [`write_atomic`] for a file the user named (`--out FILE`, `--slurm FILE`): its missing parent
-/// directories are created first, as the commands that write a directory create it.
-pub fn write_output(path: &Path, bytes: &[u8]) -> Result<()> {
+/// Checks, before a command does its work, that the file the user named for its output
+/// (`--out FILE`) can be written by [`write_new_output`]: nothing is there yet. An existing
+/// file is refused (it may be anything: a user's CSV, a run's `summary.json` or
+/// `checkpoint.json`), as is a directory, link, device or pipe.
+pub fn check_new_output(path: &Path) -> Result<()> {
+    match std::fs::symlink_metadata(path) {
+        Ok(m) if !m.file_type().is_file() => Err(not_a_file(path, &m)),
+        Ok(_) => Err(exists(path)),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(()),
+        Err(e) => Err(e).with_context(|| format!("inspecting {}", path.display())),
+    }
+}
+
+/// Writes a file the user named for a command's output (`--out FILE` of `collect`, `evaluate`,
+/// `predict`) as a new file: never replacing anything, even a file that appears while it is
+/// written (of two processes writing the same new file, exactly one succeeds, the other gets
+/// the error of [`check_new_output`]). Missing parent directories are created first, as the
+/// commands that write a directory create it. The content is written to a temporary file
+/// beside it and published whole (see [`write_atomic`]).
+pub fn write_new_output(path: &Path, bytes: &[u8]) -> Result<()> {
+    create_parent(path)?;
+    write_atomic_as(path, |f| f.write_all(bytes), Publish::New)
+}
+
+/// Checks, before a command does its work, that [`replace_own_output`] may write `path`:
+/// nothing is there, or a regular file whose content `is_own` recognises as an earlier output
+/// of the command.
+pub fn check_own_output(path: &Path, is_own: impl Fn(&[u8]) -> bool) -> Result<bool> {
+    match std::fs::symlink_metadata(path) {
+        Ok(m) if m.file_type().is_file() => {
+            let old = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+            if is_own(&old) {
+                Ok(true)
+            } else {
+                Err(exists(path))
+            }
+        }
+        _ => check_new_output(path).map(|()| false),
+    }
+}
+
+/// Writes a file the user named that the command regenerates (`--slurm FILE`), replacing only
+/// an earlier one of its own: an existing file whose content `is_own` does not recognise (a
+/// user's file, a run's) is refused as by [`check_new_output`], a missing one is written as by
+/// [`write_new_output`].
+pub fn replace_own_output(path: &Path, bytes: &[u8], is_own: impl Fn(&[u8]) -> bool) -> Result<()> {
+    if check_own_output(path, is_own)? {
+        write_atomic(path, bytes)
+    } else {
+        write_new_output(path, bytes)
+    }
+}
+
+/// Creates the missing parent directories of `path`.
+fn create_parent(path: &Path) -> Result<()> {
     if let Some(p) = path.parent()
         && !p.as_os_str().is_empty()
     {
         std::fs::create_dir_all(p).with_context(|| format!("creating {}", p.display()))?;
     }
-    write_atomic(path, bytes)
+    Ok(())
+}
+
+/// The error for an output file that exists.
+fn exists(path: &Path) -> anyhow::Error {
+    anyhow::anyhow!(
+        "{}: exists; name another file, or delete this one first (dynode never replaces an \
+         existing file with a command's output)",
+        path.display()
+    )
+}
+
+/// The error for a target that is not a regular file.
+fn not_a_file(path: &Path, m: &std::fs::Metadata) -> anyhow::Error {
+    anyhow::anyhow!(
+        "{}: refusing to replace a {} with a file",
+        path.display(),
+        kind(&m.file_type())
+    )
+}
+
+/// How [`write_atomic_as`] puts its temporary file in place.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Publish {
+    /// Renamed over the target (a regular file there is replaced).
+    Replace,
+    /// Hard-linked to the target's name, which fails if anything is there, then removed.
+    New,
 }
 
 /// [`write_atomic`] with the content written by `write` (a failure of `write`, like any other,
@@ -554,12 +759,18 @@ fn write_atomic_with(
     path: &Path,
     write: impl FnOnce(&mut File) -> std::io::Result<()>,
 ) -> Result<()> {
+    write_atomic_as(path, write, Publish::Replace)
+}
+
+/// [`write_atomic_with`], publishing the temporary file as `publish` says.
+fn write_atomic_as(
+    path: &Path,
+    write: impl FnOnce(&mut File) -> std::io::Result<()>,
+    publish: Publish,
+) -> Result<()> {
     match std::fs::symlink_metadata(path) {
-        Ok(m) if !m.file_type().is_file() => bail!(
-            "{}: refusing to replace a {} with a file",
-            path.display(),
-            kind(&m.file_type())
-        ),
+        Ok(m) if !m.file_type().is_file() => return Err(not_a_file(path, &m)),
+        Ok(_) if publish == Publish::New => return Err(exists(path)),
         Ok(_) => {}
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
         Err(e) => return Err(e).with_context(|| format!("inspecting {}", path.display())),
@@ -585,14 +796,59 @@ fn write_atomic_with(
         .and_then(|()| f.sync_all())
         .with_context(|| format!("writing {}", tmp.display()));
     drop(f);
-    let done = written.and_then(|()| {
-        std::fs::rename(&tmp, path)
-            .with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))
+    let done = written.and_then(|()| match publish {
+        Publish::Replace => std::fs::rename(&tmp, path)
+            .with_context(|| format!("renaming {} to {}", tmp.display(), path.display())),
+        Publish::New => publish_new(&tmp, path, |a, b| std::fs::hard_link(a, b)),
     });
-    if done.is_err() {
+    if done.is_err() || publish == Publish::New {
         let _ = std::fs::remove_file(&tmp);
     }
     done
+}
+
+/// Puts the complete temporary file `tmp` at `path` (in the same directory) unless something
+/// is there: `link` (a hard link) fails with `AlreadyExists` if anything is, so of two writers
+/// exactly one wins. On a file system without hard links (FAT, some network file systems) the
+/// file is created exclusively (`create_new`) and `tmp` copied into it: still never replacing
+/// anything, but a kill during that copy leaves a partial file. The caller removes `tmp`.
+fn publish_new(
+    tmp: &Path,
+    path: &Path,
+    link: impl FnOnce(&Path, &Path) -> std::io::Result<()>,
+) -> Result<()> {
+    let taken = |e: &std::io::Error| e.kind() == std::io::ErrorKind::AlreadyExists;
+    match link(tmp, path) {
+        Ok(()) => return Ok(()),
+        Err(e) if taken(&e) => {
+            return Err(match std::fs::symlink_metadata(path) {
+                Ok(m) if !m.file_type().is_file() => not_a_file(path, &m),
+                _ => exists(path),
+            });
+        }
+        // No hard links here: EPERM (FAT's answer), EOPNOTSUPP, or "unsupported".
+        Err(e)
+            if e.kind() == std::io::ErrorKind::Unsupported
+                || matches!(e.raw_os_error(), Some(1 | 95)) => {}
+        Err(e) => {
+            return Err(e)
+                .with_context(|| format!("linking {} to {}", tmp.display(), path.display()));
+        }
+    }
+    let mut out = match OpenOptions::new().write(true).create_new(true).open(path) {
+        Ok(f) => f,
+        Err(e) if taken(&e) => return Err(exists(path)),
+        Err(e) => return Err(e).with_context(|| format!("creating {}", path.display())),
+    };
+    let copied = File::open(tmp)
+        .and_then(|mut from| std::io::copy(&mut from, &mut out))
+        .and_then(|_| out.sync_all())
+        .with_context(|| format!("writing {}", path.display()));
+    if copied.is_err() {
+        // Ours: `create_new` made it.
+        let _ = std::fs::remove_file(path);
+    }
+    copied
 }
 
 /// A file type in words, for messages.
@@ -1032,6 +1288,9 @@ pub(crate) mod tests {
             "replay.npz.1.2.tmp",
             "replay.0123456789abcdef.npz",
         ];
+        // Files that are not ours make a directory without config.ron unclaimable: these are
+        // in an existing run directory.
+        drop(claim_dir(&quick_run(), dir).unwrap());
         for f in stale.iter().chain(&kept) {
             std::fs::write(dir.join(f), b"partial").unwrap();
         }
@@ -1040,6 +1299,254 @@ pub(crate) mod tests {
         want.extend([files::CONFIG.to_string(), files::LOCK.to_string()]);
         want.sort();
         assert_eq!(listing(dir), want);
+    }
+
+    #[test]
+    fn a_non_empty_directory_without_config_is_refused_untouched() {
+        let root = scratch("foreign");
+        let root = root.path();
+        let spec = quick_run();
+        // A user's folder, another tool's checkpoint, a run whose config.ron was deleted
+        // (re-run with another seed), a directory holding only a subdirectory or a file of a
+        // name a claim leaves, but a directory.
+        let user = root.join("user");
+        std::fs::create_dir(&user).unwrap();
+        std::fs::write(user.join("metrics.csv"), b"mine\n").unwrap();
+        std::fs::write(user.join("recording.rrd"), b"mine").unwrap();
+        let tool = root.join("tool");
+        std::fs::create_dir(&tool).unwrap();
+        std::fs::write(tool.join("checkpoint.json"), b"{}").unwrap();
+        let run = root.join("run");
+        let mut seed0 = spec.clone();
+        seed0.seed = 0;
+        drop(claim_dir(&seed0, &run).unwrap());
+        std::fs::write(run.join("metrics.csv"), b"iteration,loss,grad_norm\n").unwrap();
+        std::fs::remove_file(run.join(files::CONFIG)).unwrap();
+        let nested = root.join("nested");
+        std::fs::create_dir_all(nested.join("sub")).unwrap();
+        let odd = root.join("odd");
+        std::fs::create_dir_all(odd.join("config.ron.1.2.tmp")).unwrap();
+        let mut seed1 = spec.clone();
+        seed1.seed = 1;
+        for (dir, holds) in [
+            (&user, "metrics.csv, recording.rrd"),
+            (&tool, "checkpoint.json"),
+            (&run, "metrics.csv"),
+            (&nested, "sub"),
+            (&odd, "config.ron.1.2.tmp"),
+        ] {
+            let before = listing(dir);
+            let e = claim_dir(&seed1, dir).unwrap_err().to_string();
+            let want = format!(
+                "{} is not empty but holds no config.ron (it holds {holds}): refusing to make it \
+                 a run directory",
+                dir.display()
+            );
+            assert!(e.starts_with(&want), "{e}");
+            assert!(e.contains("put that file back"), "{e}");
+            assert_eq!(
+                listing(dir),
+                before,
+                "nothing written, not even a lock file"
+            );
+        }
+        assert_eq!(std::fs::read(user.join("metrics.csv")).unwrap(), b"mine\n");
+        // A file where the directory should be.
+        let file = root.join("file");
+        std::fs::write(&file, b"x").unwrap();
+        let e = claim_dir(&spec, &file).unwrap_err().to_string();
+        assert!(
+            e.contains("exists and is a file, not a run directory"),
+            "{e}"
+        );
+        // Many files: the first five are named, the rest counted.
+        for i in 0..7 {
+            std::fs::write(nested.join(format!("f{i}")), b"x").unwrap();
+        }
+        let e = claim_dir(&spec, &nested).unwrap_err().to_string();
+        assert!(
+            e.contains("(it holds f0, f1, f2, f3, f4 and 3 more)"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn a_claim_killed_at_any_point_leaves_a_claimable_directory() {
+        let root = scratch("killed-claim");
+        let root = root.path();
+        let spec = quick_run();
+        // What a kill leaves at each point of a claim: the directory (create_dir_all), the
+        // empty lock file (open), the lock file with its pid, the config's temporary file (of
+        // this version, of older ones), then config.ron itself.
+        let config = to_ron(&spec);
+        let states: [&[(&str, &[u8])]; 6] = [
+            &[],
+            &[(files::LOCK, b"")],
+            &[(files::LOCK, b"4242")],
+            &[(files::LOCK, b"4242"), ("config.ron.4242.0.tmp", b"(exper")],
+            &[(files::LOCK, b"4242"), ("config.ron.tmp", b"")],
+            &[(files::LOCK, b"4242"), (files::CONFIG, config.as_bytes())],
+        ];
+        for (i, state) in states.iter().enumerate() {
+            let dir = root.join(format!("state{i}"));
+            std::fs::create_dir(&dir).unwrap();
+            for (name, bytes) in state.iter() {
+                std::fs::write(dir.join(name), bytes).unwrap();
+            }
+            let claimed = claim_dir(&spec, &dir).unwrap_or_else(|e| panic!("state {i}: {e:#}"));
+            assert_eq!(listing(&dir), [files::CONFIG, files::LOCK], "state {i}");
+            assert_eq!(
+                std::fs::read_to_string(dir.join(files::CONFIG)).unwrap(),
+                to_ron(&spec)
+            );
+            drop(claimed);
+        }
+        // A directory that does not exist yet is created.
+        drop(claim_dir(&spec, &root.join("new/run")).unwrap());
+    }
+
+    #[test]
+    fn new_outputs_never_replace_a_file() {
+        let dir = scratch("new-output");
+        let dir = dir.path();
+        let target = dir.join("sub/out.json");
+        write_new_output(&target, b"first").unwrap();
+        for e in [
+            check_new_output(&target).unwrap_err(),
+            write_new_output(&target, b"second").unwrap_err(),
+        ] {
+            assert_eq!(
+                e.to_string(),
+                format!(
+                    "{}: exists; name another file, or delete this one first (dynode never \
+                     replaces an existing file with a command's output)",
+                    target.display()
+                )
+            );
+        }
+        assert_eq!(std::fs::read(&target).unwrap(), b"first");
+        assert_eq!(
+            listing(&dir.join("sub")),
+            ["out.json"],
+            "no temporary file left"
+        );
+        // Directories, links (dangling ones too) and devices are refused as by write_atomic.
+        let link = dir.join("dangling");
+        std::os::unix::fs::symlink(dir.join("nowhere"), &link).unwrap();
+        for (p, what) in [(dir.join("sub"), "directory"), (link, "symbolic link")] {
+            let e = write_new_output(&p, b"x").unwrap_err().to_string();
+            assert_eq!(
+                e,
+                format!("{}: refusing to replace a {what} with a file", p.display())
+            );
+            assert_eq!(check_new_output(&p).unwrap_err().to_string(), e);
+        }
+        assert!(!dir.join("nowhere").exists(), "a link is never followed");
+    }
+
+    #[test]
+    fn of_writers_racing_on_one_new_output_exactly_one_wins() {
+        let dir = scratch("race");
+        let dir = dir.path();
+        let target = dir.join("pred.csv");
+        for round in 0..20 {
+            let n = 8;
+            let barrier = std::sync::Barrier::new(n);
+            let results: Vec<Result<()>> = std::thread::scope(|scope| {
+                let handles: Vec<_> = (0..n)
+                    .map(|i| {
+                        let (barrier, target) = (&barrier, &target);
+                        scope.spawn(move || {
+                            // Every writer has passed the check that nothing is there and
+                            // writes its temporary file at once: only publishing decides.
+                            write_atomic_as(
+                                target,
+                                |f| {
+                                    barrier.wait();
+                                    f.write_all(format!("writer {i}").as_bytes())
+                                },
+                                Publish::New,
+                            )
+                        })
+                    })
+                    .collect();
+                handles.into_iter().map(|h| h.join().unwrap()).collect()
+            });
+            let won: Vec<usize> = (0..n).filter(|&i| results[i].is_ok()).collect();
+            assert_eq!(won.len(), 1, "round {round}: {results:?}");
+            for r in results.iter().filter(|r| r.is_err()) {
+                let e = r.as_ref().unwrap_err().to_string();
+                assert!(e.contains("pred.csv: exists; name another file"), "{e}");
+            }
+            assert_eq!(
+                std::fs::read_to_string(&target).unwrap(),
+                format!("writer {}", won[0]),
+                "the winner's whole content"
+            );
+            assert_eq!(listing(dir), ["pred.csv"], "no temporary file left");
+            std::fs::remove_file(&target).unwrap();
+        }
+    }
+
+    #[test]
+    fn without_hard_links_a_new_output_is_still_never_replaced() {
+        let dir = scratch("no-links");
+        let dir = dir.path();
+        let (tmp, target) = (dir.join("t.tmp"), dir.join("out"));
+        std::fs::write(&tmp, b"content").unwrap();
+        let unsupported = |_: &Path, _: &Path| Err(std::io::Error::from_raw_os_error(1));
+        publish_new(&tmp, &target, unsupported).unwrap();
+        assert_eq!(std::fs::read(&target).unwrap(), b"content");
+        let e = publish_new(&tmp, &target, unsupported).unwrap_err();
+        assert!(e.to_string().contains("out: exists"), "{e}");
+        assert_eq!(std::fs::read(&target).unwrap(), b"content");
+        // Other link errors are reported, naming both paths.
+        let e = publish_new(&tmp, &dir.join("x"), |_, _| {
+            Err(std::io::Error::from_raw_os_error(28))
+        })
+        .unwrap_err();
+        assert!(format!("{e:#}").contains("linking") && !dir.join("x").exists());
+    }
+
+    #[test]
+    fn only_own_outputs_are_regenerated_in_place() {
+        let dir = scratch("own");
+        let dir = dir.path();
+        let own = |b: &[u8]| b.starts_with(b"#!own");
+        let p = dir.join("job.sh");
+        replace_own_output(&p, b"#!own 1", own).unwrap();
+        replace_own_output(&p, b"#!own 2", own).unwrap();
+        assert_eq!(std::fs::read(&p).unwrap(), b"#!own 2");
+        let user = dir.join("notes.sh");
+        std::fs::write(&user, b"echo mine").unwrap();
+        let e = replace_own_output(&user, b"#!own", own).unwrap_err();
+        assert!(e.to_string().contains("notes.sh: exists"), "{e}");
+        assert_eq!(std::fs::read(&user).unwrap(), b"echo mine");
+        assert!(check_own_output(&dir.join("missing"), own).is_ok_and(|own| !own));
+    }
+
+    #[test]
+    fn paths_are_compared_resolved() {
+        let dir = scratch("paths");
+        let dir = dir.path();
+        let data = dir.join("data");
+        std::fs::create_dir(&data).unwrap();
+        let link = dir.join("link");
+        std::os::unix::fs::symlink(&data, &link).unwrap();
+        assert!(is_within(&data, &data));
+        assert!(is_within(&data.join("new/run"), &data), "missing paths too");
+        assert!(is_within(&link.join("run"), &data), "through a link");
+        assert!(
+            is_within(&dir.join("x/../data/run"), &data),
+            "`..` resolved"
+        );
+        assert!(
+            !is_within(&dir.join("data2"), &data),
+            "by component, not by prefix"
+        );
+        assert!(!is_within(&dir.join("data/../run"), &data));
+        assert!(!is_within(dir, &data));
+        assert_eq!(resolved_path(&link), std::fs::canonicalize(&data).unwrap());
     }
 
     #[test]

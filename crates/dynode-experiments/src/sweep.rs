@@ -15,7 +15,7 @@ use crate::config::agent::AgentRunSpec;
 use crate::outln;
 use crate::output::{Output, note};
 use crate::run::{RunOptions, RunOutcome, execute};
-use crate::rundir::{lock_dir, write_atomic, write_output};
+use crate::rundir::{lock_dir, replace_own_output, write_atomic};
 
 /// One run a sweep can execute: a model run ([`RunSpec`]) or an agent run ([`AgentRunSpec`]).
 pub trait Job: Clone + Sync {
@@ -381,11 +381,16 @@ pub fn write_slurm(job: &SlurmJob, file: &Path, stdout: &mut Output) -> Result<(
     let exe = std::env::current_exe().unwrap_or_else(|_| PathBuf::from("dynode"));
     let script = slurm_script(job, &exe)?;
     let aggregate = aggregate_script(job, &exe)?;
+    // Checked first: nothing is written when FILE is refused.
+    check_slurm_file(file)?;
     // Slurm opens the log files before the script runs: their directory must exist.
     let logs = job.out.join("slurm");
     std::fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;
     write_atomic(&logs.join("aggregate.sh"), aggregate.as_bytes())?;
-    write_output(file, script.as_bytes())?;
+    // Regenerating the script in place is the workflow (after changing the config, or to
+    // submit again: `reproduce --slurm FILE` then `bash FILE`), so an earlier dynode script at
+    // FILE is replaced; any other file there (a user's, a run's) is refused.
+    replace_own_output(file, script.as_bytes(), is_slurm_script)?;
     outln!(
         stdout,
         "wrote {} ({} array tasks) and {}; submit with `bash {}` (the missing runs as a job \
@@ -396,6 +401,21 @@ pub fn write_slurm(job: &SlurmJob, file: &Path, stdout: &mut Output) -> Result<(
         file.display()
     );
     Ok(())
+}
+
+/// The first lines of every job-array script [`slurm_script`] writes.
+const SLURM_SCRIPT_START: &str = "#!/bin/bash\n# Slurm job array for the dynode sweep ";
+
+/// Whether `bytes` are a job-array script of [`slurm_script`] (of any config): one that
+/// `--slurm FILE` may replace.
+pub fn is_slurm_script(bytes: &[u8]) -> bool {
+    bytes.starts_with(SLURM_SCRIPT_START.as_bytes())
+}
+
+/// Checks that `--slurm FILE` may be written: missing, or an earlier job-array script of
+/// dynode (which is replaced); any other file, or a directory, link or device, is refused.
+pub fn check_slurm_file(file: &Path) -> Result<()> {
+    crate::rundir::check_own_output(file, is_slurm_script).map(|_| ())
 }
 
 /// `job`'s paths as UTF-8 absolute paths (config, out, dynode), refusing an output directory
@@ -494,8 +514,7 @@ pub fn slurm_script(job: &SlurmJob, dynode: &Path) -> Result<String> {
     run.extend([q(&config), "--out".into(), q(&out)]);
     let run = run.join(" ");
     Ok(format!(
-        "#!/bin/bash\n\
-         # Slurm job array for the dynode sweep {quoted}: one array task per run ({runs} runs).\n\
+        "{SLURM_SCRIPT_START}{quoted}: one array task per run ({runs} runs).\n\
          # Submit with `bash THIS_FILE`: it submits the runs that have no summary yet as a job\n\
          # array of this file, then the aggregation job {aggregate_sh}\n\
          # (--dependency=afterok), which runs\n\
@@ -776,6 +795,9 @@ mod tests {
             let stdout = String::from_utf8(run.stdout).unwrap();
             assert!(stdout.contains("submitted aggregation job 4"), "{stdout}");
             let agg = aggregate_script(&job, &dynode).unwrap();
+            // Only the job-array script is one that `--slurm FILE` regenerates in place.
+            let script = std::fs::read(root.join("job.sh")).unwrap();
+            assert!(is_slurm_script(&script) && !is_slurm_script(agg.as_bytes()));
             assert!(agg.contains("reproduce fig8 --config "), "{agg}");
             assert!(agg.contains(" --jobs 1 --quiet\n"), "{agg}");
         }

@@ -92,7 +92,10 @@ fn fit_predict_export_and_load_agree() {
     assert!(eval_json.is_file());
     // A directory is no file for the report: refused before evaluating (no line printed).
     let e = dynode(&["evaluate", s(&run), "--out", s(dir)]).unwrap_err();
-    assert!(e.to_string().contains("a directory; name a file"), "{e:#}");
+    assert!(
+        e.to_string().contains("refusing to replace a directory"),
+        "{e:#}"
+    );
     // The report of the built-in tasks, on this run.
     let report = dir.join("report");
     dynode(&["report", s(&run), "--out", s(&report)]).unwrap();
@@ -253,4 +256,54 @@ fn bad_input_is_refused_before_anything_is_written() {
         e.contains("the data changed since this run was set up"),
         "{e}"
     );
+}
+
+#[test]
+fn run_directories_and_data_directories_are_kept_apart() {
+    let dir = scratch("fit-apart");
+    let dir = dir.path();
+    let data = dir.join("logs");
+    std::fs::create_dir(&data).unwrap();
+    std::fs::copy(pendulum(), data.join("pendulum.csv")).unwrap();
+    let before = std::fs::read_dir(&data).unwrap().count();
+    let refused = |args: &[&str]| format!("{:#}", dynode(args).unwrap_err());
+    // --out the data directory, or inside it (through `..` too): the next fit of the directory
+    // would read the run's metrics.csv as data.
+    for out in [data.clone(), data.join("run"), dir.join("x/../logs/run")] {
+        let e = refused(&fit_args(s(&data), s(&out), "nn"));
+        assert!(
+            e.contains(&format!(
+                "--out {}: is the data directory {} or inside it",
+                out.display(),
+                data.display()
+            )),
+            "{e}"
+        );
+    }
+    assert_eq!(std::fs::read_dir(&data).unwrap().count(), before);
+    // The data inside --out.
+    let e = refused(&fit_args(s(&data.join("pendulum.csv")), s(&data), "nn"));
+    assert!(e.contains("holds the data"), "{e}");
+    let e = refused(&fit_args(s(&data), s(dir), "nn"));
+    assert!(
+        e.contains(&format!("--out {}: holds the data", dir.display())),
+        "{e}"
+    );
+    // A fit beside its data is fine; its report may not go into the data directory.
+    let run = dir.join("run");
+    let mut args = fit_args(s(&data), s(&run), "nn");
+    args[16] = "100"; // --iterations
+    dynode(&args).unwrap();
+    let e = refused(&["report", s(&run), "--out", s(&data)]);
+    assert!(
+        e.contains(&format!(
+            "--out {}: is the data directory {} of the run",
+            data.display(),
+            data.display()
+        )),
+        "{e}"
+    );
+    assert_eq!(std::fs::read_dir(&data).unwrap().count(), before);
+    // So the same fit again is skipped, reading the data as before.
+    dynode(&args).unwrap();
 }
