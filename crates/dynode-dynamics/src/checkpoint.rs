@@ -4,11 +4,12 @@
 use dynode_autodiff::{Adam, AdamState, Arrays, ParamSnapshot, Scalar};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
+use thiserror::Error;
 
 use crate::config::ModelConfig;
 use crate::error::{DynamicsError, Result};
-use crate::normalize::Normalizer;
-use crate::shared::Core;
+use crate::normalize::{Normalizer, NormalizerError};
+use crate::shared::{Core, OutMap, per_second};
 
 const CHECKPOINT_FORMAT: &str = "dynode-model";
 /// Version of [`ModelCheckpoint`]'s format.
@@ -43,7 +44,55 @@ pub struct ModelCheckpoint<T: Scalar = f32> {
     pub iteration: u64,
 }
 
+/// What makes a checkpoint's values impossible for the model it describes (a hand-edited or
+/// damaged file): found by [`ModelCheckpoint::validate`] before anything is restored.
+#[derive(Clone, Debug, PartialEq, Error)]
+pub enum CorruptCheckpoint {
+    /// A size of 0.
+    #[error("obs_dim is {obs_dim} and act_dim {act_dim}: both must be at least 1")]
+    Dims {
+        /// Observation width.
+        obs_dim: usize,
+        /// Action width.
+        act_dim: usize,
+    },
+    /// A control interval that is not finite and positive.
+    #[error("dt is {0}: the control interval must be finite and > 0")]
+    Dt(f64),
+    /// Normalisation statistics of the wrong lengths or with impossible values.
+    #[error("{0}")]
+    Normalizer(NormalizerError),
+}
+
+impl From<NormalizerError> for CorruptCheckpoint {
+    fn from(e: NormalizerError) -> Self {
+        CorruptCheckpoint::Normalizer(e)
+    }
+}
+
 impl<T: Scalar> ModelCheckpoint<T> {
+    /// Checks the values a model would use without further checks: the sizes, `dt`, and the
+    /// normaliser ([`Normalizer::validate`]: lengths `obs_dim`/`act_dim`, finite means, stds
+    /// finite and positive within a fit's range, an output map that `T` holds). Parameters and
+    /// optimiser state are checked against the model when restored. [`DynamicsModel::restore`]
+    /// calls it first; a loader calls it to say which file is corrupt.
+    ///
+    /// [`DynamicsModel::restore`]: crate::DynamicsModel::restore
+    pub fn validate(&self) -> Result<(), CorruptCheckpoint> {
+        if self.obs_dim == 0 || self.act_dim == 0 {
+            return Err(CorruptCheckpoint::Dims {
+                obs_dim: self.obs_dim,
+                act_dim: self.act_dim,
+            });
+        }
+        if !(self.dt.is_finite() && self.dt > 0.0) {
+            return Err(CorruptCheckpoint::Dt(self.dt));
+        }
+        let dt = per_second(&self.config.kind).then_some(self.dt);
+        OutMap::<T>::of(&self.normalizer, self.obs_dim, self.act_dim, dt)?;
+        Ok(())
+    }
+
     /// Moves the parameters (`{prefix}.params.NAME`, `[rows, cols]`) and Adam's moments
     /// (`{prefix}.adam.m.I`, `{prefix}.adam.v.I`) into `arrays`, leaving the metadata: how a
     /// checkpoint file keeps them in a tensor format.
@@ -102,17 +151,19 @@ impl<T: Scalar> Core<T> {
                 self.act_dim
             )));
         }
-        if c.normalizer.obs_dim() != self.obs_dim || c.normalizer.act_dim() != self.act_dim {
-            return Err(DynamicsError::Checkpoint("normalizer sizes differ".into()));
-        }
+        c.validate()?;
         // Check everything before changing anything: parameters are validated by restore's
         // own checks, the optimiser state by a trial load into a copy.
         let params = self.params();
         let mut adam = Adam::try_new(&self.tape, params.clone(), self.config.optimizer)?;
         adam.load_state(c.optimizer.clone())?;
+        let dt = per_second(&self.config.kind).then_some(c.dt);
+        let out_map = OutMap::of(&c.normalizer, self.obs_dim, self.act_dim, dt)
+            .map_err(CorruptCheckpoint::from)?;
         self.tape.restore(&params, &c.params)?;
         self.adam = adam;
-        self.set_normalizer(c.normalizer.clone());
+        self.norm = c.normalizer.clone();
+        self.out_affine = out_map;
         self.dt = c.dt;
         self.rng = c.rng.clone();
         self.iteration = c.iteration;

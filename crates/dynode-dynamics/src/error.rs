@@ -62,6 +62,17 @@ pub enum DynamicsError {
     /// A checkpoint that does not fit this model.
     #[error("checkpoint: {0}")]
     Checkpoint(String),
+    /// A checkpoint (or an exported model) whose values cannot be a model's: hand-edited or
+    /// damaged. Nothing was restored. (The message includes what is wrong, so it is not also a
+    /// `source`.)
+    #[error("corrupt checkpoint: {0}")]
+    CorruptCheckpoint(crate::checkpoint::CorruptCheckpoint),
+}
+
+impl From<crate::checkpoint::CorruptCheckpoint> for DynamicsError {
+    fn from(e: crate::checkpoint::CorruptCheckpoint) -> Self {
+        DynamicsError::CorruptCheckpoint(e)
+    }
 }
 
 impl DynamicsError {

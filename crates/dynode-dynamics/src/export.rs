@@ -79,6 +79,15 @@ pub enum ExportError {
         /// What is wrong.
         source: DynamicsError,
     },
+    /// The weights hold values no model can have (e.g. a normaliser std of 0): the file was
+    /// edited or damaged before its checksum was written.
+    #[error("{path} is corrupt: {error}")]
+    Corrupt {
+        /// The weights file.
+        path: PathBuf,
+        /// What is wrong (in the message, so not also a `source`).
+        error: crate::CorruptCheckpoint,
+    },
     /// The model cannot be exported (its parameters do not encode).
     #[error("exporting the model: {0}")]
     Export(#[source] DynamicsError),
@@ -224,7 +233,7 @@ fn weights_file(ck: &mut ModelCheckpoint) -> crate::Result<Vec<u8>> {
         let values = std::mem::take(&mut rec.data);
         arrays.push_values(rec.name.clone(), vec![rec.rows, rec.cols], values)?;
     }
-    for (name, v) in normalizer_arrays(&ck.normalizer) {
+    for (name, v) in ck.normalizer.fields() {
         arrays.push_values(format!("normalizer.{name}"), vec![v.len()], v.to_vec())?;
     }
     Ok(dynode_autodiff::safetensors::encode(&arrays.into_vec())?)
@@ -236,17 +245,6 @@ pub fn sha256_hex(bytes: &[u8]) -> String {
         .iter()
         .map(|b| format!("{b:02x}"))
         .collect()
-}
-
-fn normalizer_arrays(n: &Normalizer) -> [(&'static str, &[f64]); 6] {
-    [
-        ("obs_mean", &n.obs_mean),
-        ("obs_std", &n.obs_std),
-        ("act_mean", &n.act_mean),
-        ("act_std", &n.act_std),
-        ("delta_mean", &n.delta_mean),
-        ("delta_std", &n.delta_std),
-    ]
 }
 
 /// A model loaded from an export: its description and the model, which predicts like the
@@ -303,9 +301,15 @@ impl ExportedModel {
         let model = dynode_autodiff::safetensors::decode(&bytes)
             .map_err(DynamicsError::from)
             .and_then(|arrays| rebuild(&description, arrays))
-            .map_err(|source| ExportError::Weights {
-                path: weights_path,
-                source,
+            .map_err(|source| match source {
+                DynamicsError::CorruptCheckpoint(error) => ExportError::Corrupt {
+                    path: weights_path,
+                    error,
+                },
+                source => ExportError::Weights {
+                    path: weights_path,
+                    source,
+                },
             })?;
         Ok(ExportedModel { description, model })
     }

@@ -89,7 +89,7 @@ mod one_step;
 mod shared;
 mod train;
 
-pub use checkpoint::{CHECKPOINT_VERSION, ModelCheckpoint};
+pub use checkpoint::{CHECKPOINT_VERSION, CorruptCheckpoint, ModelCheckpoint};
 pub use config::{Loss, ModelConfig, ModelKind, RewardHeadConfig, Solver};
 pub use dataset::{Dataset, Rollout, Windows};
 pub use dynode::{DyNode, NeuralOde};
@@ -98,7 +98,7 @@ pub use evaluate::{
     EvalReport, EvalSet, constant_prediction, evaluate, null_as_nan, predict, score,
 };
 pub use model::{DynamicsModel, Model, TrainMetrics};
-pub use normalize::Normalizer;
+pub use normalize::{MAX_STAT, MIN_STD, Normalizer, NormalizerError};
 pub use one_step::{NnModel, OneStep};
 pub use train::{TrainSummary, train};
 

@@ -7,6 +7,7 @@
 
 use dynode_autodiff::Scalar;
 use serde::{Deserialize, Serialize};
+use thiserror::Error;
 
 use crate::dataset::Dataset;
 use crate::error::{DynamicsError, Result};
@@ -29,8 +30,80 @@ pub struct Normalizer {
     pub delta_std: Vec<f64>,
 }
 
-/// A std below this is treated as 1: the dimension is (numerically) constant in the data.
-const MIN_STD: f64 = 1e-8;
+/// A std below this is treated as 1: the dimension is (numerically) constant in the data. So
+/// no fitted std is smaller, and a stored one that is is refused ([`Normalizer::validate`]).
+pub const MIN_STD: f64 = 1e-8;
+
+/// The largest magnitude of a mean or std: `sqrt(f64::MAX)`. Beyond it the fit's sums of
+/// squares overflow, so [`Normalizer::fit`] refuses such data and no fitted statistic exceeds
+/// it; a stored one that does is refused ([`Normalizer::validate`]).
+pub const MAX_STAT: f64 = 1.340_780_792_994_259_6e154;
+
+/// What makes stored normalisation statistics impossible for a model (a hand-edited or
+/// damaged checkpoint or export): every variant names the field.
+#[derive(Clone, Debug, PartialEq, Error)]
+pub enum NormalizerError {
+    /// A vector of the wrong length.
+    #[error("normalizer.{field} has {len} values, but the model's {dim} is {want}")]
+    Length {
+        /// `obs_mean`, `act_std`, ...
+        field: &'static str,
+        /// Its length.
+        len: usize,
+        /// `obs_dim` or `act_dim`.
+        dim: &'static str,
+        /// The length it must have.
+        want: usize,
+    },
+    /// A mean that is not finite, or larger than any fit gives.
+    #[error(
+        "normalizer.{field}[{index}] is {value:?}: a mean must be finite and at most {max:?} in \
+         magnitude",
+        max = MAX_STAT
+    )]
+    Mean {
+        /// `obs_mean`, `act_mean` or `delta_mean`.
+        field: &'static str,
+        /// The element.
+        index: usize,
+        /// Its value.
+        value: f64,
+    },
+    /// A std that is not finite, or outside what a fit gives (0 and negative included).
+    #[error(
+        "normalizer.{field}[{index}] is {value:?}: a std must be finite, at least {min:?} and at \
+         most {max:?}",
+        min = MIN_STD,
+        max = MAX_STAT
+    )]
+    Std {
+        /// `obs_std`, `act_std` or `delta_std`.
+        field: &'static str,
+        /// The element.
+        index: usize,
+        /// Its value.
+        value: f64,
+    },
+    /// Statistics whose step output map (`delta_mean / obs_std`, `delta_std / obs_std`, per
+    /// second for DyNODE) is not a finite, non-zero number in the network's float type.
+    #[error(
+        "normalizer: {what}[{index}] / obs_std[{index}]{per} is {value:?}, which the network's \
+         {bits}-bit floats cannot hold",
+        per = if *per_second { " / dt" } else { "" }
+    )]
+    OutMap {
+        /// `delta_mean` or `delta_std`.
+        what: &'static str,
+        /// The element.
+        index: usize,
+        /// The ratio, in `f64`.
+        value: f64,
+        /// Whether it is divided by the model's `dt` (DyNODE's field is per second).
+        per_second: bool,
+        /// The network's float width (32 or 64).
+        bits: usize,
+    },
+}
 
 fn mean_std(rows: impl Iterator<Item = impl AsRef<[f64]>>, dim: usize) -> (Vec<f64>, Vec<f64>) {
     let (mut n, mut sum, mut sq) = (0usize, vec![0.0; dim], vec![0.0; dim]);
@@ -112,14 +185,81 @@ impl Normalizer {
                 .map(move |w| (0..o).map(|j| w[o + j] - w[j]).collect::<Vec<f64>>())
         });
         let (delta_mean, delta_std) = mean_std(deltas, o);
-        Ok(Normalizer {
+        let n = Normalizer {
             obs_mean,
             obs_std: stds_in_use(obs_std, relative_floor),
             act_mean,
             act_std: stds_in_use(act_std, relative_floor),
             delta_mean,
             delta_std: stds_in_use(delta_std, relative_floor),
-        })
+        };
+        // Finite data whose sums or squares overflow (values beyond ~1e154).
+        n.validate(o, a).map_err(|e| {
+            DynamicsError::Data(format!(
+                "the data's values are too large to normalise ({e}; the sums of squares \
+                 overflow)"
+            ))
+        })?;
+        Ok(n)
+    }
+
+    /// The vectors by name, in the order of the struct's fields.
+    pub fn fields(&self) -> [(&'static str, &[f64]); 6] {
+        [
+            ("obs_mean", &self.obs_mean),
+            ("obs_std", &self.obs_std),
+            ("act_mean", &self.act_mean),
+            ("act_std", &self.act_std),
+            ("delta_mean", &self.delta_mean),
+            ("delta_std", &self.delta_std),
+        ]
+    }
+
+    /// Checks that these statistics can be those of a model of `obs_dim` and `act_dim`, as a
+    /// fit gives them: every vector of its width (`act_*` of `act_dim`, the others of
+    /// `obs_dim`), every mean finite and at most [`MAX_STAT`] in magnitude, every std finite
+    /// and within `[MIN_STD, MAX_STAT]` (never 0 or negative). What a loaded checkpoint or
+    /// export must pass before the model uses it; the first problem found is returned.
+    pub fn validate(&self, obs_dim: usize, act_dim: usize) -> Result<(), NormalizerError> {
+        for (field, v) in self.fields() {
+            let (dim, want) = if field.starts_with("act_") {
+                ("act_dim", act_dim)
+            } else {
+                ("obs_dim", obs_dim)
+            };
+            if v.len() != want {
+                return Err(NormalizerError::Length {
+                    field,
+                    len: v.len(),
+                    dim,
+                    want,
+                });
+            }
+            let is_std = field.ends_with("_std");
+            for (index, &value) in v.iter().enumerate() {
+                let ok = if is_std {
+                    (MIN_STD..=MAX_STAT).contains(&value)
+                } else {
+                    value.abs() <= MAX_STAT
+                };
+                if !ok {
+                    return Err(if is_std {
+                        NormalizerError::Std {
+                            field,
+                            index,
+                            value,
+                        }
+                    } else {
+                        NormalizerError::Mean {
+                            field,
+                            index,
+                            value,
+                        }
+                    });
+                }
+            }
+        }
+        Ok(())
     }
 
     /// Observation width.
@@ -200,5 +340,52 @@ mod tests {
         assert_eq!(floored.obs_std[1], 0.1 * plain.obs_std[0]);
         assert_eq!((plain.obs_std[2], floored.obs_std[2]), (1.0, 1.0));
         assert_eq!(floored.obs_mean, plain.obs_mean);
+    }
+
+    #[test]
+    fn validation_refuses_what_no_fit_gives() {
+        assert_eq!(MAX_STAT, f64::MAX.sqrt());
+        let good = Normalizer::identity(2, 1);
+        good.validate(2, 1).unwrap();
+        assert!(matches!(
+            good.validate(3, 1),
+            Err(NormalizerError::Length {
+                field: "obs_mean",
+                len: 2,
+                want: 3,
+                ..
+            })
+        ));
+        assert!(matches!(
+            good.validate(2, 2),
+            Err(NormalizerError::Length {
+                field: "act_mean",
+                dim: "act_dim",
+                ..
+            })
+        ));
+        let with = |f: fn(&mut Normalizer)| {
+            let mut n = good.clone();
+            f(&mut n);
+            n.validate(2, 1).map_err(|e| e.to_string())
+        };
+        assert_eq!(
+            with(|n| n.obs_std[1] = 0.0).unwrap_err(),
+            "normalizer.obs_std[1] is 0.0: a std must be finite, at least 1e-8 and at most \
+             1.3407807929942596e154"
+        );
+        assert!(with(|n| n.act_std[0] = -1.0).is_err());
+        assert!(with(|n| n.delta_std[0] = f64::NAN).is_err());
+        assert!(with(|n| n.delta_std[0] = MIN_STD * 0.5).is_err());
+        assert!(with(|n| n.delta_std[0] = MIN_STD).is_ok());
+        assert!(with(|n| n.obs_std[0] = MAX_STAT).is_ok());
+        assert!(with(|n| n.obs_std[0] = 2.0 * MAX_STAT).is_err());
+        assert_eq!(
+            with(|n| n.obs_mean[0] = 1e308).unwrap_err(),
+            "normalizer.obs_mean[0] is 1e308: a mean must be finite and at most \
+             1.3407807929942596e154 in magnitude"
+        );
+        assert!(with(|n| n.delta_mean[1] = f64::INFINITY).is_err());
+        assert!(with(|n| n.act_mean[0] = -MAX_STAT).is_ok());
     }
 }

@@ -17,7 +17,7 @@ use crate::config::{Loss, ModelConfig, ModelKind};
 use crate::dataset::{Dataset, Windows, check_finite};
 use crate::error::{DynamicsError, Result};
 use crate::model::{Dynamics, TrainMetrics};
-use crate::normalize::Normalizer;
+use crate::normalize::{Normalizer, NormalizerError};
 
 /// Inputs of one training step, normalised, as `f32`.
 pub struct Prepared<T> {
@@ -81,6 +81,60 @@ pub struct OutMap<T> {
     pub shift: Vec<T>,
     pub scale: Vec<T>,
     pub inv_scale: Vec<T>,
+}
+
+/// Whether a model of `kind` learns a time derivative (its output map is per second).
+pub fn per_second(kind: &ModelKind) -> bool {
+    matches!(kind, ModelKind::DyNode { .. })
+}
+
+impl<T: Scalar> OutMap<T> {
+    /// The output map of `norm` for a model of `obs_dim` and `act_dim` (`None`: the identity
+    /// map of the identity normaliser), per second of `dt` when given (DyNODE). An error if
+    /// `norm` fails [`Normalizer::validate`] or a coefficient of the map is not a finite,
+    /// non-zero `T`.
+    pub fn of(
+        norm: &Normalizer,
+        obs_dim: usize,
+        act_dim: usize,
+        dt: Option<f64>,
+    ) -> Result<Option<Self>, NormalizerError> {
+        norm.validate(obs_dim, act_dim)?;
+        if *norm == Normalizer::identity(obs_dim, act_dim) {
+            return Ok(None);
+        }
+        let per_time = dt.map_or(1.0, |dt| 1.0 / dt);
+        let coefficient = |what: &'static str, v: &[f64], index: usize, nonzero: bool| {
+            let ratio = v[index] / norm.obs_std[index] * per_time;
+            let t = T::from_f64(ratio);
+            // A scale also needs a finite inverse (the NN's loss targets divide by it).
+            let ok = t.to_f64().is_finite()
+                && (!nonzero || (t.to_f64() != 0.0 && (T::ONE / t).to_f64().is_finite()));
+            if ok {
+                Ok(t)
+            } else {
+                Err(NormalizerError::OutMap {
+                    what,
+                    index,
+                    value: ratio,
+                    per_second: dt.is_some(),
+                    bits: 8 * std::mem::size_of::<T>(),
+                })
+            }
+        };
+        let shift = (0..obs_dim)
+            .map(|j| coefficient("delta_mean", &norm.delta_mean, j, false))
+            .collect::<Result<Vec<T>, _>>()?;
+        let scale = (0..obs_dim)
+            .map(|j| coefficient("delta_std", &norm.delta_std, j, true))
+            .collect::<Result<Vec<T>, _>>()?;
+        let inv_scale = scale.iter().map(|&s| T::ONE / s).collect();
+        Ok(Some(OutMap {
+            shift,
+            scale,
+            inv_scale,
+        }))
+    }
 }
 
 impl<T: Scalar> Core<T> {
@@ -147,7 +201,8 @@ impl<T: Scalar> Core<T> {
             iteration: 0,
             prepared: Prepared::empty(0, 0),
         };
-        core.set_normalizer(Normalizer::identity(obs_dim, act_dim));
+        core.set_normalizer(Normalizer::identity(obs_dim, act_dim))
+            .expect("the identity normaliser is valid");
         Ok(core)
     }
 
@@ -155,33 +210,26 @@ impl<T: Scalar> Core<T> {
         self.adam.params().to_vec()
     }
 
-    /// Installs normalisation statistics and derives the step's output map from them.
-    pub fn set_normalizer(&mut self, norm: Normalizer) {
-        let identity = norm == Normalizer::identity(self.obs_dim, self.act_dim);
-        let per_time = match self.config.kind {
-            ModelKind::Nn => 1.0,
-            ModelKind::DyNode { .. } => 1.0 / self.dt,
-        };
-        self.out_affine = (!identity).then(|| {
-            let f = |j: usize, v: f64| T::from_f64(v / norm.obs_std[j] * per_time);
-            let shift = (0..self.obs_dim)
-                .map(|j| f(j, norm.delta_mean[j]))
-                .collect();
-            let scale: Vec<T> = (0..self.obs_dim).map(|j| f(j, norm.delta_std[j])).collect();
-            let inv_scale = scale.iter().map(|&s| T::ONE / s).collect();
-            OutMap {
-                shift,
-                scale,
-                inv_scale,
-            }
-        });
+    /// Installs normalisation statistics and derives the step's output map from them, after
+    /// checking them ([`OutMap::of`]); nothing changes if they are refused.
+    pub fn set_normalizer(&mut self, norm: Normalizer) -> Result<(), NormalizerError> {
+        self.out_affine = OutMap::of(
+            &norm,
+            self.obs_dim,
+            self.act_dim,
+            per_second(&self.config.kind).then_some(self.dt),
+        )?;
         self.norm = norm;
+        Ok(())
     }
 
     pub fn fit_normalizer(&mut self, data: &Dataset) -> Result<()> {
         self.check_dims(data.obs_dim(), data.act_dim())?;
         if self.config.normalize {
-            self.set_normalizer(Normalizer::fit_with_floor(data, self.config.std_floor)?);
+            let norm = Normalizer::fit_with_floor(data, self.config.std_floor)?;
+            self.set_normalizer(norm).map_err(|e| {
+                DynamicsError::Data(format!("the data's statistics cannot be used: {e}"))
+            })?;
         }
         Ok(())
     }

@@ -161,6 +161,32 @@ fn damaged_mixed_or_missing_files_are_errors_naming_the_file() {
     assert!(matches!(e, ExportError::Description { .. }), "{e}");
     assert!(e.to_string().contains("model.json"), "{e}");
 
+    // Weights whose normaliser was edited (obs_std 0), with a matching checksum: refused as
+    // corrupt, naming the array, instead of a model that predicts NaN.
+    let mut arrays = dynode_autodiff::safetensors::decode(&good).unwrap();
+    let std = arrays
+        .iter_mut()
+        .find(|a| a.name == "normalizer.obs_std")
+        .unwrap();
+    let dynode_autodiff::ArrayData::F64(v) = &mut std.data else {
+        panic!("obs_std is not F64")
+    };
+    v[0] = 0.0;
+    let edited = dynode_autodiff::safetensors::encode(&arrays).unwrap();
+    std::fs::write(&weights, &edited).unwrap();
+    std::fs::write(&desc_path, desc.replace(&sha(&good), &sha(&edited))).unwrap();
+    let e = ExportedModel::load(dir).err().unwrap();
+    assert!(matches!(e, ExportError::Corrupt { .. }), "{e}");
+    let e = e.to_string();
+    let want = format!(
+        "{} is corrupt: normalizer.obs_std[0] is 0.0: a std must be finite",
+        weights.display()
+    );
+    assert!(e.starts_with(&want), "{e}");
+    std::fs::write(&weights, &good).unwrap();
+    std::fs::write(&desc_path, &desc).unwrap();
+    ExportedModel::load(dir).unwrap();
+
     // No export there.
     std::fs::remove_file(&desc_path).unwrap();
     let e = ExportedModel::load(dir).err().unwrap();

@@ -1,11 +1,11 @@
 //! Model tests: DyNODE-Euler with H = 1 is a residual one-step model, path-loss gradients pass
 //! gradcheck, DyNODE recovers a known linear vector field, checkpoints round-trip bit for bit,
-//! bad input is an error.
+//! bad input (a hand-edited checkpoint included) is an error.
 
 use dynode_autodiff::{GradcheckConfig, Init, gradcheck};
 use dynode_dynamics::{
-    Dataset, DyNode, DynamicsModel, Loss, ModelCheckpoint, ModelConfig, ModelKind, NnModel,
-    Rollout, Solver, Windows, load_model,
+    CorruptCheckpoint, Dataset, DyNode, DynamicsError, DynamicsModel, Loss, ModelCheckpoint,
+    ModelConfig, ModelKind, NnModel, NormalizerError, Rollout, Solver, Windows, load_model,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -237,6 +237,146 @@ fn checkpoints_round_trip_and_resume_bit_for_bit() {
             assert_eq!(b.checkpoint(), before);
         }
     }
+}
+
+/// A checkpoint edited by hand: its normaliser's vectors of the wrong length, stds of 0,
+/// negative, tiny or non-finite, non-finite or absurd means, an output map beyond f32, a bad
+/// dt. Each is refused by `validate`, `load_model` and `restore` with what is wrong, and
+/// `restore` changes nothing (these used to panic with an index out of bounds, or load a
+/// model whose predictions were NaN).
+#[test]
+fn corrupt_checkpoints_are_refused_before_anything_is_restored() {
+    let data = linear_dataset(5, 20, 0.05, 3);
+    for kind in [
+        ModelKind::Nn,
+        ModelKind::DyNode {
+            solver: Solver::Rk4,
+            window: 2,
+            substeps: 1,
+        },
+    ] {
+        let cfg = small_config(kind);
+        let mut a = dynode_dynamics::build_model(&cfg, 2, 1, 0.05).unwrap();
+        // An unfitted model's checkpoint (the identity normaliser) is valid.
+        a.checkpoint().validate().unwrap();
+        a.fit_normalizer(&data).unwrap();
+        a.train_step(&data).unwrap();
+        let good = a.checkpoint();
+        good.validate().unwrap();
+        type Edit = Box<dyn Fn(&mut ModelCheckpoint)>;
+        let mut cases: Vec<(String, Edit, &str)> = Vec::new();
+        for (field, _) in good.normalizer.fields() {
+            for delta in [-1isize, 1] {
+                let edit: Edit = Box::new(move |c: &mut ModelCheckpoint| {
+                    let v = field_mut(c, field);
+                    if delta < 0 {
+                        v.pop();
+                    } else {
+                        v.push(1.0);
+                    }
+                });
+                cases.push((
+                    format!("{field} {delta:+}"),
+                    edit,
+                    "values, but the model's",
+                ));
+            }
+        }
+        for (field, value, want) in [
+            ("obs_std", 0.0, "a std must be finite"),
+            ("obs_std", -1.0, "a std must be finite"),
+            ("act_std", 1e-9, "a std must be finite"),
+            ("delta_std", f64::NAN, "a std must be finite"),
+            ("obs_std", f64::INFINITY, "a std must be finite"),
+            ("delta_std", 1e200, "a std must be finite"),
+            ("obs_mean", f64::NAN, "a mean must be finite"),
+            ("act_mean", f64::NEG_INFINITY, "a mean must be finite"),
+            ("obs_mean", 1e308, "a mean must be finite"),
+        ] {
+            let edit: Edit = Box::new(move |c: &mut ModelCheckpoint| {
+                field_mut(c, field)[0] = value;
+            });
+            cases.push((format!("{field}[0] = {value}"), edit, want));
+        }
+        // Stds within range whose ratio f32 cannot hold.
+        let edit: Edit = Box::new(|c: &mut ModelCheckpoint| {
+            c.normalizer.obs_std[1] = 1e-8;
+            c.normalizer.delta_std[1] = 1e150;
+        });
+        cases.push(("output map".into(), edit, "32-bit floats cannot hold"));
+        for dt in [0.0, -0.05, f64::NAN] {
+            let edit: Edit = Box::new(move |c: &mut ModelCheckpoint| c.dt = dt);
+            cases.push((format!("dt {dt}"), edit, "the control interval"));
+        }
+        for (case, edit, want) in cases {
+            let mut bad = good.clone();
+            edit(&mut bad);
+            let e = bad.validate().unwrap_err().to_string();
+            assert!(e.contains(want), "{} {case}: {e}", cfg.name());
+            // Loaded from scratch, as `evaluate`, `export` and a resumed run do.
+            assert!(load_model(&bad).is_err(), "{} {case}", cfg.name());
+            // Restored onto a live model, as an agent's model is.
+            let mut b = load_model(&good).unwrap();
+            match b.restore(&bad) {
+                Err(DynamicsError::CorruptCheckpoint(c)) => {
+                    assert!(c.to_string().contains(want), "{} {case}: {c}", cfg.name())
+                }
+                other => panic!("{} {case}: {other:?}", cfg.name()),
+            }
+            assert_eq!(
+                b.checkpoint(),
+                good,
+                "{} {case}: restore changed",
+                cfg.name()
+            );
+        }
+        let mut bad = good.clone();
+        bad.normalizer.obs_std = vec![1.0];
+        assert_eq!(
+            bad.validate(),
+            Err(CorruptCheckpoint::Normalizer(NormalizerError::Length {
+                field: "obs_std",
+                len: 1,
+                dim: "obs_dim",
+                want: 2
+            }))
+        );
+        let e = DynamicsError::from(bad.validate().unwrap_err()).to_string();
+        assert_eq!(
+            e,
+            "corrupt checkpoint: normalizer.obs_std has 1 values, but the model's obs_dim is 2"
+        );
+    }
+}
+
+/// A normaliser vector of a checkpoint by name.
+fn field_mut<'c>(c: &'c mut ModelCheckpoint, field: &str) -> &'c mut Vec<f64> {
+    let n = &mut c.normalizer;
+    match field {
+        "obs_mean" => &mut n.obs_mean,
+        "obs_std" => &mut n.obs_std,
+        "act_mean" => &mut n.act_mean,
+        "act_std" => &mut n.act_std,
+        "delta_mean" => &mut n.delta_mean,
+        "delta_std" => &mut n.delta_std,
+        _ => unreachable!("{field}"),
+    }
+}
+
+/// Data whose squares overflow cannot be normalised: an error, not stds of inf or NaN.
+#[test]
+fn data_too_large_to_normalise_is_an_error() {
+    let mut data = Dataset::new(1, 1);
+    data.push(Rollout {
+        observations: vec![1e200, -1e200, 1e200],
+        actions: vec![0.0, 1.0],
+        rewards: vec![0.0; 2],
+    })
+    .unwrap();
+    let mut m = dynode_dynamics::build_model(&small_config(ModelKind::Nn), 1, 1, 0.05).unwrap();
+    let e = m.fit_normalizer(&data).unwrap_err().to_string();
+    assert!(e.contains("too large to normalise"), "{e}");
+    assert_eq!(m.normalizer(), &dynode_dynamics::Normalizer::identity(1, 1));
 }
 
 #[test]

@@ -12,6 +12,7 @@ use dynode_autodiff::Arrays;
 use dynode_dynamics::ModelCheckpoint;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
+use thiserror::Error;
 
 use crate::config::RlConfig;
 use crate::error::Result;
@@ -104,6 +105,86 @@ pub struct Checkpoint {
     pub episode: EpisodeState,
     /// Evaluations so far.
     pub evals: Vec<EvalRecord>,
+}
+
+/// What makes a checkpoint's values impossible for the run it describes (a hand-edited or
+/// damaged file): found by [`Checkpoint::validate`] before anything is restored.
+#[derive(Clone, Debug, PartialEq, Error)]
+pub enum CorruptCheckpoint {
+    /// The dynamics model's state (e.g. its normaliser). (The message includes the model's
+    /// error, so it is not also a `source`.)
+    #[error("model: {0}")]
+    Model(dynode_dynamics::CorruptCheckpoint),
+    /// An evaluation with another number of returns than the config's episodes (none, say).
+    #[error(
+        "evals[{index}] (env step {step}) has {returns} returns, but the run's eval.episodes is \
+         {episodes}"
+    )]
+    EvalReturns {
+        /// The evaluation.
+        index: usize,
+        /// Its env step.
+        step: u64,
+        /// How many returns it has.
+        returns: usize,
+        /// How many every evaluation has.
+        episodes: usize,
+    },
+    /// An evaluation later than the checkpoint, or before the one it follows.
+    #[error("evals[{index}] is at env step {eval_step}, {why}")]
+    EvalStep {
+        /// The evaluation.
+        index: usize,
+        /// Its env step.
+        eval_step: u64,
+        /// What it contradicts.
+        why: String,
+    },
+}
+
+impl From<dynode_dynamics::CorruptCheckpoint> for CorruptCheckpoint {
+    fn from(e: dynode_dynamics::CorruptCheckpoint) -> Self {
+        CorruptCheckpoint::Model(e)
+    }
+}
+
+impl Checkpoint {
+    /// Checks the values a trainer would use without further checks: the model's
+    /// ([`ModelCheckpoint::validate`]) and the evaluations' (each with `eval.episodes`
+    /// returns, at steps in order and not after the checkpoint's). The networks, optimisers
+    /// and replay buffer are checked against the run when restored.
+    /// [`Trainer::from_checkpoint`](crate::Trainer::from_checkpoint) calls it first; a loader
+    /// calls it to say which file is corrupt.
+    pub fn validate(&self) -> std::result::Result<(), CorruptCheckpoint> {
+        if let Some(m) = &self.model {
+            m.validate()?;
+        }
+        let mut previous = None;
+        for (index, e) in self.evals.iter().enumerate() {
+            if e.returns.len() != self.config.eval.episodes {
+                return Err(CorruptCheckpoint::EvalReturns {
+                    index,
+                    step: e.step,
+                    returns: e.returns.len(),
+                    episodes: self.config.eval.episodes,
+                });
+            }
+            let why = if e.step > self.step {
+                format!("after the checkpoint's step {}", self.step)
+            } else if let Some(p) = previous.filter(|&p| e.step < p) {
+                format!("before evals[{}]'s {p}", index - 1)
+            } else {
+                previous = Some(e.step);
+                continue;
+            };
+            return Err(CorruptCheckpoint::EvalStep {
+                index,
+                eval_step: e.step,
+                why,
+            });
+        }
+        Ok(())
+    }
 }
 
 /// Prefix of the SAC agent's arrays in [`Checkpoint::take_arrays`].

@@ -58,6 +58,16 @@ pub enum RlError {
     /// A checkpoint that does not fit this config or environment.
     #[error("checkpoint: {0}")]
     Checkpoint(String),
+    /// A checkpoint whose values cannot be a run's: hand-edited or damaged. Nothing was
+    /// restored. (The message includes what is wrong, so it is not also a `source`.)
+    #[error("corrupt checkpoint: {0}")]
+    CorruptCheckpoint(crate::checkpoint::CorruptCheckpoint),
+}
+
+impl From<crate::checkpoint::CorruptCheckpoint> for RlError {
+    fn from(e: crate::checkpoint::CorruptCheckpoint) -> Self {
+        RlError::CorruptCheckpoint(e)
+    }
 }
 
 impl RlError {

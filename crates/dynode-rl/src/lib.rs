@@ -63,8 +63,8 @@ mod value_expansion;
 
 pub use actor::{Actor, squashed_gaussian_log_prob};
 pub use checkpoint::{
-    CHECKPOINT_FORMAT, CHECKPOINT_VERSION, Checkpoint, EpisodeState, EvalRecord, MODEL_ARRAYS,
-    REPLAY_ARRAYS, RngStreams, SAC_ARRAYS,
+    CHECKPOINT_FORMAT, CHECKPOINT_VERSION, Checkpoint, CorruptCheckpoint, EpisodeState, EvalRecord,
+    MODEL_ARRAYS, REPLAY_ARRAYS, RngStreams, SAC_ARRAYS,
 };
 pub use config::{
     Algorithm, ModelTrainingConfig, MveConfig, PolicyEvalConfig, RewardSource, RlConfig, SacConfig,

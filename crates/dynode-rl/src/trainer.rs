@@ -590,7 +590,8 @@ impl Trainer {
     /// Resumes a run from a checkpoint, on a fresh env of the same task. The env is reset
     /// with the episode's seed and set to the saved physics state and solver warm start; an
     /// error if that does not reproduce the saved observation bit for bit (an env with hidden
-    /// state).
+    /// state). A checkpoint whose values are impossible ([`Checkpoint::validate`]) is
+    /// [`RlError::CorruptCheckpoint`], before anything is built.
     pub fn from_checkpoint(ckpt: &Checkpoint, env: Box<dyn Env>) -> Result<Self> {
         if ckpt.format != CHECKPOINT_FORMAT || ckpt.version != CHECKPOINT_VERSION {
             return Err(RlError::Checkpoint(format!(
@@ -606,6 +607,7 @@ impl Trainer {
                 env.name()
             )));
         }
+        ckpt.validate()?;
         let mut t = Trainer::new(ckpt.config.clone(), env)?;
         if ckpt.replay.obs_dim() != t.replay.obs_dim()
             || ckpt.replay.act_dim() != t.replay.act_dim()

@@ -269,3 +269,56 @@ fn two_threads_give_the_bits_of_one() {
     c.twin = TwinPolicy::Always;
     resume_equals_uninterrupted(c, 260, false);
 }
+
+/// A checkpoint edited by hand (the model's normaliser of the wrong length or with a std of
+/// 0, an evaluation without returns or after the checkpoint's step) is refused as corrupt,
+/// naming what is wrong: never a panic, never a resumed run with it.
+#[test]
+fn corrupt_checkpoints_are_refused() {
+    let make = || dynode_envs::make("cartpole-swingup").unwrap();
+    let mut t = Trainer::new(small(Algorithm::DynodeSac, 210), make()).unwrap();
+    t.run_until(201, &mut VecSink::new()).unwrap();
+    let good = t.checkpoint();
+    assert!(good.model_ready && good.evals.len() == 1);
+    good.validate().unwrap();
+    Trainer::from_checkpoint(&good, make()).unwrap();
+    type Edit = fn(&mut Checkpoint);
+    let cases: [(Edit, &str); 5] = [
+        (
+            |c| c.model.as_mut().unwrap().normalizer.obs_std.truncate(1),
+            "model: normalizer.obs_std has 1 values, but the model's obs_dim is 5",
+        ),
+        (
+            |c| c.model.as_mut().unwrap().normalizer.act_std[0] = 0.0,
+            "model: normalizer.act_std[0] is 0.0: a std must be finite, at least 1e-8 and at \
+             most 1.3407807929942596e154",
+        ),
+        (
+            |c| c.evals[0].returns.clear(),
+            "evals[0] (env step 200) has 0 returns, but the run's eval.episodes is 1",
+        ),
+        (
+            |c| c.evals[0].step = 1000,
+            "evals[0] is at env step 1000, after the checkpoint's step 201",
+        ),
+        (
+            |c| {
+                let mut e = c.evals[0].clone();
+                e.step = 100;
+                c.evals.push(e);
+            },
+            "evals[1] is at env step 100, before evals[0]'s 200",
+        ),
+    ];
+    for (edit, want) in cases {
+        let mut bad = good.clone();
+        edit(&mut bad);
+        match Trainer::from_checkpoint(&bad, make()) {
+            Err(e @ RlError::CorruptCheckpoint(_)) => {
+                assert_eq!(e.to_string(), format!("corrupt checkpoint: {want}"))
+            }
+            Err(e) => panic!("{want}: wrong error {e}"),
+            Ok(_) => panic!("{want}: accepted"),
+        }
+    }
+}
