@@ -39,7 +39,10 @@ use crate::arrayfile::{ArrayFile, ArrayFormat};
 use crate::config::agent::AgentRunSpec;
 use crate::results::{AgentMetric, AgentSummary, AgentTiming};
 use crate::run::RunOptions;
-use crate::rundir::{CheckpointFile, DirSpec, RunDir, Stamp, claim_dir, files, load_checkpoint};
+use crate::rundir::{
+    CheckpointFile, DirSpec, RunDir, Stamp, claim_dir, files, label_mismatch, load_checkpoint,
+    mismatches,
+};
 
 impl DirSpec for AgentRunSpec {
     type Summary = AgentSummary;
@@ -51,8 +54,17 @@ impl DirSpec for AgentRunSpec {
     fn set_experiment(&mut self, name: &str) {
         self.experiment = name.to_string();
     }
-    fn is_run_of(&self, s: &AgentSummary) -> bool {
-        s.task == self.task && s.algorithm == self.rl.algorithm.name() && s.seed == self.rl.seed
+    fn summary_mismatch(&self, s: &AgentSummary) -> Option<String> {
+        mismatches([
+            label_mismatch("task", s.task.as_str(), "task", &self.task),
+            label_mismatch(
+                "algorithm",
+                s.algorithm.as_str(),
+                "rl.algorithm",
+                self.rl.algorithm.name(),
+            ),
+            label_mismatch("seed", s.seed, "rl.seed", self.rl.seed),
+        ])
     }
 }
 
@@ -118,6 +130,17 @@ impl CheckpointFile for AgentCheckpoint {
     }
     fn set_array_files(&mut self, files: Vec<ArrayFile>) {
         self.files = files;
+    }
+    /// The trainer's values ([`dynode_rl::Checkpoint::validate`]), and its env step within
+    /// the run's (a run takes exactly `rl.total_steps`: beyond them it would be finalised as
+    /// if it had taken them).
+    fn validate(&self) -> Result<()> {
+        self.trainer.validate()?;
+        let (step, total) = (self.trainer.step, self.trainer.config.total_steps);
+        if step > total {
+            bail!("its step is {step}, beyond the run's {total} env steps (rl.total_steps)");
+        }
+        Ok(())
     }
 }
 

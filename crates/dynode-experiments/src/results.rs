@@ -19,7 +19,8 @@ use crate::config::RunSpec;
 use crate::config::agent::AgentRunSpec;
 use crate::paper::{PAPER_MODELS, PAPER_TABLE1};
 use crate::rundir::{
-    MetricsCsv, RunKind, SUMMARY_REMEDY, SummaryFile, check_summary_in, files, summary_kind,
+    MetricsCsv, RunKind, SUMMARY_REMEDY, SummaryFile, check_summary_in, check_summary_values,
+    files, summary_kind,
 };
 use crate::stats::{SeedStats, diverged};
 
@@ -170,6 +171,16 @@ impl SummaryFile for AgentSummary {
     fn spec_hash(&self) -> &str {
         &self.spec_hash
     }
+    /// An evaluation without returns (every evaluation has `eval.episodes >= 1`): its mean
+    /// would be reported as a return of -0.
+    fn corruption(&self) -> Option<String> {
+        let (i, e) = self
+            .evals
+            .iter()
+            .enumerate()
+            .find(|(_, e)| e.returns.is_empty())?;
+        Some(format!("evals[{i}] (env step {}) has no returns", e.step))
+    }
 }
 
 /// One row of an agent run's `metrics.csv`: `step,metric,value`.
@@ -233,11 +244,13 @@ impl Summary {
         Ok(match kind {
             RunKind::Agent => {
                 let s: AgentSummary = serde_json::from_value(value).with_context(corrupt)?;
+                check_summary_values(&path, &s)?;
                 check_summary_in::<AgentRunSpec>(dir, &s, &path)?;
                 Summary::Agent(Box::new(s))
             }
             RunKind::Model => {
                 let s: RunSummary = serde_json::from_value(value).with_context(corrupt)?;
+                check_summary_values(&path, &s)?;
                 check_summary_in::<RunSpec>(dir, &s, &path)?;
                 Summary::Model(Box::new(s))
             }

@@ -41,7 +41,8 @@ use crate::config::{EvalConfig, RunSpec};
 use crate::data;
 use crate::results::{MetricsRow, RunSummary, Timing};
 use crate::rundir::{
-    CheckpointFile, DirSpec, RunDir, Stamp, claim_dir, files, load_checkpoint, stored_spec_hash,
+    CheckpointFile, DirSpec, RunDir, Stamp, claim_dir, files, label_mismatch, load_checkpoint,
+    mismatches, stored_spec_hash,
 };
 
 /// What `checkpoint.json` holds.
@@ -112,6 +113,17 @@ impl CheckpointFile for RunCheckpoint {
     fn set_array_files(&mut self, files: Vec<ArrayFile>) {
         self.files = files;
     }
+    /// The model's values, and its iteration within the run's (a run trains exactly
+    /// `model.iterations`: beyond them it would be taken as finished, its summary claiming
+    /// iterations it never did).
+    fn validate(&self) -> Result<()> {
+        self.model.validate()?;
+        let (it, total) = (self.model.iteration, self.model.config.iterations);
+        if it > total {
+            bail!("its iteration is {it}, beyond the run's {total} iterations (model.iterations)");
+        }
+        Ok(())
+    }
 }
 
 impl DirSpec for RunSpec {
@@ -124,11 +136,13 @@ impl DirSpec for RunSpec {
     fn set_experiment(&mut self, name: &str) {
         self.experiment = name.to_string();
     }
-    fn is_run_of(&self, s: &RunSummary) -> bool {
-        s.task == self.task
-            && s.model == self.model.name()
-            && s.samples == self.samples
-            && s.seed == self.seed
+    fn summary_mismatch(&self, s: &RunSummary) -> Option<String> {
+        mismatches([
+            label_mismatch("task", s.task.as_str(), "task", &self.task),
+            label_mismatch("model", s.model.as_str(), "model", self.model.name()),
+            label_mismatch("samples", s.samples, "samples", self.samples),
+            label_mismatch("seed", s.seed, "seed", self.seed),
+        ])
     }
 }
 

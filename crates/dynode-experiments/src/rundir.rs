@@ -22,7 +22,11 @@
 //!   ([`RunDir::spec_hash`]); a checkpoint also records how many metrics rows it covers and a
 //!   digest of them ([`Stamp`]). Resuming or skipping a run checks all of them, so a metrics,
 //!   checkpoint or summary file of another run, or a truncated one, is an error naming the file,
-//!   never silently mixed in. Nothing else is deleted.
+//!   never silently mixed in. A summary must also carry its config.ron's labels (task, model or
+//!   algorithm, samples, seed), which the hash does not cover. Nothing else is deleted.
+//! - **Values checked before use.** A checkpoint's values (normaliser, `dt`, counters within
+//!   the config's totals, evaluations: [`CheckpointFile::validate`]) are checked when it is
+//!   loaded, before its array files are read: an impossible one is "FILE is corrupt: what".
 
 use std::fs::{File, OpenOptions};
 use std::io::Write as _;
@@ -122,9 +126,29 @@ pub trait DirSpec: Clone + PartialEq + Serialize + DeserializeOwned {
     fn experiment(&self) -> &str;
     /// Relabels the spec.
     fn set_experiment(&mut self, name: &str);
-    /// Whether a summary of an older version (no spec hash) is this spec's, by what it names
-    /// of its run (task, model or algorithm, samples, seed).
-    fn is_run_of(&self, s: &Self::Summary) -> bool;
+    /// What the summary `s` says of its run that this spec contradicts (its task, model or
+    /// algorithm, samples, seed), as `its model is "nn", config.ron's model is "dynode-rk4"`
+    /// clauses joined by `; `; `None` if nothing. A stamped summary must agree too: the spec
+    /// hash does not cover these labels, which the summary holds on its own.
+    fn summary_mismatch(&self, s: &Self::Summary) -> Option<String>;
+}
+
+/// The `summary_mismatch` clause of a label, if the summary's `ours` is not config.ron's
+/// `theirs`.
+pub fn label_mismatch<T: PartialEq + std::fmt::Debug>(
+    what: &str,
+    ours: T,
+    config_field: &str,
+    theirs: T,
+) -> Option<String> {
+    (ours != theirs)
+        .then(|| format!("its {what} is {ours:?}, config.ron's {config_field} is {theirs:?}"))
+}
+
+/// The clauses of [`label_mismatch`] joined by `; `, `None` if there are none.
+pub fn mismatches(clauses: impl IntoIterator<Item = Option<String>>) -> Option<String> {
+    let v: Vec<String> = clauses.into_iter().flatten().collect();
+    (!v.is_empty()).then(|| v.join("; "))
 }
 
 /// What a `summary.json` holds: written last, its presence marks a finished run.
@@ -133,6 +157,19 @@ pub trait SummaryFile: Serialize + DeserializeOwned {
     const KIND: RunKind;
     /// [`RunDir::spec_hash`] of its run (empty in summaries of older versions).
     fn spec_hash(&self) -> &str;
+    /// What makes its values impossible for any run (e.g. an evaluation without returns),
+    /// if anything: reported as the file being corrupt.
+    fn corruption(&self) -> Option<String> {
+        None
+    }
+}
+
+/// Refuses a summary read from `path` that [`SummaryFile::corruption`] finds impossible.
+pub fn check_summary_values<T: SummaryFile>(path: &Path, s: &T) -> Result<()> {
+    match s.corruption() {
+        None => Ok(()),
+        Some(why) => bail!("{} is corrupt: {why} ({SUMMARY_REMEDY})", path.display()),
+    }
 }
 
 /// What a `checkpoint.json` holds: metadata, whose bulk arrays are moved to array files when
@@ -150,6 +187,10 @@ pub trait CheckpointFile: Serialize + DeserializeOwned {
     fn array_files(&self) -> &[ArrayFile];
     /// Records the array files.
     fn set_array_files(&mut self, files: Vec<ArrayFile>);
+    /// Checks the metadata's values (what the libraries' `validate` checks, and the counters
+    /// against the config it holds): an error saying what is wrong, which [`load_checkpoint`]
+    /// reports as the file being corrupt.
+    fn validate(&self) -> Result<()>;
 }
 
 /// A row of a run's `metrics.csv`: three columns under a header.
@@ -273,22 +314,29 @@ impl Stamp {
     }
 }
 
-/// Checks that the summary at `path`, stamped `summary_hash`, belongs to the run `spec_hash`.
-/// A summary written before stamps (empty hash) is checked by `legacy_same`: whether its task,
-/// model or algorithm, samples and seed are the spec's.
+/// Checks that the summary at `path`, stamped `summary_hash`, belongs to the run `spec_hash`
+/// and says what config.ron says: `mismatch` is what it contradicts of the spec
+/// ([`DirSpec::summary_mismatch`]). A summary of another hash is another run's; one with this
+/// run's hash that contradicts the spec was edited: it is corrupt. A summary written before
+/// stamps (empty hash) is checked by `mismatch` alone (then it is another run's).
 pub fn check_summary(
     path: &Path,
     summary_hash: &str,
     spec_hash: &str,
-    legacy_same: bool,
+    mismatch: Option<String>,
 ) -> Result<()> {
     let why = if summary_hash.is_empty() {
-        if legacy_same {
-            return Ok(());
+        match mismatch {
+            None => return Ok(()),
+            Some(m) => m,
         }
-        "its task, model, samples or seed differ".to_string()
     } else if summary_hash != spec_hash {
         format!("its spec hash is {summary_hash}, this directory's config.ron has {spec_hash}")
+    } else if let Some(m) = mismatch {
+        bail!(
+            "{} is corrupt: it has this run's spec hash, but {m} ({SUMMARY_REMEDY})",
+            path.display()
+        )
     } else {
         return Ok(());
     };
@@ -382,7 +430,12 @@ impl<S: DirSpec> RunDir<S> {
             return Ok(None);
         }
         let s: S::Summary = load_summary(&path)?;
-        check_summary(&path, s.spec_hash(), &self.spec_hash, spec.is_run_of(&s))?;
+        check_summary(
+            &path,
+            s.spec_hash(),
+            &self.spec_hash,
+            spec.summary_mismatch(&s),
+        )?;
         Ok(Some(s))
     }
 
@@ -722,17 +775,24 @@ pub fn load_checkpoint<C: CheckpointFile>(
 ) -> Result<C> {
     let mut ck: C = load_json(path, C::WHAT, remedy)?;
     check(&ck)?;
+    let remedy_of = |file: &str| {
+        if remedy.is_empty() {
+            String::new()
+        } else {
+            format!(" ({})", remedy.replace("delete it", file))
+        }
+    };
+    ck.validate().map_err(|e| {
+        anyhow::anyhow!(
+            "{} is corrupt: {e:#}{}",
+            path.display(),
+            remedy_of("delete it")
+        )
+    })?;
     if ck.array_files().is_empty() {
         return Ok(ck); // A checkpoint of an older version: every value inline.
     }
-    let remedy = if remedy.is_empty() {
-        String::new()
-    } else {
-        format!(
-            " ({})",
-            remedy.replace("delete it", &format!("delete {}", path.display()))
-        )
-    };
+    let remedy = remedy_of(&format!("delete {}", path.display()));
     let corrupt = |file: &Path, why: String| {
         anyhow::anyhow!(
             "{} is corrupt (checkpoint {}: {why}){remedy}",
@@ -831,12 +891,14 @@ pub fn load_summary<T: SummaryFile>(path: &Path) -> Result<T> {
             kind.name()
         );
     }
-    serde_json::from_value(value).with_context(|| {
+    let s = serde_json::from_value(value).with_context(|| {
         format!(
             "{} is corrupt or not {what} ({SUMMARY_REMEDY})",
             path.display()
         )
-    })
+    })?;
+    check_summary_values(path, &s)?;
+    Ok(s)
 }
 
 /// The `"kind"` of a summary's JSON (`None`: a summary of an older version, without one).
@@ -861,7 +923,7 @@ pub fn check_summary_in<S: DirSpec>(dir: &Path, s: &S::Summary, path: &Path) -> 
         path,
         s.spec_hash(),
         &stored_spec_hash(dir)?,
-        spec.is_run_of(s),
+        spec.summary_mismatch(s),
     )
 }
 
@@ -1070,13 +1132,31 @@ pub(crate) mod tests {
     #[test]
     fn summaries_of_other_runs_are_refused() {
         let p = Path::new("d/summary.json");
-        check_summary(p, "h", "h", false).unwrap();
-        check_summary(p, "", "h", true).unwrap();
-        let e = check_summary(p, "g", "h", true).unwrap_err().to_string();
+        let edited = || Some("its seed is 3, config.ron's seed is 1".to_string());
+        check_summary(p, "h", "h", None).unwrap();
+        check_summary(p, "", "h", None).unwrap();
+        let e = check_summary(p, "g", "h", None).unwrap_err().to_string();
         assert!(
             e.starts_with("d/summary.json belongs to another run"),
             "{e}"
         );
-        assert!(check_summary(p, "", "h", false).is_err());
+        let e = check_summary(p, "", "h", edited()).unwrap_err().to_string();
+        assert!(
+            e.starts_with(
+                "d/summary.json belongs to another run (its seed is 3, config.ron's seed is 1)"
+            ),
+            "{e}"
+        );
+        // This run's hash with labels it does not have: edited, so corrupt.
+        let e = check_summary(p, "h", "h", edited())
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.starts_with(
+                "d/summary.json is corrupt: it has this run's spec hash, but its seed is 3, \
+                 config.ron's seed is 1 (delete it and run the run again"
+            ),
+            "{e}"
+        );
     }
 }

@@ -118,6 +118,27 @@ pub struct SweepResult<J: Job> {
     pub outcome: Result<J::Outcome>,
 }
 
+/// Executes `spec` in `dir`, a panic included: a panicking run (a bug) becomes its error,
+/// naming the run and the panic's message, so the sweep's other runs go on and are reported.
+/// (Unwind safety: a run shares only `spec` and `opts`, read-only, with the others; its run
+/// directory's lock is released as the panic unwinds.)
+fn execute_caught<J: Job>(spec: &J, dir: &Path, opts: &RunOptions) -> Result<J::Outcome> {
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| spec.execute(dir, opts)))
+        .unwrap_or_else(|panic| {
+            let msg = panic
+                .downcast_ref::<&str>()
+                .map(|s| s.to_string())
+                .or_else(|| panic.downcast_ref::<String>().cloned())
+                .unwrap_or_else(|| "(no message)".into());
+            Err(anyhow::anyhow!(
+                "run {} in {} panicked (a bug in dynode; the sweep's other runs are not \
+                 affected): {msg}",
+                spec.label(),
+                dir.display()
+            ))
+        })
+}
+
 /// Number of worker threads to use by default: the available cores.
 pub fn default_jobs() -> usize {
     std::thread::available_parallelism()
@@ -163,7 +184,7 @@ pub fn run_sweep<J: Job>(
                     let k = next.fetch_add(1, Ordering::SeqCst);
                     let Some(&i) = order.get(k) else { break };
                     let dir = out.join(specs[i].rel_dir());
-                    let outcome = specs[i].execute(&dir, opts);
+                    let outcome = execute_caught(&specs[i], &dir, opts);
                     if tx.send((i, outcome)).is_err() {
                         break;
                     }
@@ -592,6 +613,60 @@ pub fn shell_quote(s: &str) -> String {
 mod tests {
     use super::*;
     use crate::test_support::scratch;
+
+    /// A job that panics (index out of bounds, like the corrupt checkpoints of old) or not.
+    #[derive(Clone)]
+    struct Fake(usize, bool);
+
+    impl Job for Fake {
+        type Outcome = usize;
+        fn task(&self) -> &str {
+            "fake"
+        }
+        fn rel_dir(&self) -> PathBuf {
+            PathBuf::from(format!("run{}", self.0))
+        }
+        fn label(&self) -> String {
+            format!("fake #{}", self.0)
+        }
+        fn cost(&self) -> f64 {
+            1.0
+        }
+        fn execute(&self, _dir: &Path, _opts: &RunOptions) -> Result<usize> {
+            let v = [0usize; 1];
+            if self.1 {
+                let i = self.0; // out of bounds
+                return Ok(v[i]);
+            }
+            Ok(self.0)
+        }
+        fn describe(o: &usize) -> String {
+            o.to_string()
+        }
+    }
+
+    #[test]
+    fn a_panicking_run_is_its_error_and_the_others_go_on() {
+        let specs: Vec<Fake> = (0..5).map(|i| Fake(i, i == 2)).collect();
+        let out = Path::new("OUT");
+        let results = run_sweep(&specs, out, 2, &RunOptions::default(), false);
+        for (i, r) in results.iter().enumerate() {
+            match (&r.outcome, i) {
+                (Err(e), 2) => {
+                    let e = format!("{e:#}");
+                    assert!(
+                        e.starts_with("run fake #2 in OUT/run2 panicked (a bug in dynode")
+                            && e.contains("index out of bounds"),
+                        "{e}"
+                    );
+                }
+                (Ok(n), _) => assert_eq!(*n, i),
+                (Err(e), _) => panic!("run {i}: {e:#}"),
+            }
+        }
+        let e = finish_sweep(&results).unwrap_err().to_string();
+        assert!(e.starts_with("1 of 5 runs failed"), "{e}");
+    }
 
     /// Runs `script` with bash in `dir` and returns the argv its `exec` line passes to the
     /// fake binary `dynode` (which prints each argument on its own line).

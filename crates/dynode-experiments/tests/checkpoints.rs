@@ -333,3 +333,250 @@ fn model_checkpoints_keep_their_weights_in_safetensors_and_old_ones_still_resume
         assert_eq!(array_files(&full), array_files(out));
     }
 }
+
+/// `path`'s JSON with `edit` applied.
+fn edit_json(path: &Path, edit: impl FnOnce(&mut serde_json::Value)) {
+    let mut v: serde_json::Value = serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap();
+    edit(&mut v);
+    std::fs::write(path, serde_json::to_vec(&v).unwrap()).unwrap();
+}
+
+/// A hand-edited model-run checkpoint.json (normaliser vectors of the wrong length, a std of 0
+/// or below, a NaN std, an absurd mean, an iteration beyond the config's) is refused as
+/// corrupt by a resumed run, `evaluate` and `export`, naming the file and what is wrong: no
+/// panic, nothing deleted, no summary claiming work never done. A summary.json whose labels
+/// were edited (keeping the spec hash) is refused by the skip and by `report`.
+#[test]
+fn hand_edited_model_checkpoints_and_summaries_are_corrupt() {
+    let root = scratch("edited-model");
+    let root = root.path();
+    let run = root.join("run");
+    let train = |extra: &[&str]| {
+        let args = [
+            "train-model",
+            "--task",
+            "mountaincar-continuous",
+            "--model",
+            "nn",
+            "--samples",
+            "300",
+            "--iterations",
+            "20",
+            "--out",
+            s(&run),
+        ];
+        dynode(&[&args[..], extra].concat())
+    };
+    train(&["--stop-after", "10"]).unwrap();
+    let ck = run.join(files::CHECKPOINT);
+    let good = std::fs::read(&ck).unwrap();
+    type Edit = fn(&mut serde_json::Value);
+    let cases: [(Edit, &str); 8] = [
+        (
+            |v| v["model"]["normalizer"]["obs_std"] = serde_json::json!([1.0]),
+            "normalizer.obs_std has 1 values, but the model's obs_dim is 2",
+        ),
+        (
+            |v| v["model"]["normalizer"]["act_std"] = serde_json::json!([1.0, 1.0]),
+            "normalizer.act_std has 2 values, but the model's act_dim is 1",
+        ),
+        (
+            |v| v["model"]["normalizer"]["delta_mean"] = serde_json::json!([]),
+            "normalizer.delta_mean has 0 values, but the model's obs_dim is 2",
+        ),
+        (
+            |v| v["model"]["normalizer"]["obs_std"][0] = serde_json::json!(0.0),
+            "normalizer.obs_std[0] is 0.0: a std must be finite",
+        ),
+        (
+            |v| v["model"]["normalizer"]["delta_std"][1] = serde_json::json!(-2.0),
+            "normalizer.delta_std[1] is -2.0: a std must be finite",
+        ),
+        // JSON has no NaN: `null`, as serde_json writes one, fails to parse.
+        (
+            |v| v["model"]["normalizer"]["act_std"][0] = serde_json::Value::Null,
+            "is corrupt or not a dynode model-run checkpoint",
+        ),
+        (
+            |v| v["model"]["normalizer"]["obs_mean"][1] = serde_json::json!(1e308),
+            "normalizer.obs_mean[1] is 1e308: a mean must be finite",
+        ),
+        (
+            |v| v["model"]["iteration"] = serde_json::json!(1_000_000_000u64),
+            "its iteration is 1000000000, beyond the run's 20 iterations (model.iterations)",
+        ),
+    ];
+    for (edit, want) in cases {
+        std::fs::write(&ck, &good).unwrap();
+        edit_json(&ck, edit);
+        let edited = std::fs::read(&ck).unwrap();
+        let msg = format!("{:#}", train(&[]).unwrap_err());
+        let prefix = if want.starts_with("is corrupt") {
+            format!("{} {want}", ck.display())
+        } else {
+            format!("{} is corrupt: {want}", ck.display())
+        };
+        assert!(msg.contains(&prefix), "{want}: {msg}");
+        assert!(
+            msg.contains("(delete it to restart this run from scratch)"),
+            "{want}: {msg}"
+        );
+        assert_eq!(std::fs::read(&ck).unwrap(), edited, "{want}: rewritten");
+        assert!(!run.join(files::SUMMARY).exists(), "{want}");
+    }
+    std::fs::write(&ck, &good).unwrap();
+    train(&[]).unwrap();
+    let summary = std::fs::read(run.join(files::SUMMARY)).unwrap();
+
+    // The finished run's checkpoint edited: `evaluate` and `export` refuse it (without the
+    // remedy: deleting it would not bring the model back), and write nothing.
+    let good = std::fs::read(&ck).unwrap();
+    edit_json(&ck, |v| {
+        v["model"]["normalizer"]["obs_std"] = serde_json::json!([1.0])
+    });
+    let exported = root.join("exported");
+    for cmd in [
+        vec!["evaluate", s(&run)],
+        vec!["export", "--model", s(&run), "--out", s(&exported)],
+    ] {
+        let msg = format!("{:#}", dynode(&cmd).unwrap_err());
+        let want = format!(
+            "{} is corrupt: normalizer.obs_std has 1 values, but the model's obs_dim is 2",
+            ck.display()
+        );
+        assert!(msg.contains(&want), "{cmd:?}: {msg}");
+        assert!(!msg.contains("restart"), "{cmd:?}: {msg}");
+    }
+    assert!(!exported.exists());
+    std::fs::write(&ck, &good).unwrap();
+    dynode(&["evaluate", s(&run)]).unwrap();
+
+    // summary.json with another run's labels but this run's spec hash: edited, so corrupt,
+    // for the re-run's skip and for `report` (which used to print the edited row).
+    let summary_path = run.join(files::SUMMARY);
+    let report = root.join("report");
+    for (field, value, want) in [
+        (
+            "seed",
+            serde_json::json!(7),
+            "its seed is 7, config.ron's seed is 0",
+        ),
+        (
+            "model",
+            serde_json::json!("dynode-rk4"),
+            "its model is \"dynode-rk4\", config.ron's model is \"nn\"",
+        ),
+        (
+            "samples",
+            serde_json::json!(1000),
+            "its samples is 1000, config.ron's samples is 300",
+        ),
+        (
+            "task",
+            serde_json::json!("pendulum"),
+            "its task is \"pendulum\", config.ron's task is \"mountaincar-continuous\"",
+        ),
+    ] {
+        std::fs::write(&summary_path, &summary).unwrap();
+        edit_json(&summary_path, |v| v[field] = value);
+        let want = format!(
+            "{} is corrupt: it has this run's spec hash, but {want} (delete it and run the run \
+             again",
+            summary_path.display()
+        );
+        let msg = format!("{:#}", train(&[]).unwrap_err());
+        assert!(msg.contains(&want), "{field}: {msg}");
+        let msg = format!(
+            "{:#}",
+            dynode(&["report", s(&run), "--out", s(&report)]).unwrap_err()
+        );
+        assert!(msg.contains(&want), "{field}: report: {msg}");
+    }
+    std::fs::write(&summary_path, &summary).unwrap();
+    train(&[]).unwrap();
+    dynode(&["report", s(&run), "--out", s(&report)]).unwrap();
+}
+
+/// A hand-edited agent checkpoint.json (the model's normaliser of the wrong length or with a
+/// std of 0, a step beyond the config's total, an evaluation without returns) is refused as
+/// corrupt, naming the file: the sweep's other run finishes (this used to panic a worker
+/// thread and take the whole sweep down, or finalise a run that never took its steps). An
+/// agent summary with an evaluation without returns is corrupt for `report`.
+#[test]
+fn hand_edited_agent_checkpoints_are_corrupt_and_the_other_runs_go_on() {
+    let root = scratch("edited-agent");
+    let root = root.path();
+    let config = root.join("agent.ron");
+    std::fs::write(&config, agent_config(400, &["sac", "dynode-sac"], false)).unwrap();
+    let out = root.join("out");
+    let train = |extra: &[&str]| {
+        let args = [
+            "train-agent",
+            "--config",
+            s(&config),
+            "--out",
+            s(&out),
+            "--quiet",
+        ];
+        dynode(&[&args[..], extra].concat())
+    };
+    train(&["--stop-after", "300"]).unwrap();
+    let run = out.join(RUN);
+    let ck = run.join(files::CHECKPOINT);
+    let good = std::fs::read(&ck).unwrap();
+    type Edit = fn(&mut serde_json::Value);
+    let cases: [(Edit, &str); 4] = [
+        (
+            |v| v["trainer"]["model"]["normalizer"]["obs_std"] = serde_json::json!([1.0]),
+            "model: normalizer.obs_std has 1 values, but the model's obs_dim is 2",
+        ),
+        (
+            |v| v["trainer"]["model"]["normalizer"]["delta_std"][0] = serde_json::json!(0.0),
+            "model: normalizer.delta_std[0] is 0.0: a std must be finite",
+        ),
+        (
+            |v| v["trainer"]["step"] = serde_json::json!(1_000_000_000u64),
+            "its step is 1000000000, beyond the run's 400 env steps (rl.total_steps)",
+        ),
+        (
+            |v| v["trainer"]["evals"][0]["returns"] = serde_json::json!([]),
+            "evals[0] (env step 200) has 0 returns, but the run's eval.episodes is 1",
+        ),
+    ];
+    let other = out.join("runs/mountaincar-continuous/sac/seed0");
+    for (i, (edit, want)) in cases.into_iter().enumerate() {
+        std::fs::write(&ck, &good).unwrap();
+        edit_json(&ck, edit);
+        let msg = format!("{:#}", train(&[]).unwrap_err());
+        let want = format!("{} is corrupt: {want}", ck.display());
+        assert!(msg.contains("1 of 2 runs failed"), "{msg}");
+        assert!(msg.contains(&want), "{msg}");
+        assert!(
+            msg.ends_with("(delete it to restart this run from scratch)"),
+            "{msg}"
+        );
+        assert!(!run.join(files::SUMMARY).exists(), "{want}");
+        // The other run finished on the first attempt, and is skipped after.
+        assert!(other.join(files::SUMMARY).exists(), "case {i}: {msg}");
+    }
+    std::fs::write(&ck, &good).unwrap();
+    train(&[]).unwrap();
+
+    // An evaluation without returns in summary.json: `report` refuses it (it printed -0).
+    let summary_path = run.join(files::SUMMARY);
+    edit_json(&summary_path, |v| {
+        v["evals"][0]["returns"] = serde_json::json!([])
+    });
+    let report = root.join("report");
+    let msg = format!(
+        "{:#}",
+        dynode(&["report", s(&out), "--out", s(&report)]).unwrap_err()
+    );
+    let want = format!(
+        "{} is corrupt: evals[0] (env step 200) has no returns",
+        summary_path.display()
+    );
+    assert!(msg.contains(&want), "{msg}");
+    let msg = format!("{:#}", train(&[]).unwrap_err());
+    assert!(msg.contains(&want), "{msg}");
+}
