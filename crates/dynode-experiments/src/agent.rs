@@ -238,9 +238,10 @@ fn execute_inner(spec: &AgentRunSpec, dir: &Path, opts: &RunOptions) -> Result<A
         if ck.trainer.config != spec.rl {
             bail!(
                 "{} belongs to another run (its RL config differs from this directory's \
-                 config.ron); put this run's checkpoint back, or delete it to restart this run \
-                 from scratch",
-                ck_path.display()
+                 config.ron: {}, the checkpoint's vs config.ron's); put this run's checkpoint \
+                 back, or delete it to restart this run from scratch",
+                ck_path.display(),
+                crate::rundir::differing_settings(&ck.trainer.config, &spec.rl)
             );
         }
         ck.stamp.check_owner(&ck_path, dir.spec_hash())

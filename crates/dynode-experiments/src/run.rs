@@ -183,10 +183,13 @@ fn check_checkpoint(
              delete it to restart this run from scratch",
             path.display(),
             m.config.name(),
-            if same_name {
-                " with other settings"
+            if same_name && m.config != spec.model {
+                format!(
+                    " with other settings ({}: the checkpoint's vs config.ron's)",
+                    crate::rundir::differing_settings(&m.config, &spec.model)
+                )
             } else {
-                ""
+                String::new()
             },
             m.obs_dim,
             m.act_dim,

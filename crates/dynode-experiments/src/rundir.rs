@@ -1183,10 +1183,70 @@ pub fn check_summary_in<S: DirSpec>(dir: &Path, s: &S::Summary, path: &Path) -> 
     )
 }
 
+/// The settings in which two configs differ, as `field: found vs expected` (dotted paths, at
+/// most three, then "..."), for the messages that refuse a checkpoint of another config:
+/// naming the setting tells a user which edit or which run the file came from.
+pub fn differing_settings<T: Serialize>(found: &T, expected: &T) -> String {
+    fn walk(path: &str, a: &serde_json::Value, b: &serde_json::Value, out: &mut Vec<String>) {
+        use serde_json::Value;
+        match (a, b) {
+            (Value::Object(x), Value::Object(y)) => {
+                let keys: std::collections::BTreeSet<&String> = x.keys().chain(y.keys()).collect();
+                for k in keys {
+                    let sub = if path.is_empty() {
+                        k.clone()
+                    } else {
+                        format!("{path}.{k}")
+                    };
+                    match (x.get(k), y.get(k)) {
+                        (Some(va), Some(vb)) => walk(&sub, va, vb, out),
+                        (va, vb) => {
+                            let show =
+                                |v: Option<&Value>| v.map_or("absent".into(), Value::to_string);
+                            out.push(format!("{sub}: {} vs {}", show(va), show(vb)));
+                        }
+                    }
+                }
+            }
+            _ if a != b => out.push(format!("{path}: {a} vs {b}")),
+            _ => {}
+        }
+    }
+    let (Ok(a), Ok(b)) = (serde_json::to_value(found), serde_json::to_value(expected)) else {
+        return "settings differ".into();
+    };
+    let mut out = Vec::new();
+    walk("", &a, &b, &mut out);
+    match out.len() {
+        0 => "no setting differs".into(),
+        1..=3 => out.join(", "),
+        _ => format!("{}, ...", out[..3].join(", ")),
+    }
+}
+
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
     use crate::test_support::scratch;
+
+    #[test]
+    fn differing_settings_name_the_fields() {
+        let a = dynode_dynamics::ModelConfig::dynode_rk4();
+        let mut b = a.clone();
+        assert_eq!(differing_settings(&a, &b), "no setting differs");
+        b.iterations += 1;
+        b.hidden = vec![8];
+        assert_eq!(
+            differing_settings(&a, &b),
+            format!(
+                "hidden: [200,200,200,200] vs [8], iterations: {} vs {}",
+                a.iterations, b.iterations
+            )
+        );
+        b.batch_size += 1;
+        b.seed += 1;
+        assert!(differing_settings(&a, &b).ends_with(", ..."));
+    }
 
     fn listing(dir: &Path) -> Vec<String> {
         let mut v: Vec<String> = std::fs::read_dir(dir)
