@@ -110,6 +110,9 @@ fn apply<T: Scalar>(kind: Binary, x: T, y: T) -> T {
         Binary::Sub => x - y,
         Binary::Mul => x * y,
         Binary::Div => x / y,
+        // NaN-propagating (`f32::min` would return the other operand): a NaN is never hidden
+        // (`x + y` is NaN when either is; an infinity alone takes the plain branch).
+        Binary::Min | Binary::Max if x.partial_cmp(&y).is_none() => x + y,
         Binary::Min => x.min(y),
         Binary::Max => x.max(y),
     }
@@ -304,11 +307,12 @@ simd_kernel! {
             Unary::Abs => map!(|v: T| v.abs()),
             Unary::Tanh => map!(|v: T| v.tanh()),
             Unary::Sigmoid => map!(|v: T| sigmoid(v)),
-            Unary::Relu => map!(|v: T| if v > T::ZERO { v } else { T::ZERO }),
+            // `v <= 0` is false for a NaN, which so passes ReLU and ELU as a NaN.
+            Unary::Relu => map!(|v: T| if v <= T::ZERO { T::ZERO } else { v }),
             Unary::Elu => map!(|v: T| {
                 // exp of min(v, 0): no overflow for large v, and the select stays branch-free.
                 let e = (if v < T::ZERO { v } else { T::ZERO }).exp() - T::ONE;
-                if v > T::ZERO { v } else { e }
+                if v <= T::ZERO { e } else { v }
             }),
             Unary::Silu => map!(|v: T| v * sigmoid(v)),
             Unary::Softplus => map!(|v: T| {
@@ -432,12 +436,12 @@ simd_kernel! {
         }
         let zero = T::ZERO;
         match kind {
-            Unary::Relu => map!(|v: T| if v > zero { v } else { zero }),
+            Unary::Relu => map!(|v: T| if v <= zero { zero } else { v }),
             Unary::Tanh => map!(|v: T| v.tanh()),
             Unary::Sigmoid => map!(|v: T| sigmoid(v)),
             Unary::Elu => map!(|v: T| {
                 let e = (if v < zero { v } else { zero }).exp() - T::ONE;
-                if v > zero { v } else { e }
+                if v <= zero { e } else { v }
             }),
             other => unreachable!("{other:?} is not fused (fuses_from_output)"),
         }

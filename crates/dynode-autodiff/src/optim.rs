@@ -157,9 +157,17 @@ impl<T: Scalar> Adam<T> {
         &self.config
     }
 
-    /// Changes the learning rate (schedules).
-    pub fn set_lr(&mut self, lr: f64) {
+    /// Changes the learning rate (schedules): finite and >= 0 (0 pauses the updates), else an
+    /// error that changes nothing (a NaN would make every weight NaN, a negative rate ascend).
+    pub fn set_lr(&mut self, lr: f64) -> Result<()> {
+        if !(lr.is_finite() && lr >= 0.0) {
+            return Err(AutodiffError::InvalidArgument {
+                op: "Adam::set_lr",
+                why: format!("learning rate {lr}: must be finite and >= 0"),
+            });
+        }
         self.config.lr = lr;
+        Ok(())
     }
 
     /// One update from the accumulated gradients, which are then zeroed. A non-finite
@@ -240,7 +248,15 @@ pub struct Sgd<T: Scalar = f32> {
 
 impl<T: Scalar> Sgd<T> {
     /// Plain SGD on `params` with learning rate `lr`.
+    ///
+    /// # Panics
+    /// If `lr` is not finite and >= 0 (a programming error: a NaN rate would make every weight
+    /// NaN, a negative one ascend).
     pub fn new(tape: &Tape<T>, params: Vec<Param>, lr: f64) -> Self {
+        assert!(
+            lr.is_finite() && lr >= 0.0,
+            "Sgd::new: learning rate {lr} must be finite and >= 0"
+        );
         let velocity = params
             .iter()
             .map(|&p| {
@@ -281,7 +297,15 @@ impl<T: Scalar> Sgd<T> {
 
 /// Scales the gradients of `params` so that their global L2 norm is at most `max_norm`
 /// (PyTorch's `clip_grad_norm_`, with its `1e-6` guard). Returns the norm before clipping.
-pub fn clip_grad_norm<T: Scalar>(tape: &Tape<T>, params: &[Param], max_norm: f64) -> f64 {
+/// `max_norm` must be > 0 (`f64::INFINITY`: measure only); a negative bound would flip the
+/// gradients' sign and NaN would silently not clip, so both are errors that change nothing.
+pub fn clip_grad_norm<T: Scalar>(tape: &Tape<T>, params: &[Param], max_norm: f64) -> Result<f64> {
+    if max_norm.is_nan() || max_norm <= 0.0 {
+        return Err(AutodiffError::InvalidArgument {
+            op: "clip_grad_norm",
+            why: format!("max_norm {max_norm}: must be > 0 (infinity: no clipping)"),
+        });
+    }
     let mut sq = 0.0f64;
     for &p in params {
         sq += tape
@@ -297,5 +321,5 @@ pub fn clip_grad_norm<T: Scalar>(tape: &Tape<T>, params: &[Param], max_norm: f64
             tape.with_param_mut(p, |_, g| g.iter_mut().for_each(|x| *x *= s));
         }
     }
-    norm
+    Ok(norm)
 }

@@ -442,6 +442,13 @@ impl<T: Scalar> Tape<T> {
     /// Polyak averaging: `target = (1 - tau) target + tau source`, parameter by parameter
     /// (SAC's target networks). Checks every shape before changing anything.
     pub fn polyak(&self, target: &[Param], source: &[Param], tau: T) -> Result<()> {
+        let t = tau.to_f64();
+        if !(0.0..=1.0).contains(&t) {
+            return Err(AutodiffError::InvalidArgument {
+                op: "polyak",
+                why: format!("tau {t}: must be in [0, 1]"),
+            });
+        }
         if target.len() != source.len() {
             return Err(AutodiffError::InvalidArgument {
                 op: "polyak",

@@ -67,7 +67,10 @@ fn sgd_step_and_clipping() {
     let p = tape.param("p", vec![1.0, 2.0], 1, 2);
     let loss = (tape.var(p) * 3.0).sum() * 4.0; // grad = 12 per element
     tape.backward(loss).unwrap();
-    let norm = clip_grad_norm(&tape, &[p], 1.0);
+    // A bound that would flip the gradients (negative) or not clip (NaN) is an error.
+    assert!(clip_grad_norm(&tape, &[p], -1.0).is_err());
+    assert!(clip_grad_norm(&tape, &[p], f64::NAN).is_err());
+    let norm = clip_grad_norm(&tape, &[p], 1.0).unwrap();
     assert!((norm - (2.0f64 * 144.0).sqrt()).abs() < 1e-12);
     let g = tape.grad(p).to_vec();
     assert!(((g[0] * g[0] + g[1] * g[1]).sqrt() - 1.0).abs() < 1e-5);
@@ -90,6 +93,32 @@ fn non_finite_loss_names_the_op_and_changes_nothing() {
     assert!(err.to_string().contains("log"), "{err}");
     assert!(tape.grad(p).iter().all(|&g| g == 0.0));
     assert!(tape.find_non_finite().is_some());
+}
+
+/// A NaN passes ReLU, ELU, minimum and maximum as a NaN (comparison forms would turn it
+/// into 0 or the other operand), at every SIMD level, so `backward` still finds it and names
+/// the op that produced it.
+#[test]
+fn activations_and_extrema_propagate_nan() {
+    for level in SimdLevel::available() {
+        with_simd_level(level, || {
+            let tape = Tape::<f32>::new();
+            let p = tape.param("p", vec![-1.0, 2.0, 0.5, -3.0], 1, 4);
+            let x = tape.var(p).ln(); // [NaN, ln 2, ln 0.5, NaN]
+            let zero = tape.constant(&[0.0; 4], 1, 4);
+            for y in [x.relu(), x.elu(), x.maximum(zero), x.minimum(zero)] {
+                let v = y.to_vec();
+                assert!(v[0].is_nan() && v[3].is_nan(), "{level:?}: {v:?}");
+                assert!(v[1].is_finite() && v[2].is_finite(), "{level:?}: {v:?}");
+            }
+            let err = tape.backward(x.relu().sum()).unwrap_err();
+            assert!(
+                matches!(err, AutodiffError::NonFinite { op: "log", .. }),
+                "{err}"
+            );
+        })
+        .unwrap();
+    }
 }
 
 #[test]
@@ -233,6 +262,11 @@ fn polyak_averages_and_checks_shapes() {
     let u = tape.param("u", vec![0.0; 3], 1, 3);
     assert!(tape.polyak(&[u], &[s], 0.5).is_err());
     assert_eq!(&*tape.param_value(u), &[0.0; 3]);
+    // tau outside [0, 1] (or NaN) is an error that changes nothing.
+    for tau in [5.0, -0.1, f64::NAN] {
+        assert!(tape.polyak(&[t], &[s], tau).is_err(), "tau {tau}");
+    }
+    assert_eq!(&*tape.param_value(t), &[0.25, 0.5]);
 }
 
 #[test]

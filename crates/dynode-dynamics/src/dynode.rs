@@ -38,6 +38,12 @@ impl<T: Scalar> DyNode<T> {
                 actions.len()
             )));
         }
+        // A NaN would pass the network's max-like activations as a number.
+        if let Some(i) = obs.iter().chain(actions).position(|v| !v.is_finite()) {
+            return Err(DynamicsError::Data(format!(
+                "vector_field: input value {i} (observations, then actions) is not finite"
+            )));
+        }
         let n = &c.norm;
         let (mut s, mut a) = (Vec::new(), Vec::new());
         Normalizer::normalize_into(obs, &n.obs_mean, &n.obs_std, &mut s);

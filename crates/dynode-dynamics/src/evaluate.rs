@@ -165,8 +165,18 @@ pub fn predict(model: &dyn DynamicsModel, set: &EvalSet) -> Result<Vec<f64>> {
 }
 
 /// Scores predictions `steps x [sequences, obs_dim]` against the set.
+///
+/// # Panics
+/// If `pred` does not hold `steps x sequences x obs_dim` values (a programming error:
+/// [`predict`] returns exactly that many).
 pub fn score(set: &EvalSet, pred: &[f64]) -> EvalReport {
     let (h, n, o) = (set.steps, set.sequences, set.obs_dim);
+    assert_eq!(
+        pred.len(),
+        h * n * o,
+        "score: {} predicted values for {h} steps x {n} sequences x {o} dims",
+        pred.len()
+    );
     let mut per_step = vec![0.0; h];
     let mut per_dim = vec![0.0; o];
     let mut per_sequence = vec![0.0; n];

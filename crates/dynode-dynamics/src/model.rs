@@ -150,9 +150,10 @@ impl<D: Dynamics, T: Scalar> Model<D, T> {
         &self.core.tape
     }
 
-    /// Changes the optimiser's learning rate (schedules).
-    pub fn set_learning_rate(&mut self, lr: f64) {
-        self.core.adam.set_lr(lr);
+    /// Changes the optimiser's learning rate (schedules); finite and >= 0, else an error that
+    /// changes nothing.
+    pub fn set_learning_rate(&mut self, lr: f64) -> Result<()> {
+        Ok(self.core.adam.set_lr(lr)?)
     }
 
     /// The trainable parameters (network, then reward head), in checkpoint order.

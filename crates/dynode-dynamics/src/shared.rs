@@ -274,14 +274,7 @@ impl<T: Scalar> Core<T> {
 
     /// Normalised, noisy `f32` copies of a batch's arrays in the reusable buffers.
     fn prepare(&mut self, w: &Windows) -> Result<()> {
-        w.validate()?;
-        self.check_dims(w.obs_dim, w.act_dim)?;
-        if w.batch == 0 || w.steps == 0 {
-            return Err(DynamicsError::Data(format!(
-                "empty batch: {} windows of {} steps",
-                w.batch, w.steps
-            )));
-        }
+        self.check_windows(w)?;
         let n = &self.norm;
         let p = &mut self.prepared;
         p.batch = w.batch;
@@ -348,7 +341,7 @@ impl<T: Scalar> Core<T> {
             &self.tape,
             &params,
             self.config.grad_clip.unwrap_or(f64::INFINITY),
-        );
+        )?;
         self.adam
             .step(&self.tape)
             .map_err(|source| DynamicsError::NonFiniteLoss {
@@ -364,10 +357,23 @@ impl<T: Scalar> Core<T> {
         })
     }
 
-    /// A batch normalised without noise, in a fresh buffer.
-    fn prepare_clean(&self, w: &Windows) -> Result<Prepared<T>> {
+    /// A batch's own consistency, its sizes against the model's, and at least one window of
+    /// at least one step (the loss of nothing is not a number).
+    fn check_windows(&self, w: &Windows) -> Result<()> {
         w.validate()?;
         self.check_dims(w.obs_dim, w.act_dim)?;
+        if w.batch == 0 || w.steps == 0 {
+            return Err(DynamicsError::Data(format!(
+                "empty batch: {} windows of {} steps",
+                w.batch, w.steps
+            )));
+        }
+        Ok(())
+    }
+
+    /// A batch normalised without noise, in a fresh buffer.
+    fn prepare_clean(&self, w: &Windows) -> Result<Prepared<T>> {
+        self.check_windows(w)?;
         let n = &self.norm;
         let mut p = Prepared::empty(w.batch, w.steps);
         Normalizer::normalize_into(&w.start, &n.obs_mean, &n.obs_std, &mut p.start);

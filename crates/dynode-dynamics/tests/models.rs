@@ -150,6 +150,12 @@ fn dynode_learns_a_linear_vector_field_within_one_percent() {
         }
         model.train_step(&data).unwrap();
     }
+    // A NaN input is an error (ELU would pass it on, a ReLU-like one would hide it).
+    let e = model.vector_field(&[f64::NAN, 0.0], &[0.0], 1).unwrap_err();
+    assert!(e.to_string().contains("not finite"), "{e}");
+    // A learning rate that would make every weight NaN, or ascend, is an error.
+    assert!(model.set_learning_rate(f64::NAN).is_err());
+    assert!(model.set_learning_rate(-1e-3).is_err());
     // Compare on every training transition's state and action.
     let (mut err, mut norm) = (0.0, 0.0);
     for r in data.rollouts() {
@@ -171,7 +177,7 @@ fn dynode_learns_a_linear_vector_field_within_one_percent() {
 }
 
 fn model_lr(model: &mut DyNode<f32>, lr: f64) {
-    model.set_learning_rate(lr);
+    model.set_learning_rate(lr).unwrap();
 }
 
 fn small_config(kind: ModelKind) -> ModelConfig {
@@ -433,6 +439,20 @@ fn bad_input_is_an_error_not_a_panic() {
         dts: Vec::new(),
     };
     assert!(m.train_on_batch(&w).is_err(), "inconsistent window sizes");
+    // An empty batch is an error for the loss as for training (it panicked, or gave NaN).
+    for (batch, steps) in [(0, 1), (1, 0)] {
+        let empty = Windows {
+            batch,
+            steps,
+            start: vec![0.0; 2 * batch],
+            actions: vec![0.0; batch * steps],
+            targets: vec![0.0; 2 * batch * steps],
+            rewards: vec![0.0; batch * steps],
+            ..w.clone()
+        };
+        let e = m.loss_on_batch(&empty).unwrap_err().to_string();
+        assert!(e.contains("empty batch"), "{e}");
+    }
     let mut bad = ModelConfig::dynode_euler();
     bad.batch_size = 0;
     assert!(dynode_dynamics::build_model(&bad, 2, 1, 0.05).is_err());

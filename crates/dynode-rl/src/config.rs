@@ -138,6 +138,75 @@ pub struct MveConfig {
     pub imagined_termination: bool,
 }
 
+impl SacConfig {
+    /// Checks every value; the error names the field (relative to this config: `tau`, which
+    /// [`RlConfig::validate`] reports as `sac.tau`).
+    pub fn validate(&self) -> Result<()> {
+        let bad = |field: &'static str, why: String| {
+            Err(RlError::Config {
+                field: field.into(),
+                why,
+            })
+        };
+        let s = self;
+        if s.hidden.is_empty() || s.hidden.contains(&0) {
+            return bad(
+                "hidden",
+                format!("{:?}: need at least one layer, none of width 0", s.hidden),
+            );
+        }
+        if s.batch_size == 0 {
+            return bad("batch_size", "must be at least 1".into());
+        }
+        for (field, v) in [
+            ("actor_lr", s.actor_lr),
+            ("critic_lr", s.critic_lr),
+            ("alpha_lr", s.alpha_lr),
+            ("init_temperature", s.init_temperature),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return bad(field, format!("{v}: must be finite and > 0"));
+            }
+        }
+        if !(0.0..1.0).contains(&s.alpha_beta1) {
+            return bad(
+                "alpha_beta1",
+                format!("{}: must be in [0, 1)", s.alpha_beta1),
+            );
+        }
+        if !(s.tau > 0.0 && s.tau <= 1.0) {
+            return bad("tau", format!("{}: must be in (0, 1]", s.tau));
+        }
+        if !(s.gamma >= 0.0 && s.gamma <= 1.0) {
+            return bad("gamma", format!("{}: must be in [0, 1]", s.gamma));
+        }
+        if let Some(h) = s.target_entropy
+            && !h.is_finite()
+        {
+            return bad("target_entropy", format!("{h}: must be finite"));
+        }
+        if !(s.log_std_min.is_finite()
+            && s.log_std_max.is_finite()
+            && s.log_std_min < s.log_std_max)
+        {
+            return bad(
+                "log_std_min",
+                format!(
+                    "[{}, {}]: need finite log_std_min < log_std_max",
+                    s.log_std_min, s.log_std_max
+                ),
+            );
+        }
+        if s.actor_update_every == 0 {
+            return bad("actor_update_every", "must be at least 1".into());
+        }
+        if s.target_update_every == 0 {
+            return bad("target_update_every", "must be at least 1".into());
+        }
+        Ok(())
+    }
+}
+
 impl Default for MveConfig {
     fn default() -> Self {
         MveConfig {
@@ -384,60 +453,7 @@ impl RlConfig {
             return bad("matmul_threads", "must be at least 1".into());
         }
         let s = &self.sac;
-        if s.hidden.is_empty() || s.hidden.contains(&0) {
-            return bad(
-                "sac.hidden",
-                format!("{:?}: need at least one layer, none of width 0", s.hidden),
-            );
-        }
-        if s.batch_size == 0 {
-            return bad("sac.batch_size", "must be at least 1".into());
-        }
-        for (field, v) in [
-            ("sac.actor_lr", s.actor_lr),
-            ("sac.critic_lr", s.critic_lr),
-            ("sac.alpha_lr", s.alpha_lr),
-            ("sac.init_temperature", s.init_temperature),
-        ] {
-            if !(v.is_finite() && v > 0.0) {
-                return bad(field, format!("{v}: must be finite and > 0"));
-            }
-        }
-        if !(0.0..1.0).contains(&s.alpha_beta1) {
-            return bad(
-                "sac.alpha_beta1",
-                format!("{}: must be in [0, 1)", s.alpha_beta1),
-            );
-        }
-        if !(s.tau > 0.0 && s.tau <= 1.0) {
-            return bad("sac.tau", format!("{}: must be in (0, 1]", s.tau));
-        }
-        if !(s.gamma >= 0.0 && s.gamma <= 1.0) {
-            return bad("sac.gamma", format!("{}: must be in [0, 1]", s.gamma));
-        }
-        if let Some(h) = s.target_entropy
-            && !h.is_finite()
-        {
-            return bad("sac.target_entropy", format!("{h}: must be finite"));
-        }
-        if !(s.log_std_min.is_finite()
-            && s.log_std_max.is_finite()
-            && s.log_std_min < s.log_std_max)
-        {
-            return bad(
-                "sac.log_std_min",
-                format!(
-                    "[{}, {}]: need finite log_std_min < log_std_max",
-                    s.log_std_min, s.log_std_max
-                ),
-            );
-        }
-        if s.actor_update_every == 0 {
-            return bad("sac.actor_update_every", "must be at least 1".into());
-        }
-        if s.target_update_every == 0 {
-            return bad("sac.target_update_every", "must be at least 1".into());
-        }
+        s.validate().map_err(|e| e.within("sac"))?;
         if self.replay_capacity < s.batch_size {
             return bad(
                 "replay_capacity",

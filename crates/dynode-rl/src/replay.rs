@@ -23,9 +23,10 @@ pub struct ActionScale {
 }
 
 impl ActionScale {
-    /// From an env's action spec; an error if a bound is infinite.
+    /// From an env's action spec; an error if a bound is infinite or the spec is empty.
     pub fn new(low: &[f64], high: &[f64]) -> Result<Self> {
-        if low.len() != high.len()
+        if low.is_empty()
+            || low.len() != high.len()
             || low
                 .iter()
                 .zip(high)
@@ -136,7 +137,15 @@ pub struct ReplayBuffer {
 
 impl ReplayBuffer {
     /// An empty buffer of `capacity` transitions.
+    ///
+    /// # Panics
+    /// If `capacity` is 0 (a programming error: configs are validated to hold at least one
+    /// batch, [`RlConfig::validate`](crate::RlConfig::validate)).
     pub fn new(capacity: usize, obs_dim: usize, act_dim: usize) -> Self {
+        assert!(
+            capacity > 0,
+            "ReplayBuffer::new: capacity must be at least 1"
+        );
         ReplayBuffer {
             capacity,
             obs_dim,

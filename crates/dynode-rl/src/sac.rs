@@ -164,6 +164,7 @@ impl Sac {
                 "obs_dim {obs_dim}, act_dim {act_dim}: both must be >= 1"
             )));
         }
+        config.validate()?;
         let mut init = ChaCha8Rng::seed_from_u64(seed);
         let tape = Tape::<f32>::new();
         let actor = Actor::new(
@@ -276,6 +277,13 @@ impl Sac {
                 self.obs_dim,
                 out.len(),
                 self.act_dim
+            )));
+        }
+        // A NaN would pass the ReLUs as 0 and come out as a finite action.
+        if let Some(i) = obs.iter().position(|v| !v.is_finite()) {
+            return Err(RlError::Input(format!(
+                "act: observation[{i}] is {} (observations must be finite)",
+                obs[i]
             )));
         }
         let o: Vec<f32> = obs.iter().map(|&v| v as f32).collect();

@@ -207,6 +207,30 @@ fn bad_input_is_an_error() {
     let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(0);
     let mut out = [0.0; 1];
     assert!(sac.act(&[0.0; 4], true, &mut rng, &mut out).is_err());
+    // A NaN observation is an error, not a finite action (ReLU would turn NaN into 0).
+    let e = sac.act(&[f64::NAN, 0.0, 0.0, 0.0, 0.0], true, &mut rng, &mut out);
+    assert!(e.unwrap_err().to_string().contains("observation[0] is NaN"));
+    // Sac::new checks its config as the trainer does (hidden [0] panicked, gamma 5 was taken).
+    for bad in [
+        SacConfig {
+            hidden: vec![0],
+            ..SacConfig::default()
+        },
+        SacConfig {
+            gamma: 5.0,
+            ..SacConfig::default()
+        },
+        SacConfig {
+            init_temperature: -1.0,
+            ..SacConfig::default()
+        },
+    ] {
+        assert!(matches!(
+            Sac::new(5, 1, &bad, 0),
+            Err(RlError::Config { .. })
+        ));
+    }
+    assert!(ActionScale::new(&[], &[]).is_err(), "an empty action spec");
     assert!(sac.act(&[0.0; 5], true, &mut rng, &mut [0.0; 2]).is_err());
     // A checkpoint restores only onto the same task.
     let env = dynode_envs::make("cartpole-swingup").unwrap();
