@@ -225,12 +225,12 @@ impl Env for Cartpole {
     fn step(&mut self, action: &[f64]) -> Result<StepOutcome<'_>, EnvError> {
         check::action(action, 1)?;
         let u = action[0];
-        self.state = rk4_step(
-            &self.state,
-            GEAR * u.clamp(-1.0, 1.0),
-            TIMESTEP,
-            &mut self.qacc_warmstart,
-        );
+        let mut warm = self.qacc_warmstart;
+        let next = rk4_step(&self.state, GEAR * u.clamp(-1.0, 1.0), TIMESTEP, &mut warm);
+        // `set_state` takes any finite state; one far out of range can overflow in the step:
+        // an error that leaves the env as it was, not NaN observations and rewards.
+        check::state(&next, 4)?;
+        (self.state, self.qacc_warmstart) = (next, warm);
         self.obs = observe(&self.state);
         self.steps += 1;
         Ok(StepOutcome {
@@ -410,6 +410,14 @@ mod tests {
             Err(EnvError::StateLength { .. })
         ));
         assert_eq!(env.state(), &before[..]);
+        assert_eq!(env.elapsed_steps(), 0);
+        // A finite state whose step overflows: refused, the env unchanged.
+        env.set_state(&[1e300; 4]).unwrap();
+        assert!(matches!(
+            env.step(&[0.0]),
+            Err(EnvError::NonFiniteState { .. })
+        ));
+        assert_eq!(env.state(), &[1e300; 4]);
         assert_eq!(env.elapsed_steps(), 0);
     }
 

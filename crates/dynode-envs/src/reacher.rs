@@ -226,6 +226,9 @@ impl Env for Reacher {
         ];
         let q = [self.state[0], self.state[1], self.state[2], self.state[3]];
         let n = euler_step(&q, tau, TIMESTEP);
+        // A far out-of-range state (set_state takes any finite one) can overflow: refused,
+        // the env unchanged.
+        check::state(&n, 4)?;
         self.state[..4].copy_from_slice(&n);
         self.observe();
         self.steps += 1;
@@ -324,5 +327,20 @@ mod tests {
         let obs = [0.0, 0.0, 0.03, 0.0, 0.0, 0.0];
         assert_eq!(e.reward(&obs, &[0.0, 0.0], &obs).unwrap(), 1.0);
         assert_eq!(h.reward(&obs, &[0.0, 0.0], &obs).unwrap(), 0.0);
+    }
+
+    #[test]
+    fn a_step_that_overflows_is_refused_and_changes_nothing() {
+        let mut e = Reacher::easy();
+        e.reset(Some(1));
+        let mut s = e.state().to_vec();
+        s[2] = 1e300;
+        s[3] = -1e300;
+        e.set_state(&s).unwrap();
+        assert!(matches!(
+            e.step(&[1.0, 1.0]),
+            Err(EnvError::NonFiniteState { .. })
+        ));
+        assert_eq!(e.state(), &s[..]);
     }
 }
