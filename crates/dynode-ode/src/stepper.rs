@@ -288,7 +288,8 @@ impl<S: OdeState> ExplicitRk<S> {
     ///
     /// A trial state that is not finite is rejected and the step shrunk by
     /// `controller.factor_min`; if that drives the step below `dt_min` the solve fails with
-    /// [`OdeError::NonFiniteState`] at the time of that trial state.
+    /// [`OdeError::NonFiniteState`] at the time of that trial state. A field that is not finite
+    /// at the current point itself fails at once, at that point's time.
     // diffrax's driver signature: field, solver, interval, initial state, args, save times and
     // step control are independent pieces a caller always names; a bundle would only rename them.
     #[allow(clippy::too_many_arguments)]
@@ -390,6 +391,11 @@ impl<S: OdeState> ExplicitRk<S> {
 
             if !(err.is_finite() && bufs.new.is_finite()) {
                 stats.rejected_steps += 1;
+                // The field at the accepted point itself (stage 0) is not finite: no smaller
+                // step can help, so fail here rather than shrink down to `dt_min`.
+                if !bufs.k[0].is_finite() {
+                    return Err(OdeError::NonFiniteState { t, stats });
+                }
                 h = h_try * pid.reject_non_finite(ctrl);
                 if h < opts.dt_min || cannot_advance(t, h) {
                     return Err(OdeError::NonFiniteState {

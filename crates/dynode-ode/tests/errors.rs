@@ -82,6 +82,25 @@ fn non_finite_state_reports_time_and_stats() {
         solve_fixed(&decay, &RK4, 0.0, 1.0, &[f64::INFINITY], &(), 2),
         Err(OdeError::NonFiniteState { t: 0.0, .. })
     ));
+    // A field that is NaN at the initial state: no step size helps, so the adaptive solve
+    // fails at t0 after one step's evaluations (it shrank ~455 times down to t = 5e-324).
+    let nan = |_t: f64, _y: &[f64; 1], _: &()| [f64::NAN];
+    match solve_adaptive(
+        &nan,
+        &DOPRI5,
+        0.0,
+        1.0,
+        &[0.0],
+        &(),
+        &[],
+        &AdaptiveOptions::default(),
+    ) {
+        Err(OdeError::NonFiniteState { t, stats }) => {
+            assert_eq!(t, 0.0);
+            assert!(stats.function_evaluations <= 10, "{stats:?}");
+        }
+        other => panic!("{other:?}"),
+    }
 }
 
 #[test]
