@@ -206,6 +206,23 @@ impl ButcherTableau {
         if order == 0 {
             return Err(invalid("order must be at least 1"));
         }
+        // Consistency: order >= 1 needs Σ bᵢ = 1, and each node the sum of its row
+        // (cᵢ = Σⱼ aᵢⱼ, which makes a time-dependent field integrate like its autonomous form).
+        // The slack is a few roundings of coefficients written as decimals.
+        let tol = 1e-12;
+        let sum_b: f64 = b.iter().sum();
+        if (sum_b - 1.0).abs() > tol * s as f64 {
+            return Err(invalid(format!("the weights b sum to {sum_b}, not 1")));
+        }
+        for (i, row) in a.iter().enumerate() {
+            let sum: f64 = row.iter().sum();
+            if (c[i] - sum).abs() > tol * (1.0 + c[i].abs()) * (1 + i) as f64 {
+                return Err(invalid(format!(
+                    "node c[{i}] = {} but row {i} of a sums to {sum} (need c[i] = Σ a[i][j])",
+                    c[i]
+                )));
+            }
+        }
         Ok(Self {
             name: Cow::Owned(name.into()),
             c: Cow::Owned(c),
@@ -434,6 +451,35 @@ mod tests {
                 .is_err()
         );
         assert!(ButcherTableau::new("x", vec![0.0], vec![vec![]], vec![f64::NAN], 1).is_err());
+        // Inconsistent: weights not summing to 1, a node that is not its row's sum.
+        let e = ButcherTableau::new(
+            "x",
+            vec![0.0, 1.0],
+            vec![vec![], vec![1.0]],
+            vec![0.5, 0.6],
+            2,
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("sum to 1.1"), "{e}");
+        let e = ButcherTableau::new(
+            "x",
+            vec![0.0, 0.5],
+            vec![vec![], vec![1.0]],
+            vec![0.5, 0.5],
+            2,
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.contains("node c[1] = 0.5 but row 1 of a sums to 1"),
+            "{e}"
+        );
+        // The built-in tableaus pass the same checks (their decimals within the slack).
+        for t in [&EULER, &MIDPOINT, &RK4, &DOPRI5] {
+            let rows = (0..t.stages()).map(|i| t.a_row(i).to_vec()).collect();
+            ButcherTableau::new("copy", t.c().to_vec(), rows, t.b().to_vec(), t.order()).unwrap();
+        }
         let heun = ButcherTableau::new(
             "heun",
             vec![0.0, 1.0],
