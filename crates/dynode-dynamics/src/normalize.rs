@@ -160,6 +160,15 @@ impl Normalizer {
     /// [`fit`](Self::fit), with every std at least `relative_floor` times the largest std of
     /// its group (observations, actions, state changes); `None` is [`fit`](Self::fit).
     pub fn fit_with_floor(data: &Dataset, relative_floor: Option<f64>) -> Result<Self> {
+        // The rule of `ModelConfig::std_floor`, for callers that pass their own.
+        if let Some(f) = relative_floor
+            && !(f > 0.0 && f <= 1.0)
+        {
+            return Err(DynamicsError::Config {
+                field: "std_floor".into(),
+                why: format!("{f}: must be in (0, 1]"),
+            });
+        }
         if data.transitions() == 0 {
             return Err(DynamicsError::Dataset(
                 "cannot fit normalisation on a dataset without transitions".into(),
@@ -339,6 +348,16 @@ mod tests {
         assert_eq!(floored.obs_std[0], plain.obs_std[0]);
         assert_eq!(floored.obs_std[1], 0.1 * plain.obs_std[0]);
         assert_eq!((plain.obs_std[2], floored.obs_std[2]), (1.0, 1.0));
+        // A floor outside (0, 1] is the config's error (it lifted every std, or none).
+        for f in [0.0, 5.0, f64::NAN] {
+            let e = Normalizer::fit_with_floor(&d, Some(f))
+                .unwrap_err()
+                .to_string();
+            assert!(
+                e.contains("`std_floor`") && e.contains("must be in (0, 1]"),
+                "{e}"
+            );
+        }
         assert_eq!(floored.obs_mean, plain.obs_mean);
     }
 

@@ -57,6 +57,19 @@ pub enum EnvError {
     /// A batch buffer's length is not a multiple of the row length, or the batches disagree.
     #[error("batch shape mismatch: {0}")]
     BatchShape(String),
+    /// An action spec that cannot be sampled uniformly: an infinite bound, or low > high.
+    #[error(
+        "action spec component {index}: bounds [{low}, {high}] cannot be sampled uniformly (need \
+         finite low <= high)"
+    )]
+    ActionSpec {
+        /// The component.
+        index: usize,
+        /// Its lower bound.
+        low: f64,
+        /// Its upper bound.
+        high: f64,
+    },
     /// No task of that name.
     #[error("unknown task {name:?}; known tasks: {known}")]
     UnknownTask {

@@ -77,10 +77,12 @@ pub fn uniform_action(spec: &BoxSpec, rng: &mut impl Rng, out: &mut [f64]) -> Re
     crate::check::action_len(out, spec.dim())?;
     for (i, o) in out.iter_mut().enumerate() {
         let (lo, hi) = (spec.low[i], spec.high[i]);
-        if !(lo.is_finite() && hi.is_finite()) {
-            return Err(EnvError::BatchShape(format!(
-                "action component {i} is unbounded"
-            )));
+        if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
+            return Err(EnvError::ActionSpec {
+                index: i,
+                low: lo,
+                high: hi,
+            });
         }
         *o = lo + (hi - lo) * rng.random::<f64>();
     }
@@ -161,6 +163,23 @@ pub fn random_rollouts(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn specs_that_cannot_be_sampled_are_errors() {
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        let mut out = [0.0];
+        for (low, high) in [(1.0, -1.0), (f64::NEG_INFINITY, 1.0)] {
+            let spec = BoxSpec {
+                low: vec![low],
+                high: vec![high],
+                names: vec!["u".into()],
+            };
+            assert!(matches!(
+                uniform_action(&spec, &mut rng, &mut out),
+                Err(EnvError::ActionSpec { index: 0, .. })
+            ));
+        }
+    }
 
     #[test]
     fn same_seed_same_bits_and_states_restore() {
