@@ -956,6 +956,30 @@ fn outputs_never_replace_existing_files() {
         msg.contains("a run directory (it holds config.ron)"),
         "{msg}"
     );
+    // Nor a sweep's or an agent sweep's root (their runs/ and lock would go into the run), with
+    // or without `--slurm`.
+    let script = root.join("refused.sh");
+    let agents = root.join("agents.ron");
+    std::fs::write(
+        &agents,
+        r#"(name: "refused", tasks: ["mountaincar-continuous"], algorithms: ["sac"], seeds: [0],
+            rl: (total_steps: 100, initial_random_steps: 50, learning_starts: 50,
+                 sac: (hidden: [4], batch_size: 4), eval: (every: 100, episodes: 1)),
+            output: (checkpoint_every: 100, log_every: 50, recording: false))"#,
+    )
+    .unwrap();
+    for args in [
+        vec!["sweep", s(&config), "--out", s(&run)],
+        vec!["sweep", s(&config), "--out", s(&run), "--slurm", s(&script)],
+        vec!["train-agent", "--config", s(&agents), "--out", s(&run)],
+    ] {
+        let msg = err_of(dynode(&args));
+        assert!(
+            msg.starts_with(&format!("--out {}: a run directory", run.display())),
+            "{args:?}: {msg}"
+        );
+    }
+    assert!(!script.exists());
     assert_eq!(snapshot(&run), before, "the run is untouched");
 
     // `--slurm FILE`: an earlier script of ours is regenerated in place, anything else is

@@ -759,6 +759,55 @@ const REPORT_FILES: [&str; 8] = [
     "fig8.png",
 ];
 
+/// Whether `bytes`, the content of the file `name` of [`REPORT_FILES`] in `dir`, is one an
+/// earlier report wrote: its Markdown heading or CSV header (of this version or an earlier
+/// one); a plot is a PNG beside such a Markdown table (a PNG has no text to tell).
+fn is_report_file(dir: &Path, name: &str, bytes: &[u8]) -> bool {
+    let starts = |prefixes: &[&str]| prefixes.iter().any(|p| bytes.starts_with(p.as_bytes()));
+    match name {
+        "table1.md" => starts(&["# Table 1", "# Model accuracy"]),
+        "fig4.md" => starts(&["# Figure 4"]),
+        "agents.md" => starts(&["# Agents"]),
+        "runs.csv" => starts(&["task,model,samples,seed,"]),
+        "agents.csv" => starts(&["task,algorithm,seed,"]),
+        _ => {
+            bytes.starts_with(b"\x89PNG\r\n\x1a\n")
+                && ["table1.md", "agents.md"].iter().any(|md| {
+                    std::fs::read(dir.join(md)).is_ok_and(|b| is_report_file(dir, md, &b))
+                })
+        }
+    }
+}
+
+/// Refuses `out` if a file a report would replace or remove there ([`REPORT_FILES`]) is not
+/// an earlier report's ([`is_report_file`]): a user's `runs.csv` or `fig2.png` in a folder
+/// named as `--out` is kept, and nothing is written.
+fn check_report_dir(out: &Path) -> Result<()> {
+    for name in REPORT_FILES {
+        let p = out.join(name);
+        let m = match std::fs::symlink_metadata(&p) {
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => continue,
+            Err(e) => return Err(e).with_context(|| format!("inspecting {}", p.display())),
+            Ok(m) => m,
+        };
+        let ours = m.is_file()
+            && std::fs::read(&p)
+                .with_context(|| format!("reading {}", p.display()))
+                .map(|b| is_report_file(out, name, &b))?;
+        if !ours {
+            anyhow::bail!(
+                "--out {}: {} exists and is not a file of an earlier dynode report (a report \
+                 writes {} there, replacing or removing its own earlier ones); choose another \
+                 --out directory, or move that file away",
+                out.display(),
+                p.display(),
+                REPORT_FILES.join(", ")
+            );
+        }
+    }
+    Ok(())
+}
+
 /// Writes one report file, noting in `files.replaced` when it replaces different content.
 fn write_noted(files: &mut ReportFiles, path: &Path, bytes: &[u8]) -> Result<()> {
     if std::fs::read(path).is_ok_and(|old| old != bytes) {
@@ -814,9 +863,11 @@ Runs read from earlier reports' runs.csv (numbers only: a run directory of the s
 
 /// Writes into `out`, for model runs: `table1.md`, `runs.csv`, `fig2.png` (when there are
 /// several sample sizes), `fig4.png` and `fig4.md` (its numbers, [`fig4_markdown`]); for
-/// agent runs: `agents.md`, `agents.csv` and `fig8.png`. `fig4_samples` picks the training-set size of Figure 4 (the paper: 1000; the
+/// agent runs: `agents.md`, `agents.csv` and `fig8.png`; it replaces or removes only an earlier
+/// report's files there (anything else of those names is refused before writing). `fig4_samples` picks the training-set size of Figure 4 (the paper: 1000; the
 /// closest size present is used).
 pub fn write_report(c: &Collection, out: &Path, fig4_samples: usize) -> Result<ReportFiles> {
+    check_report_dir(out)?;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     if c.groups.is_empty() && c.agents.is_empty() && c.unavailable.is_empty() {
         anyhow::bail!(
@@ -1152,6 +1203,46 @@ mod tests {
         let files = write_report(&c, dir, 1000).unwrap();
         assert_eq!(files.fig4_table, Some(dir.join("fig4.md")));
         assert_eq!(std::fs::read_to_string(dir.join("fig4.md")).unwrap(), md);
+    }
+
+    /// `--out` a folder holding someone else's file of a report's name: refused, the file and
+    /// the folder untouched; an earlier report's files are replaced (and its stale plots
+    /// removed) as before.
+    #[test]
+    fn a_report_replaces_only_its_own_files() {
+        let root = scratch("report-foreign");
+        let root = root.path();
+        for (name, body) in [
+            ("runs.csv", &b"a,b\n1,2\n"[..]),
+            ("table1.md", b"# My notes\n"),
+            ("fig2.png", b"\x89PNG\r\n\x1a\nmine"),
+            ("fig8.png", b"\x89PNG\r\n\x1a\nmine"),
+        ] {
+            let dir = root.join(name.replace('.', "-"));
+            std::fs::create_dir_all(&dir).unwrap();
+            std::fs::write(dir.join(name), body).unwrap();
+            let e = format!("{:#}", write_report(&diverging(), &dir, 1000).unwrap_err());
+            assert!(
+                e.contains(&format!(
+                    "{} exists and is not a file of an earlier dynode report",
+                    dir.join(name).display()
+                )),
+                "{e}"
+            );
+            let left: Vec<_> = std::fs::read_dir(&dir).unwrap().collect();
+            assert_eq!(left.len(), 1, "{name}: nothing written");
+            assert_eq!(std::fs::read(dir.join(name)).unwrap(), body);
+        }
+        // A directory of that name is not replaced either.
+        let dir = root.join("with-dir");
+        std::fs::create_dir_all(dir.join("fig4.md")).unwrap();
+        assert!(write_report(&diverging(), &dir, 1000).is_err());
+        // An earlier report's own files: replaced, its plots too.
+        let dir = root.join("again");
+        write_report(&diverging(), &dir, 1000).unwrap();
+        assert!(dir.join("fig2.png").is_file());
+        let files = write_report(&diverging(), &dir, 1000).unwrap();
+        assert!(files.table.is_some() && files.plots.contains(&dir.join("fig2.png")));
     }
 
     /// A report made again from its own runs.csv ([`crate::results::read_runs_csv`]) has the

@@ -119,24 +119,70 @@ pub struct SweepResult<J: Job> {
 }
 
 /// Executes `spec` in `dir`, a panic included: a panicking run (a bug) becomes its error,
-/// naming the run and the panic's message, so the sweep's other runs go on and are reported.
+/// naming the run, the panic's message and where in the source it happened, so the sweep's
+/// other runs go on and are reported (once: the panic hook does not also print it).
 /// (Unwind safety: a run shares only `spec` and `opts`, read-only, with the others; its run
 /// directory's lock is released as the panic unwinds.)
 fn execute_caught<J: Job>(spec: &J, dir: &Path, opts: &RunOptions) -> Result<J::Outcome> {
-    std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| spec.execute(dir, opts)))
-        .unwrap_or_else(|panic| {
-            let msg = panic
-                .downcast_ref::<&str>()
-                .map(|s| s.to_string())
-                .or_else(|| panic.downcast_ref::<String>().cloned())
-                .unwrap_or_else(|| "(no message)".into());
-            Err(anyhow::anyhow!(
-                "run {} in {} panicked (a bug in dynode; the sweep's other runs are not \
-                 affected): {msg}",
-                spec.label(),
-                dir.display()
-            ))
+    let result = caught_panics::catch(|| spec.execute(dir, opts));
+    result.unwrap_or_else(|panic| {
+        Err(anyhow::anyhow!(
+            "run {} in {} panicked (a bug in dynode; the sweep's other runs are not \
+             affected): {panic}",
+            spec.label(),
+            dir.display()
+        ))
+    })
+}
+
+/// Panics caught as a run's error: the message and location are taken by a panic hook on the
+/// run's thread instead of being printed by the default hook (which stays in charge of every
+/// other panic of the process).
+mod caught_panics {
+    use std::cell::{Cell, RefCell};
+
+    thread_local! {
+        /// Whether this thread is inside [`catch`].
+        static CATCHING: Cell<bool> = const { Cell::new(false) };
+        /// The last panic caught on this thread: "message (at file:line:col)".
+        static CAUGHT: RefCell<Option<String>> = const { RefCell::new(None) };
+    }
+
+    fn install_hook() {
+        static ONCE: std::sync::Once = std::sync::Once::new();
+        ONCE.call_once(|| {
+            let previous = std::panic::take_hook();
+            std::panic::set_hook(Box::new(move |info| {
+                if !CATCHING.with(Cell::get) {
+                    return previous(info);
+                }
+                let p = info.payload();
+                let msg = p
+                    .downcast_ref::<&str>()
+                    .map(|s| s.to_string())
+                    .or_else(|| p.downcast_ref::<String>().cloned())
+                    .unwrap_or_else(|| "(no message)".into());
+                let at = info
+                    .location()
+                    .map(|l| format!(" (at {}:{}:{})", l.file(), l.line(), l.column()))
+                    .unwrap_or_default();
+                CAUGHT.with(|c| *c.borrow_mut() = Some(format!("{msg}{at}")));
+            }));
+        });
+    }
+
+    /// Runs `f`, returning its panic's message and location as `Err` (nothing printed).
+    pub fn catch<R>(f: impl FnOnce() -> R) -> Result<R, String> {
+        install_hook();
+        let outer = CATCHING.with(|c| c.replace(true));
+        let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(f));
+        CATCHING.with(|c| c.set(outer));
+        result.map_err(|_| {
+            CAUGHT
+                .with(|c| c.borrow_mut().take())
+                .unwrap_or_else(|| "(no message)".into())
         })
+    }
 }
 
 /// Number of worker threads to use by default: the available cores.
@@ -297,6 +343,8 @@ impl Selection<'_> {
         mut specs: Vec<J>,
         stdout: &mut Output,
     ) -> Result<Option<Vec<J>>> {
+        // A run directory is not a sweep's root: its runs/ and lock would be mixed into the run.
+        crate::rundir::refuse_run_dir_as_out("--out", out)?;
         if let Some(file) = self.slurm {
             let job = SlurmJob {
                 command: self.command,
@@ -675,7 +723,8 @@ mod tests {
                     let e = format!("{e:#}");
                     assert!(
                         e.starts_with("run fake #2 in OUT/run2 panicked (a bug in dynode")
-                            && e.contains("index out of bounds"),
+                            && e.contains("index out of bounds")
+                            && e.contains(concat!("(at ", file!(), ":")),
                         "{e}"
                     );
                 }
