@@ -155,6 +155,34 @@ fn non_finite(what: &str, update: u64) -> RlError {
     }
 }
 
+/// [`RlError::Input`] unless a `rows x width` slice `name` of `op` has `len` values.
+fn check_len(op: &str, name: &str, len: usize, rows: usize, width: usize) -> Result<()> {
+    if len == rows * width {
+        return Ok(());
+    }
+    Err(RlError::Input(format!(
+        "{op}: `{name}` has {len} values, {rows} rows x {width} needs {}",
+        rows * width
+    )))
+}
+
+/// [`RlError::Input`] unless every array of `batch` fits its size with `obs_dim` `o` and
+/// `act_dim` `a`.
+pub(crate) fn check_batch(op: &str, batch: &Batch, o: usize, a: usize) -> Result<()> {
+    let b = batch.size;
+    if batch.obs.len() != b * o
+        || batch.next_obs.len() != b * o
+        || batch.actions.len() != b * a
+        || batch.rewards.len() != b
+        || batch.terminated.len() != b
+    {
+        return Err(RlError::Input(format!(
+            "{op}: batch of {b} with obs_dim {o}, act_dim {a} has inconsistent sizes"
+        )));
+    }
+    Ok(())
+}
+
 impl Sac {
     /// A new agent for observations of `obs_dim` and actions of `act_dim`; networks are
     /// initialised from `seed`.
@@ -317,13 +345,18 @@ impl Sac {
 
     /// Policy samples at `rows` observations (no gradient; noise from the agent's noise RNG):
     /// actions `[rows, act_dim]` and log-probabilities `[rows]`.
+    ///
+    /// # Errors
+    /// [`RlError::Input`] when `obs` is not `rows * obs_dim` long (nothing is sampled and the
+    /// noise RNG is not advanced).
     pub fn sample_policy(
         &mut self,
         obs: &[f32],
         rows: usize,
         actions: &mut Vec<f32>,
         log_probs: &mut Vec<f32>,
-    ) {
+    ) -> Result<()> {
+        check_len("sample_policy", "obs", obs.len(), rows, self.obs_dim)?;
         fill_noise(
             &mut self.noise_rng,
             rows * self.act_dim,
@@ -337,10 +370,23 @@ impl Sac {
             log_probs.clear();
             log_probs.extend_from_slice(&lp.value());
         });
+        Ok(())
     }
 
     /// `min(Q1', Q2')` of the target critics at `rows` (observation, action) pairs.
-    pub fn target_q(&self, obs: &[f32], actions: &[f32], rows: usize, out: &mut Vec<f32>) {
+    ///
+    /// # Errors
+    /// [`RlError::Input`] when `obs` is not `rows * obs_dim` or `actions` not
+    /// `rows * act_dim` long.
+    pub fn target_q(
+        &self,
+        obs: &[f32],
+        actions: &[f32],
+        rows: usize,
+        out: &mut Vec<f32>,
+    ) -> Result<()> {
+        check_len("target_q", "obs", obs.len(), rows, self.obs_dim)?;
+        check_len("target_q", "actions", actions.len(), rows, self.act_dim)?;
         let tape = &self.tape;
         tape.no_grad(|| {
             let x = tape.concat_cols(&[
@@ -350,22 +396,14 @@ impl Sac {
             out.clear();
             out.extend_from_slice(&self.critic.target_min(x).value());
         });
+        Ok(())
     }
 
     /// One SAC update on a minibatch of real transitions (one-step soft targets
     /// `y = r + γ (1 - terminated) (min Q'(s', a') - α log π(a'|s'))`, `a' ~ π(s')`).
     pub fn update(&mut self, batch: &Batch) -> Result<UpdateStats> {
-        let (b, o, a) = (batch.size, self.obs_dim, self.act_dim);
-        if batch.obs.len() != b * o
-            || batch.next_obs.len() != b * o
-            || batch.actions.len() != b * a
-            || batch.rewards.len() != b
-            || batch.terminated.len() != b
-        {
-            return Err(RlError::Input(format!(
-                "update: batch of {b} with obs_dim {o}, act_dim {a} has inconsistent sizes"
-            )));
-        }
+        let b = batch.size;
+        check_batch("update", batch, self.obs_dim, self.act_dim)?;
         let mut t = std::mem::take(&mut self.scratch.targets);
         let mut next = std::mem::take(&mut self.scratch.next);
         let mut actor_obs = std::mem::take(&mut self.scratch.actor_obs);

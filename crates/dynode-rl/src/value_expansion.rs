@@ -21,7 +21,7 @@ use dynode_envs::Env;
 use crate::config::{MveConfig, RewardSource};
 use crate::error::{Result, RlError};
 use crate::replay::{ActionScale, Batch};
-use crate::sac::{CriticTargets, Sac};
+use crate::sac::{CriticTargets, Sac, check_batch};
 
 /// The quantities of one expansion for `batch` samples and horizon `horizon`, all arrays
 /// step-major (`[step][sample]`):
@@ -44,6 +44,11 @@ pub struct TdKTerms<'a> {
 /// The TD-k targets and weights of an expansion's `terms`, with temperature `alpha` and
 /// discount `gamma`: writes `targets` (`(H + 1) x batch`, `y_0..y_H`) and `weights` (`1` for
 /// `t = 0`, `c_t` after).
+///
+/// # Panics
+/// When the lengths of `terms` do not fit its `horizon` and `batch`: `rewards`, `log_probs`
+/// and `alive` must hold `(H + 1) x batch` values and `bootstrap_q` `batch` (a programming
+/// error; [`expand`] always passes consistent terms).
 pub fn td_k_targets(
     terms: &TdKTerms,
     alpha: f32,
@@ -62,7 +67,12 @@ pub fn td_k_targets(
     let n = (h + 1) * b;
     assert!(
         rewards.len() == n && log_probs.len() == n && alive.len() == n && bootstrap_q.len() == b,
-        "td_k_targets: sizes"
+        "td_k_targets: horizon {h} and batch {b} need {n} rewards, log_probs and alive and {b} \
+         bootstrap_q; got {}, {}, {} and {}",
+        rewards.len(),
+        log_probs.len(),
+        alive.len(),
+        bootstrap_q.len()
     );
     targets.clear();
     targets.resize(n, 0.0);
@@ -198,6 +208,13 @@ pub fn expand(
             model.act_dim()
         )));
     }
+    if scale.dim() != ad {
+        return Err(RlError::Input(format!(
+            "expand: action scale of width {}, agent for act {ad}",
+            scale.dim()
+        )));
+    }
+    check_batch("expand", batch, od, ad)?;
     let update = sac.updates();
     out.rows = (h + 1) * b;
     out.obs.clear();
@@ -217,7 +234,7 @@ pub fn expand(
     for k in 1..=h + 1 {
         buf.state32.clear();
         buf.state32.extend(buf.state.iter().map(|&v| v as f32));
-        sac.sample_policy(&buf.state32, b, &mut buf.actions, &mut buf.log_prob);
+        sac.sample_policy(&buf.state32, b, &mut buf.actions, &mut buf.log_prob)?;
         buf.log_probs.extend_from_slice(&buf.log_prob);
         if k == h + 1 {
             break;
@@ -261,7 +278,7 @@ pub fn expand(
         }
         buf.rewards.extend(rewards.iter().map(|&r| r as f32));
     }
-    sac.target_q(&buf.state32, &buf.actions, b, &mut buf.bootstrap);
+    sac.target_q(&buf.state32, &buf.actions, b, &mut buf.bootstrap)?;
     let terms = TdKTerms {
         horizon: h,
         batch: b,

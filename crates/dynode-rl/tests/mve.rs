@@ -207,3 +207,112 @@ fn expansion_through_a_deterministic_model_by_hand() {
     }
     assert_eq!(out.weights, vec![1.0; 4]);
 }
+
+#[test]
+#[should_panic(expected = "td_k_targets: horizon 2 and batch 1 need 3 rewards")]
+fn td_k_targets_names_the_sizes_it_needs() {
+    let (mut y, mut w) = (Vec::new(), Vec::new());
+    td_k_targets(
+        &TdKTerms {
+            horizon: 2,
+            batch: 1,
+            rewards: &[1.0, 2.0],
+            log_probs: &[0.0; 3],
+            alive: &[1.0; 3],
+            bootstrap_q: &[10.0],
+        },
+        0.1,
+        0.5,
+        &mut y,
+        &mut w,
+    );
+}
+
+#[test]
+fn sample_policy_and_target_q_refuse_wrong_lengths() {
+    let cfg = SacConfig {
+        hidden: vec![4],
+        ..SacConfig::default()
+    };
+    let mut sac = Sac::new(3, 2, &cfg, 0).unwrap();
+    let (mut actions, mut log_probs, mut q) = (Vec::new(), Vec::new(), Vec::new());
+    let err = sac
+        .sample_policy(&[0.0; 5], 2, &mut actions, &mut log_probs)
+        .unwrap_err();
+    assert!(
+        matches!(&err, dynode_rl::RlError::Input(m) if m.contains("5 values") && m.contains("needs 6")),
+        "{err}"
+    );
+    let err = sac.target_q(&[0.0; 6], &[0.0; 3], 2, &mut q).unwrap_err();
+    assert!(
+        matches!(&err, dynode_rl::RlError::Input(m) if m.contains("`actions` has 3 values") && m.contains("needs 4")),
+        "{err}"
+    );
+    let err = sac.target_q(&[0.0; 7], &[0.0; 4], 2, &mut q).unwrap_err();
+    assert!(
+        matches!(&err, dynode_rl::RlError::Input(m) if m.contains("`obs` has 7 values")),
+        "{err}"
+    );
+    // The right lengths still work.
+    sac.sample_policy(&[0.0; 6], 2, &mut actions, &mut log_probs)
+        .unwrap();
+    assert_eq!((actions.len(), log_probs.len()), (4, 2));
+    sac.target_q(&[0.0; 6], &actions, 2, &mut q).unwrap();
+    assert_eq!(q.len(), 2);
+}
+
+#[test]
+fn expand_refuses_an_inconsistent_batch_or_scale() {
+    let cfg = SacConfig {
+        hidden: vec![4],
+        ..SacConfig::default()
+    };
+    let mut sac = Sac::new(1, 1, &cfg, 0).unwrap();
+    let model = ShiftModel {
+        config: ModelConfig::nn(),
+        norm: Normalizer::identity(1, 1),
+    };
+    let env = dynode_envs::make("cartpole-swingup").unwrap();
+    let mve = MveConfig {
+        horizon: 2,
+        start_step: 0,
+        reward: RewardSource::Learned,
+        imagined_termination: false,
+    };
+    // Two transitions but one `terminated` flag.
+    let batch = Batch {
+        size: 2,
+        obs: vec![0.5, 0.5],
+        actions: vec![0.25, 0.25],
+        rewards: vec![1.0, 1.0],
+        next_obs: vec![2.0, 2.0],
+        terminated: vec![false],
+    };
+    let scale = ActionScale::new(&[-1.0], &[1.0]).unwrap();
+    let (mut buf, mut out) = (ExpansionBuffers::default(), CriticTargets::default());
+    let world = ImaginedWorld {
+        model: &model,
+        twin: None,
+        env: env.as_ref(),
+        scale: &scale,
+    };
+    let err = expand(&mut sac, &world, &mve, &batch, &mut buf, &mut out).unwrap_err();
+    assert!(
+        matches!(&err, dynode_rl::RlError::Input(m) if m.contains("expand: batch of 2")),
+        "{err}"
+    );
+    let wide = ActionScale::new(&[-1.0, -1.0], &[1.0, 1.0]).unwrap();
+    let world = ImaginedWorld {
+        scale: &wide,
+        ..world
+    };
+    let batch = Batch {
+        terminated: vec![false, false],
+        ..batch
+    };
+    let err = expand(&mut sac, &world, &mve, &batch, &mut buf, &mut out).unwrap_err();
+    assert!(
+        matches!(&err, dynode_rl::RlError::Input(m) if m.contains("action scale of width 2")),
+        "{err}"
+    );
+}
