@@ -70,11 +70,12 @@ impl<T: Scalar> Tape<T> {
         first_non_finite(&self.inner.borrow())
     }
 
-    /// Reports the first parameter among `params` whose gradient holds a NaN or infinity.
+    /// Reports the first parameter among `params` whose gradient holds a NaN or infinity (or
+    /// that was created by another tape).
     pub fn check_grads_finite(&self, params: &[Param]) -> Result<()> {
         let inner = self.inner.borrow();
         for &p in params {
-            let i = self.param_index(p);
+            let i = self.try_param_index(p, "check_grads_finite")?;
             if !kernels::all_finite(&inner.params.grads[i]) {
                 return Err(AutodiffError::NonFinite {
                     what: format!("gradient of parameter `{}`", inner.params.names[i]),

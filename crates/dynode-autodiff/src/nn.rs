@@ -82,6 +82,11 @@ pub struct Linear {
 
 impl Linear {
     /// A new layer whose parameters are named `{name}.weight` and `{name}.bias`.
+    ///
+    /// # Panics
+    /// When `inputs` or `outputs` is 0 or the initialiser's gain is not finite and > 0; see
+    /// [`Linear::try_new`].
+    #[track_caller]
     pub fn new<T: Scalar>(
         tape: &Tape<T>,
         name: &str,
@@ -90,14 +95,36 @@ impl Linear {
         init: Init,
         rng: &mut impl Rng,
     ) -> Self {
+        Self::try_new(tape, name, inputs, outputs, init, rng).unwrap_or_else(|e| panic!("{e}"))
+    }
+
+    /// A new layer, or an error when `inputs` or `outputs` is 0 or the initialiser is invalid
+    /// ([`Init::validate`]); nothing is drawn from `rng` then.
+    pub fn try_new<T: Scalar>(
+        tape: &Tape<T>,
+        name: &str,
+        inputs: usize,
+        outputs: usize,
+        init: Init,
+        rng: &mut impl Rng,
+    ) -> Result<Self> {
+        if inputs == 0 || outputs == 0 {
+            return Err(AutodiffError::InvalidArgument {
+                op: "Linear",
+                why: format!(
+                    "layer `{name}`: {inputs} inputs, {outputs} outputs: both must be >= 1"
+                ),
+            });
+        }
+        init.validate()?;
         let w = init.weight(inputs, outputs, rng);
         let b = init.bias(inputs, outputs, rng);
-        Linear {
+        Ok(Linear {
             weight: tape.param(format!("{name}.weight"), w, inputs, outputs),
             bias: tape.param(format!("{name}.bias"), b, 1, outputs),
             inputs,
             outputs,
-        }
+        })
     }
 
     /// `x · W + b` for `x: [batch, in]`.

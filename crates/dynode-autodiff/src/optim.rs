@@ -120,22 +120,24 @@ impl<T: Scalar> Adam<T> {
     /// An optimiser for `params` (all of one tape).
     ///
     /// # Panics
-    /// When the config is invalid; see [`Adam::try_new`].
+    /// When the config is invalid or a parameter belongs to another tape; see
+    /// [`Adam::try_new`].
     #[track_caller]
     pub fn new(tape: &Tape<T>, params: Vec<Param>, config: AdamConfig) -> Self {
         Self::try_new(tape, params, config).unwrap_or_else(|e| panic!("{e}"))
     }
 
-    /// An optimiser, or an error for an invalid config.
+    /// An optimiser, or an error for an invalid config or a parameter of another tape.
     pub fn try_new(tape: &Tape<T>, params: Vec<Param>, config: AdamConfig) -> Result<Self> {
         config.validate()?;
-        let zeros: Vec<Vec<T>> = params
+        let zeros = params
             .iter()
             .map(|&p| {
+                tape.try_param_index(p, "Adam")?;
                 let (r, c) = tape.param_shape(p);
-                vec![T::ZERO; r * c]
+                Ok(vec![T::ZERO; r * c])
             })
-            .collect();
+            .collect::<Result<Vec<Vec<T>>>>()?;
         Ok(Adam {
             params,
             config,
@@ -251,7 +253,8 @@ impl<T: Scalar> Sgd<T> {
     ///
     /// # Panics
     /// If `lr` is not finite and >= 0 (a programming error: a NaN rate would make every weight
-    /// NaN, a negative one ascend).
+    /// NaN, a negative one ascend), or a parameter was created by another tape.
+    #[track_caller]
     pub fn new(tape: &Tape<T>, params: Vec<Param>, lr: f64) -> Self {
         assert!(
             lr.is_finite() && lr >= 0.0,
@@ -298,13 +301,17 @@ impl<T: Scalar> Sgd<T> {
 /// Scales the gradients of `params` so that their global L2 norm is at most `max_norm`
 /// (PyTorch's `clip_grad_norm_`, with its `1e-6` guard). Returns the norm before clipping.
 /// `max_norm` must be > 0 (`f64::INFINITY`: measure only); a negative bound would flip the
-/// gradients' sign and NaN would silently not clip, so both are errors that change nothing.
+/// gradients' sign and NaN would silently not clip, so both are errors that change nothing, as
+/// is a parameter of another tape.
 pub fn clip_grad_norm<T: Scalar>(tape: &Tape<T>, params: &[Param], max_norm: f64) -> Result<f64> {
     if max_norm.is_nan() || max_norm <= 0.0 {
         return Err(AutodiffError::InvalidArgument {
             op: "clip_grad_norm",
             why: format!("max_norm {max_norm}: must be > 0 (infinity: no clipping)"),
         });
+    }
+    for &p in params {
+        tape.try_param_index(p, "clip_grad_norm")?;
     }
     let mut sq = 0.0f64;
     for &p in params {

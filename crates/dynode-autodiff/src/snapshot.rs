@@ -48,6 +48,10 @@ pub struct ParamRecord<T: Scalar> {
 
 impl<T: Scalar> Tape<T> {
     /// Copies the values of `params` into a serialisable snapshot (a checkpoint).
+    ///
+    /// # Panics
+    /// When a parameter was created by another tape.
+    #[track_caller]
     pub fn snapshot(&self, params: &[Param]) -> ParamSnapshot<T> {
         let idx: Vec<usize> = params.iter().map(|&p| self.param_index(p)).collect();
         let inner = self.inner.borrow();
@@ -72,7 +76,10 @@ impl<T: Scalar> Tape<T> {
     /// shapes first: on any mismatch nothing is changed and the error says what differs.
     pub fn restore(&self, params: &[Param], snapshot: &ParamSnapshot<T>) -> Result<()> {
         snapshot.check_header()?;
-        let idx: Vec<usize> = params.iter().map(|&p| self.param_index(p)).collect();
+        let idx = params
+            .iter()
+            .map(|&p| self.try_param_index(p, "restore"))
+            .collect::<Result<Vec<usize>>>()?;
         let mut inner = self.inner.borrow_mut();
         let ps = &mut inner.params;
         if idx.len() != snapshot.params.len() {

@@ -19,7 +19,8 @@ use crate::var::Var;
 /// A trainable (or frozen) parameter of a [`Tape`]: a handle, cheap to copy.
 ///
 /// Parameters persist across [`Tape::reset`]; their values and gradients live in the tape.
-/// A `Param` used with a different tape than the one that created it is a panic.
+/// A `Param` used with a different tape than the one that created it is a panic in the
+/// tape's accessors (naming both tapes), and an error of the functions that return `Result`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub struct Param {
     pub(crate) tape_id: u32,
@@ -320,6 +321,9 @@ impl<T: Scalar> Tape<T> {
     }
 
     /// The leaf tensor of parameter `p` (reads the parameter's storage, no copy).
+    ///
+    /// # Panics
+    /// When `p` was created by another tape.
     #[track_caller]
     pub fn var(&self, p: Param) -> Var<'_, T> {
         let i = self.param_index(p);
@@ -330,16 +334,29 @@ impl<T: Scalar> Tape<T> {
         self.push(Op::Param(i as u32), shape, trainable, |_, _| {})
     }
 
+    /// The storage index of `p`.
+    ///
+    /// # Panics
+    /// When `p` was created by another tape (the message names both tapes).
     #[track_caller]
     pub(crate) fn param_index(&self, p: Param) -> usize {
-        assert!(
-            p.tape_id == self.id,
-            "parameter {} belongs to another tape (tape {} used with tape {})",
-            p.index,
-            p.tape_id,
-            self.id
-        );
-        p.index as usize
+        self.try_param_index(p, "param")
+            .unwrap_or_else(|e| panic!("{e}"))
+    }
+
+    /// The storage index of `p`, or an error of `op` when `p` was created by another tape.
+    pub(crate) fn try_param_index(&self, p: Param, op: &'static str) -> Result<usize> {
+        if p.tape_id != self.id {
+            return Err(AutodiffError::InvalidArgument {
+                op,
+                why: format!(
+                    "Param #{} was created by tape {} and used with tape {}: a Param only \
+                     works with the tape that created it",
+                    p.index, p.tape_id, self.id
+                ),
+            });
+        }
+        Ok(p.index as usize)
     }
 
     // ----- parameters -------------------------------------------------------------------
@@ -356,6 +373,9 @@ impl<T: Scalar> Tape<T> {
     }
 
     /// Shape `(rows, cols)` of a parameter.
+    ///
+    /// # Panics
+    /// When `p` was created by another tape.
     #[track_caller]
     pub fn param_shape(&self, p: Param) -> (usize, usize) {
         let i = self.param_index(p);
@@ -363,6 +383,9 @@ impl<T: Scalar> Tape<T> {
     }
 
     /// Name of a parameter.
+    ///
+    /// # Panics
+    /// When `p` was created by another tape.
     #[track_caller]
     pub fn param_name(&self, p: Param) -> String {
         let i = self.param_index(p);
@@ -370,6 +393,9 @@ impl<T: Scalar> Tape<T> {
     }
 
     /// The values of a parameter (row-major). Release the borrow before recording ops.
+    ///
+    /// # Panics
+    /// When `p` was created by another tape.
     #[track_caller]
     pub fn param_value(&self, p: Param) -> Ref<'_, [T]> {
         let i = self.param_index(p);
@@ -378,10 +404,10 @@ impl<T: Scalar> Tape<T> {
         })
     }
 
-    /// Overwrites a parameter's values; an error (and no change) if the length is wrong.
-    #[track_caller]
+    /// Overwrites a parameter's values; an error (and no change) if the length is wrong or
+    /// `p` was created by another tape.
     pub fn set_param_value(&self, p: Param, data: &[T]) -> Result<()> {
-        let i = self.param_index(p);
+        let i = self.try_param_index(p, "set_param_value")?;
         let mut inner = self.inner.borrow_mut();
         let dst = &mut inner.params.values[i];
         if dst.len() != data.len() {
@@ -399,6 +425,9 @@ impl<T: Scalar> Tape<T> {
     }
 
     /// The accumulated gradient of a parameter (zeros before any backward).
+    ///
+    /// # Panics
+    /// When `p` was created by another tape.
     #[track_caller]
     pub fn grad(&self, p: Param) -> Ref<'_, [T]> {
         let i = self.param_index(p);
@@ -417,6 +446,10 @@ impl<T: Scalar> Tape<T> {
     }
 
     /// Sets the gradients of `params` to zero.
+    ///
+    /// # Panics
+    /// When a parameter was created by another tape.
+    #[track_caller]
     pub fn zero_grad(&self, params: &[Param]) {
         for &p in params {
             self.with_param_mut(p, |_, g| g.fill(T::ZERO));
@@ -426,6 +459,9 @@ impl<T: Scalar> Tape<T> {
     /// Freezes (`false`) or unfreezes a parameter. Frozen parameters get no gradient, and
     /// nodes depending only on frozen parameters and constants are skipped by backward.
     /// Takes effect for leaves created afterwards.
+    ///
+    /// # Panics
+    /// When `p` was created by another tape.
     #[track_caller]
     pub fn set_trainable(&self, p: Param, trainable: bool) {
         let i = self.param_index(p);
@@ -433,6 +469,9 @@ impl<T: Scalar> Tape<T> {
     }
 
     /// Whether a parameter is trainable.
+    ///
+    /// # Panics
+    /// When `p` was created by another tape.
     #[track_caller]
     pub fn is_trainable(&self, p: Param) -> bool {
         let i = self.param_index(p);
@@ -440,7 +479,8 @@ impl<T: Scalar> Tape<T> {
     }
 
     /// Polyak averaging: `target = (1 - tau) target + tau source`, parameter by parameter
-    /// (SAC's target networks). Checks every shape before changing anything.
+    /// (SAC's target networks). Checks every shape (and that every parameter is this tape's)
+    /// before changing anything.
     pub fn polyak(&self, target: &[Param], source: &[Param], tau: T) -> Result<()> {
         let t = tau.to_f64();
         if !(0.0..=1.0).contains(&t) {
@@ -459,11 +499,16 @@ impl<T: Scalar> Tape<T> {
                 ),
             });
         }
-        let pairs: Vec<(usize, usize)> = target
+        let pairs = target
             .iter()
             .zip(source)
-            .map(|(&t, &s)| (self.param_index(t), self.param_index(s)))
-            .collect();
+            .map(|(&t, &s)| {
+                Ok((
+                    self.try_param_index(t, "polyak")?,
+                    self.try_param_index(s, "polyak")?,
+                ))
+            })
+            .collect::<Result<Vec<(usize, usize)>>>()?;
         let mut inner = self.inner.borrow_mut();
         let ps = &mut inner.params;
         for &(t, s) in &pairs {

@@ -490,13 +490,31 @@ impl<'t, T: Scalar> Var<'t, T> {
         self.affine(scale, shift)
     }
 
-    /// Clamps every element into `[lo, hi]`; the gradient passes where `lo <= x <= hi`.
+    /// Clamps every element into `[lo, hi]`; the gradient passes where `lo <= x <= hi`. An
+    /// infinite bound clamps one side only.
+    ///
+    /// # Panics
+    /// When `lo > hi` or a bound is NaN; see [`Var::try_clamp`].
     #[track_caller]
     pub fn clamp(self, lo: T, hi: T) -> Self {
+        self.try_clamp(lo, hi).unwrap_or_else(|e| panic!("{e}"))
+    }
+
+    /// Clamps every element into `[lo, hi]`, or an error when `lo > hi` or a bound is NaN
+    /// (the result would be neither bound's clamp).
+    #[track_caller]
+    pub fn try_clamp(self, lo: T, hi: T) -> Result<Self> {
         self.tape.check(&self);
+        let (l, h) = (lo.to_f64(), hi.to_f64());
+        if l.is_nan() || h.is_nan() || l > h {
+            return Err(AutodiffError::InvalidArgument {
+                op: "clamp",
+                why: format!("bounds [{l}, {h}]: need lo <= hi, neither NaN"),
+            });
+        }
         let shape = self.tape.shape_of(self.id);
         let x = self.id;
-        self.tape.push(
+        Ok(self.tape.push(
             Op::Clamp { x, lo, hi },
             shape,
             self.requires_grad(),
@@ -511,7 +529,7 @@ impl<'t, T: Scalar> Var<'t, T> {
                     };
                 }
             },
-        )
+        ))
     }
 
     /// Stop-gradient: a constant copy of the current value.

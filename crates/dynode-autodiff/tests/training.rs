@@ -427,3 +427,119 @@ fn matmul_threads_do_not_change_results() {
     );
     assert_eq!(ParallelPlan::for_threads(2).source, PlanSource::Installed);
 }
+
+#[test]
+fn linear_try_new_refuses_zero_widths_and_bad_gains() {
+    let tape = Tape::<f32>::new();
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let err = dynode_autodiff::Linear::try_new(&tape, "l", 0, 3, Init::TorchDefault, &mut rng)
+        .unwrap_err();
+    assert!(
+        matches!(&err, AutodiffError::InvalidArgument { op: "Linear", why } if why.contains("0 inputs")),
+        "{err}"
+    );
+    for gain in [f64::NAN, -1.0] {
+        let init = Init::XavierUniform { gain };
+        let err = dynode_autodiff::Linear::try_new(&tape, "l", 2, 3, init, &mut rng).unwrap_err();
+        assert!(
+            matches!(&err, AutodiffError::InvalidArgument { op: "Init", why } if why.contains("gain")),
+            "{err}"
+        );
+    }
+    assert!(tape.params().is_empty(), "no parameter was created");
+    // A valid layer is the same as before: Linear::new draws the same weights.
+    let mut a = ChaCha8Rng::seed_from_u64(1);
+    let mut b = ChaCha8Rng::seed_from_u64(1);
+    let l1 =
+        dynode_autodiff::Linear::try_new(&tape, "a", 2, 3, Init::TorchDefault, &mut a).unwrap();
+    let l2 = dynode_autodiff::Linear::new(&tape, "b", 2, 3, Init::TorchDefault, &mut b);
+    assert_eq!(*tape.param_value(l1.weight), *tape.param_value(l2.weight));
+}
+
+#[test]
+#[should_panic(expected = "layer `enc`: 0 inputs, 4 outputs: both must be >= 1")]
+fn linear_new_with_zero_inputs_panics_clearly() {
+    let tape = Tape::<f32>::new();
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    dynode_autodiff::Linear::new(&tape, "enc", 0, 4, Init::TorchDefault, &mut rng);
+}
+
+#[test]
+#[should_panic(expected = "gain must be finite and > 0, got -1")]
+fn linear_new_with_negative_gain_panics_clearly() {
+    let tape = Tape::<f32>::new();
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    dynode_autodiff::Linear::new(
+        &tape,
+        "l",
+        2,
+        4,
+        Init::XavierUniform { gain: -1.0 },
+        &mut rng,
+    );
+}
+
+#[test]
+#[should_panic(expected = "a Param only works with the tape that created it")]
+fn a_param_of_another_tape_panics_clearly_in_accessors() {
+    let a = Tape::<f32>::new();
+    let b = Tape::<f32>::new();
+    let p = a.param("p", vec![1.0], 1, 1);
+    let _ = b.param_value(p);
+}
+
+#[test]
+fn a_param_of_another_tape_is_an_error_where_results_are_returned() {
+    let a = Tape::<f32>::new();
+    let b = Tape::<f32>::new();
+    let p = a.param("p", vec![1.0], 1, 1);
+    let q = b.param("q", vec![2.0], 1, 1);
+    let foreign = |e: AutodiffError, op: &str| {
+        assert!(
+            matches!(&e, AutodiffError::InvalidArgument { op: o, why } if *o == op && why.contains("created by tape")),
+            "{e}"
+        );
+    };
+    foreign(b.set_param_value(p, &[3.0]).unwrap_err(), "set_param_value");
+    foreign(b.polyak(&[q], &[p], 0.5).unwrap_err(), "polyak");
+    foreign(
+        b.check_grads_finite(&[p]).unwrap_err(),
+        "check_grads_finite",
+    );
+    foreign(clip_grad_norm(&b, &[p], 1.0).unwrap_err(), "clip_grad_norm");
+    foreign(
+        Adam::try_new(&b, vec![q, p], AdamConfig::default())
+            .err()
+            .unwrap(),
+        "Adam",
+    );
+    let snap = a.snapshot(&[p]);
+    foreign(b.restore(&[p], &snap).unwrap_err(), "restore");
+    // Nothing changed.
+    assert_eq!((a.param_value(p)[0], b.param_value(q)[0]), (1.0, 2.0));
+}
+
+#[test]
+fn clamp_refuses_crossed_or_nan_bounds() {
+    let tape = Tape::<f32>::new();
+    let x = tape.constant(&[-1.0, 0.5, 2.0], 1, 3);
+    for (lo, hi) in [(1.0, 0.0), (f32::NAN, 1.0), (0.0, f32::NAN)] {
+        let err = x.try_clamp(lo, hi).unwrap_err();
+        assert!(
+            matches!(&err, AutodiffError::InvalidArgument { op: "clamp", why } if why.contains("lo <= hi")),
+            "{err}"
+        );
+    }
+    assert_eq!(x.try_clamp(0.0, 1.0).unwrap().to_vec(), vec![0.0, 0.5, 1.0]);
+    assert_eq!(
+        x.try_clamp(f32::NEG_INFINITY, 1.0).unwrap().to_vec(),
+        vec![-1.0, 0.5, 1.0]
+    );
+}
+
+#[test]
+#[should_panic(expected = "clamp: bounds [1, 0]: need lo <= hi")]
+fn clamp_with_lo_above_hi_panics_clearly() {
+    let tape = Tape::<f32>::new();
+    let _ = tape.constant(&[0.5], 1, 1).clamp(1.0, 0.0);
+}
