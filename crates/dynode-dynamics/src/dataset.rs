@@ -89,15 +89,38 @@ impl Windows {
     }
 
     /// Actions of step `k`, `[batch, act_dim]`.
+    ///
+    /// # Panics
+    /// When `k >= steps` (or `actions` is shorter than its sizes say; see
+    /// [`validate`](Self::validate)).
+    #[track_caller]
     pub fn actions_at(&self, k: usize) -> &[f64] {
-        let n = self.batch * self.act_dim;
-        &self.actions[k * n..(k + 1) * n]
+        self.step_slice("actions_at", &self.actions, k, self.act_dim)
     }
 
     /// Observations after step `k`, `[batch, obs_dim]`.
+    ///
+    /// # Panics
+    /// When `k >= steps` (or `targets` is shorter than its sizes say; see
+    /// [`validate`](Self::validate)).
+    #[track_caller]
     pub fn targets_at(&self, k: usize) -> &[f64] {
-        let n = self.batch * self.obs_dim;
-        &self.targets[k * n..(k + 1) * n]
+        self.step_slice("targets_at", &self.targets, k, self.obs_dim)
+    }
+
+    /// Step `k`'s `[batch, width]` block of the step-major `values`.
+    #[track_caller]
+    fn step_slice<'a>(&self, op: &str, values: &'a [f64], k: usize, width: usize) -> &'a [f64] {
+        let n = self.batch * width;
+        assert!(
+            k < self.steps && values.len() >= (k + 1) * n,
+            "Windows::{op}: step {k} of windows with {} steps ({} values for batch {} x width \
+             {width} per step)",
+            self.steps,
+            values.len(),
+            self.batch
+        );
+        &values[k * n..(k + 1) * n]
     }
 
     /// Checks sizes and finiteness (for batches built by hand).
@@ -130,8 +153,12 @@ impl Windows {
     }
 
     /// Durations of step `k`'s transitions, `[batch]`; `None` for fixed-step windows.
+    ///
+    /// # Panics
+    /// When `k >= steps` for timed windows (as [`actions_at`](Self::actions_at)).
+    #[track_caller]
     pub fn dts_at(&self, k: usize) -> Option<&[f64]> {
-        (!self.dts.is_empty()).then(|| &self.dts[k * self.batch..(k + 1) * self.batch])
+        (!self.dts.is_empty()).then(|| self.step_slice("dts_at", &self.dts, k, 1))
     }
 }
 
@@ -372,6 +399,26 @@ mod tests {
             );
         }
         assert!(d.sample_windows(1, 9, &mut rng).is_err());
+    }
+
+    #[test]
+    #[should_panic(expected = "Windows::actions_at: step 3 of windows with 3 steps")]
+    fn actions_at_out_of_range_names_the_step() {
+        let _ = Windows::zeros(2, 3, 1, 1).actions_at(3);
+    }
+
+    #[test]
+    #[should_panic(expected = "Windows::targets_at: step 5 of windows with 2 steps")]
+    fn targets_at_out_of_range_names_the_step() {
+        let _ = Windows::zeros(2, 2, 1, 1).targets_at(5);
+    }
+
+    #[test]
+    #[should_panic(expected = "Windows::dts_at: step 2 of windows with 2 steps")]
+    fn dts_at_out_of_range_names_the_step() {
+        let mut w = Windows::zeros(1, 2, 1, 1);
+        w.dts = vec![0.1, 0.1];
+        let _ = w.dts_at(2);
     }
 
     #[test]

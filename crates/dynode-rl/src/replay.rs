@@ -251,6 +251,18 @@ impl ReplayBuffer {
         Ok(())
     }
 
+    /// [`RlError::Input`] unless `scale` has the buffer's action width.
+    fn check_scale(&self, scale: &ActionScale) -> Result<()> {
+        if scale.dim() != self.act_dim {
+            return Err(RlError::Input(format!(
+                "replay: action scale of width {}, the buffer's actions have {}",
+                scale.dim(),
+                self.act_dim
+            )));
+        }
+        Ok(())
+    }
+
     /// Physical slot of the `j`-th oldest transition.
     fn slot(&self, j: usize) -> usize {
         if self.len < self.capacity {
@@ -306,7 +318,8 @@ impl ReplayBuffer {
 
     /// `batch` windows of `horizon` consecutive transitions inside one episode, uniform over
     /// the windows that fit, as the dynamics models' training batch (env actions).
-    /// An error when (after many tries) no window fits.
+    /// An error when (after many tries) no window fits, or `scale` is not as wide as the
+    /// buffer's actions.
     pub fn sample_windows(
         &self,
         batch: usize,
@@ -314,6 +327,7 @@ impl ReplayBuffer {
         scale: &ActionScale,
         rng: &mut impl Rng,
     ) -> Result<Windows> {
+        self.check_scale(scale)?;
         if horizon == 0 || self.len < horizon {
             return Err(RlError::Input(format!(
                 "replay: {} transitions, cannot sample windows of {horizon}",
@@ -355,7 +369,10 @@ impl ReplayBuffer {
 
     /// The stored transitions as rollouts (one per run of consecutive steps of an episode),
     /// oldest first, with env actions: e.g. for fitting a model's normaliser.
+    ///
+    /// An error when `scale` is not as wide as the buffer's actions.
     pub fn to_dataset(&self, scale: &ActionScale) -> Result<Dataset> {
+        self.check_scale(scale)?;
         let (o, a) = (self.obs_dim, self.act_dim);
         let mut data = Dataset::new(o, a);
         let mut current: Option<Rollout> = None;
@@ -535,5 +552,21 @@ mod tests {
         }
         assert!(rb.sample_windows(4, 13, &scale, &mut rng).is_err());
         assert_eq!(rb.to_dataset(&scale).unwrap().rollouts().len(), 4);
+    }
+
+    #[test]
+    fn a_scale_of_another_width_is_refused() {
+        let rb = filled(50, &[10]);
+        let wide = ActionScale::new(&[-1.0, -2.0], &[1.0, 2.0]).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let names_both = |e: RlError| {
+            assert!(
+                matches!(&e, RlError::Input(m) if m.contains("action scale of width 2")
+                    && m.contains("actions have 1")),
+                "{e}"
+            );
+        };
+        names_both(rb.sample_windows(4, 2, &wide, &mut rng).unwrap_err());
+        names_both(rb.to_dataset(&wide).unwrap_err());
     }
 }
