@@ -271,7 +271,7 @@ impl Env for Cartpole {
     }
 
     fn draw_observation(&self, obs: &[f64]) -> Result<Drawing, EnvError> {
-        check::observation_len(obs, 5)?;
+        check::observation(obs, 5)?;
         let (x, cs, sn) = (obs[0], obs[1], obs[2]);
         let mut d = Drawing::new([-2.4, -0.8], [2.4, 1.4]);
         let grey = Color::rgb(120, 120, 120);

@@ -15,7 +15,16 @@ pub fn observation_len(obs: &[f64], expected: usize) -> Result<(), EnvError> {
     }
 }
 
-/// `action` has `expected` elements (finiteness not checked: rewards take raw actions).
+/// An observation to evaluate (reward, termination, drawing): `expected` elements, all finite.
+pub fn observation(obs: &[f64], expected: usize) -> Result<(), EnvError> {
+    observation_len(obs, expected)?;
+    if let Some((index, &value)) = obs.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+        return Err(EnvError::NonFiniteObservation { index, value });
+    }
+    Ok(())
+}
+
+/// `action` has `expected` elements (finiteness not checked).
 pub fn action_len(action: &[f64], expected: usize) -> Result<(), EnvError> {
     if action.len() == expected {
         Ok(())
@@ -28,7 +37,8 @@ pub fn action_len(action: &[f64], expected: usize) -> Result<(), EnvError> {
 }
 
 /// The arguments of [`Env::reward`](crate::Env::reward): both observations `obs_dim` long, the
-/// action `act_dim` long.
+/// action `act_dim` long, all finite (the action is the raw one: out of range is fine, NaN is
+/// not).
 pub fn transition(
     obs: &[f64],
     action: &[f64],
@@ -36,9 +46,9 @@ pub fn transition(
     obs_dim: usize,
     act_dim: usize,
 ) -> Result<(), EnvError> {
-    observation_len(obs, obs_dim)?;
-    observation_len(next_obs, obs_dim)?;
-    action_len(action, act_dim)
+    observation(obs, obs_dim)?;
+    observation(next_obs, obs_dim)?;
+    self::action(action, act_dim)
 }
 
 /// An action to apply: `expected` elements, all finite.

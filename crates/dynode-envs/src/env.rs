@@ -46,6 +46,15 @@ pub enum EnvError {
         /// Its value.
         value: f64,
     },
+    /// An observation component passed to a reward, termination or drawing function is NaN
+    /// or infinite.
+    #[error("observation[{index}] is not finite ({value})")]
+    NonFiniteObservation {
+        /// Index of the first non-finite component.
+        index: usize,
+        /// Its value.
+        value: f64,
+    },
     /// An observation passed to a reward / termination function has the wrong length.
     #[error("observation has length {got}, expected {expected}")]
     ObservationLength {
@@ -176,11 +185,13 @@ pub trait Env: Send {
     }
 
     /// The reward of the transition `obs --action--> next_obs`, computed from observations only.
-    /// `action` is the raw (unclipped) action, as the peers' rewards use it.
+    /// `action` is the raw (unclipped) action, as the peers' rewards use it. Wrong lengths and
+    /// NaN or infinite values are errors ([`check::transition`]).
     fn reward(&self, obs: &[f64], action: &[f64], next_obs: &[f64]) -> Result<f64, EnvError>;
     /// Whether `next_obs` is a terminal observation (only mountain car has terminal states).
+    /// A wrong length or a NaN or infinite value is an error ([`check::observation`]).
     fn terminal(&self, next_obs: &[f64]) -> Result<bool, EnvError> {
-        check::observation_len(next_obs, self.observation_spec().dim())?;
+        check::observation(next_obs, self.observation_spec().dim())?;
         Ok(false)
     }
     /// [`reward`](Env::reward) over a batch of row-major rows: `obs` and `next_obs` hold
@@ -219,11 +230,12 @@ pub trait Env: Send {
 
     /// What to draw for the current state.
     fn draw(&self) -> Drawing {
-        // The current observation always has the right length.
+        // The current observation always has the right length and is finite.
         self.draw_observation(self.observation())
             .unwrap_or_default()
     }
-    /// What to draw for an observation (e.g. one predicted by a model).
+    /// What to draw for an observation (e.g. one predicted by a model). A wrong length or a
+    /// NaN or infinite value is an error ([`check::observation`]).
     fn draw_observation(&self, obs: &[f64]) -> Result<Drawing, EnvError>;
 
     /// A boxed copy of the env (state, RNG and step count included).

@@ -295,12 +295,12 @@ impl Env for MountainCar {
     }
 
     fn terminal(&self, next_obs: &[f64]) -> Result<bool, EnvError> {
-        check::observation_len(next_obs, 2)?;
+        check::observation(next_obs, 2)?;
         Ok(terminal_from_obs(&[next_obs[0], next_obs[1]]))
     }
 
     fn draw_observation(&self, obs: &[f64]) -> Result<Drawing, EnvError> {
-        check::observation_len(obs, 2)?;
+        check::observation(obs, 2)?;
         // gymnasium's rendering: height(p) = 0.45 sin(3p) + 0.55, car tilted by atan(dh/dp).
         let height = |p: f64| 0.45 * (3.0 * p).sin() + 0.55;
         let mut d = Drawing::new([MIN_POSITION - 0.05, -0.05], [MAX_POSITION + 0.05, 1.15]);

@@ -260,7 +260,7 @@ impl Env for Reacher {
     }
 
     fn draw_observation(&self, obs: &[f64]) -> Result<Drawing, EnvError> {
-        check::observation_len(obs, 6)?;
+        check::observation(obs, 6)?;
         let (q1, q2) = (obs[0], obs[1]);
         let f = finger_position(q1, q2);
         let target = [obs[2] + f[0], obs[3] + f[1]];

@@ -50,17 +50,40 @@ impl Trajectory {
         self.rewards.is_empty()
     }
     /// Observation `t` (`0..=T`).
+    ///
+    /// # Panics
+    /// When `t > T` (or `observations` is shorter than `(T + 1) x obs_dim`).
+    #[track_caller]
     pub fn obs(&self, t: usize) -> &[f64] {
-        &self.observations[t * self.obs_dim..(t + 1) * self.obs_dim]
+        row("obs", &self.observations, t, self.obs_dim, self.len() + 1)
     }
     /// Action `t` (`0..T`).
+    ///
+    /// # Panics
+    /// When `t >= T` (or `actions` is shorter than `T x action_dim`).
+    #[track_caller]
     pub fn action(&self, t: usize) -> &[f64] {
-        &self.actions[t * self.action_dim..(t + 1) * self.action_dim]
+        row("action", &self.actions, t, self.action_dim, self.len())
     }
     /// Physics state `t` (`0..=T`).
+    ///
+    /// # Panics
+    /// When `t > T` (or `states` is shorter than `(T + 1) x state_dim`).
+    #[track_caller]
     pub fn state(&self, t: usize) -> &[f64] {
-        &self.states[t * self.state_dim..(t + 1) * self.state_dim]
+        row("state", &self.states, t, self.state_dim, self.len() + 1)
     }
+}
+
+/// Row `t` of width `width` of `values`, which should hold `rows` rows.
+#[track_caller]
+fn row<'a>(what: &str, values: &'a [f64], t: usize, width: usize, rows: usize) -> &'a [f64] {
+    assert!(
+        t < rows && values.len() >= (t + 1) * width,
+        "Trajectory::{what}({t}): the trajectory has {rows} rows ({} values of width {width})",
+        values.len()
+    );
+    &values[t * width..(t + 1) * width]
 }
 
 /// How much data [`random_rollouts`] collects.

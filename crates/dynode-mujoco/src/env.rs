@@ -612,7 +612,7 @@ impl Env for MujocoEnv {
     }
 
     fn draw_observation(&self, obs: &[f64]) -> Result<Drawing, EnvError> {
-        check::observation_len(obs, self.obs_spec.dim())?;
+        check::observation(obs, self.obs_spec.dim())?;
         let mut s = self.scratch.lock().unwrap_or_else(PoisonError::into_inner);
         self.scratch_from_obs(&mut s, obs);
         // The x-z plane: a line from each body's frame to its parent's, a dot per body.
