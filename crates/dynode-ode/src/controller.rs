@@ -145,7 +145,9 @@ impl PidState {
 pub struct AdaptiveOptions {
     /// Relative tolerance.
     pub rtol: f64,
-    /// Absolute tolerance.
+    /// Absolute tolerance. May be 0 (pure relative control) only while no state component is
+    /// exactly 0 across a step: such a component fails the solve with
+    /// [`OdeError::ZeroErrorScale`].
     pub atol: f64,
     /// First step size; `None` estimates one (Hairer's `hinit`, one extra field evaluation).
     pub dt0: Option<f64>,

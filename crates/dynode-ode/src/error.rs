@@ -33,6 +33,20 @@ pub enum OdeError {
         /// Statistics up to the failure.
         stats: Stats,
     },
+    /// An adaptive solve with `atol = 0` reached a state component that is exactly 0 before
+    /// and after a trial step: its error scale `atol + rtol * max(|y0|, |y1|)` is 0, so the
+    /// error cannot be measured against the tolerance at any step size. Use `atol > 0`.
+    #[error(
+        "zero error scale at t = {t}: with atol = 0, a state component that is exactly 0 has \
+         atol + rtol * |y| = 0 (after {} steps); use atol > 0",
+        stats.steps
+    )]
+    ZeroErrorScale {
+        /// Time of the step that could not be measured.
+        t: f64,
+        /// Statistics up to the failure.
+        stats: Stats,
+    },
     /// The adaptive controller asked for a step smaller than `dt_min` (or too small to advance
     /// `t` in floating point): the problem is probably stiff or singular near `t`.
     #[error("step size {dt:e} underflowed at t = {t} (after {} steps)", stats.steps)]

@@ -289,7 +289,9 @@ impl<S: OdeState> ExplicitRk<S> {
     /// A trial state that is not finite is rejected and the step shrunk by
     /// `controller.factor_min`; if that drives the step below `dt_min` the solve fails with
     /// [`OdeError::NonFiniteState`] at the time of that trial state. A field that is not finite
-    /// at the current point itself fails at once, at that point's time.
+    /// at the current point itself fails at once, at that point's time. With `atol = 0`, a
+    /// state component that is exactly 0 at both ends of a trial step fails at once with
+    /// [`OdeError::ZeroErrorScale`] (its error scale is 0 at every step size).
     // diffrax's driver signature: field, solver, interval, initial state, args, save times and
     // step control are independent pieces a caller always names; a bundle would only rename them.
     #[allow(clippy::too_many_arguments)]
@@ -396,6 +398,14 @@ impl<S: OdeState> ExplicitRk<S> {
                 if !bufs.k[0].is_finite() {
                     return Err(OdeError::NonFiniteState { t, stats });
                 }
+                // With atol = 0, a component that is 0 at both ends has a zero error scale:
+                // its error ratio is 0/0 or e/0 whatever the step, so shrinking cannot help.
+                if opts.atol == 0.0
+                    && bufs.new.is_finite()
+                    && has_zero_error_scale(y, &bufs.new, opts.rtol)
+                {
+                    return Err(OdeError::ZeroErrorScale { t, stats });
+                }
                 h = h_try * pid.reject_non_finite(ctrl);
                 if h < opts.dt_min || cannot_advance(t, h) {
                     return Err(OdeError::NonFiniteState {
@@ -447,6 +457,15 @@ impl<S: OdeState> ExplicitRk<S> {
     }
 }
 
+/// Whether some component is exactly 0 in both the finite states `y0` and `y1`, i.e. has a
+/// zero error scale `rtol * max(|y0|, |y1|)` when `atol = 0` (and `rtol > 0`): the norm of `y0`
+/// itself at that scale has the ratio `0/0` there, and only there (elsewhere it is at most
+/// `1/rtol`, or 0 where `y0` is 0 and `y1` is not).
+fn has_zero_error_scale<S: OdeState>(y0: &S, y1: &S, rtol: f64) -> bool {
+    y0.error_norm(y1, &[1.0], std::slice::from_ref(y0), rtol, 0.0)
+        .is_nan()
+}
+
 /// Hairer's starting step (`hinit`, *Solving ODEs I*, II.4): from the norms of `y0`, `f(t0, y0)`
 /// (already in `k[0]`) and a finite-difference estimate of the second derivative (one more
 /// evaluation, into `k[1]`). Values only.
@@ -468,7 +487,10 @@ fn initial_step<S: OdeState, A: ?Sized, F: VectorField<S, A> + ?Sized>(
         0.01 * d0 / d1
     };
     h0 = h0.min(opts.dt_max);
-    if bufs.k.len() < 2 {
+    // A field infinite relative to the error scale (with atol = 0: non-zero where a component
+    // is 0) would make the estimate below exactly 0, a step that cannot advance: keep the small
+    // first step. (A NaN `d1`, from 0/0, is skipped by `max` below, as before.)
+    if bufs.k.len() < 2 || d1 == f64::INFINITY {
         return Ok(h0);
     }
     y0.lin_comb_into(&[h0], &bufs.k[..1], &mut bufs.stage);

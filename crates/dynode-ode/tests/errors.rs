@@ -155,3 +155,38 @@ fn shape_mismatch_is_an_error() {
         })
     ));
 }
+
+#[test]
+fn zero_atol_on_an_exactly_zero_component_says_so() {
+    // The second component is 0 and stays 0: with atol = 0 its error scale is 0.
+    let f = |_t: f64, y: &[f64; 2], _: &()| [-y[0], 0.0];
+    let rel = AdaptiveOptions::with_tolerances(1e-6, 0.0);
+    match solve_adaptive(&f, &DOPRI5, 0.0, 1.0, &[1.0, 0.0], &(), &[], &rel) {
+        Err(e @ OdeError::ZeroErrorScale { t, stats }) => {
+            assert_eq!(t, 0.0);
+            assert_eq!((stats.steps, stats.rejected_steps), (0, 1), "{stats:?}");
+            assert!(e.to_string().contains("use atol > 0"), "{e}");
+        }
+        other => panic!("{other:?}"),
+    }
+    // Fine with atol > 0.
+    let mixed = AdaptiveOptions::with_tolerances(1e-6, 1e-9);
+    assert!(solve_adaptive(&f, &DOPRI5, 0.0, 1.0, &[1.0, 0.0], &(), &[], &mixed).is_ok());
+    // A vector state too.
+    let v = |_t: f64, y: &Vec<f64>, _: &()| vec![-y[0], 0.0];
+    assert!(matches!(
+        solve_adaptive(&v, &DOPRI5, 0.0, 1.0, &vec![1.0, 0.0], &(), &[], &rel),
+        Err(OdeError::ZeroErrorScale { .. })
+    ));
+}
+
+#[test]
+fn zero_atol_with_a_component_leaving_zero_gets_a_first_step() {
+    // y2 starts at exactly 0 with slope 1: relative to atol + rtol |y2| = 0 the field is
+    // infinite, which made the starting-step estimate 0 (a solve that could not advance).
+    let g = |_t: f64, y: &[f64; 2], _: &()| [-y[0], 1.0];
+    let rel = AdaptiveOptions::with_tolerances(1e-8, 0.0);
+    let sol = solve_adaptive(&g, &DOPRI5, 0.0, 1.0, &[1.0, 0.0], &(), &[], &rel).unwrap();
+    assert!((sol.y1[0] - (-1.0f64).exp()).abs() < 1e-7, "{:?}", sol.y1);
+    assert!((sol.y1[1] - 1.0).abs() < 1e-12, "{:?}", sol.y1);
+}
