@@ -82,6 +82,25 @@ struct ShiftModel {
     norm: Normalizer,
 }
 
+impl ShiftModel {
+    fn new() -> Self {
+        ShiftModel {
+            config: ModelConfig::nn(),
+            norm: Normalizer::identity(1, 1),
+        }
+    }
+}
+
+/// Expansion of `horizon` steps from the first, rewards from the model's head.
+fn learned_mve(horizon: usize) -> MveConfig {
+    MveConfig {
+        horizon,
+        start_step: 0,
+        reward: RewardSource::Learned,
+        imagined_termination: false,
+    }
+}
+
 impl DynamicsModel for ShiftModel {
     fn config(&self) -> &ModelConfig {
         &self.config
@@ -161,17 +180,9 @@ fn expansion_through_a_deterministic_model_by_hand() {
     for &p in targets.iter().filter(|&&p| tape.param_shape(p) == (1, 1)) {
         tape.set_param_value(p, &[5.0]).unwrap();
     }
-    let model = ShiftModel {
-        config: ModelConfig::nn(),
-        norm: Normalizer::identity(1, 1),
-    };
+    let model = ShiftModel::new();
     let env = dynode_envs::make("cartpole-swingup").unwrap(); // unused: learned rewards
-    let cfg = MveConfig {
-        horizon: 3,
-        start_step: 0,
-        reward: RewardSource::Learned,
-        imagined_termination: false,
-    };
+    let cfg = learned_mve(3);
     let batch = Batch {
         size: 1,
         obs: vec![0.5],
@@ -268,17 +279,9 @@ fn expand_refuses_an_inconsistent_batch_or_scale() {
         ..SacConfig::default()
     };
     let mut sac = Sac::new(1, 1, &cfg, 0).unwrap();
-    let model = ShiftModel {
-        config: ModelConfig::nn(),
-        norm: Normalizer::identity(1, 1),
-    };
+    let model = ShiftModel::new();
     let env = dynode_envs::make("cartpole-swingup").unwrap();
-    let mve = MveConfig {
-        horizon: 2,
-        start_step: 0,
-        reward: RewardSource::Learned,
-        imagined_termination: false,
-    };
+    let mve = learned_mve(2);
     // Two transitions but one `terminated` flag.
     let batch = Batch {
         size: 2,
