@@ -222,6 +222,35 @@ fn train_agent_slurm_script_and_index() {
     ])
     .unwrap_err();
     assert!(format!("{err:#}").contains("--index 2"), "{err:#}");
+
+    // `reproduce fig8 --slurm` leaves its root with the experiment's config.ron and no runs/
+    // yet: that root is not a run directory, so the script can be regenerated and its array
+    // tasks (`train-agent --out ROOT --index I`) accept it.
+    let (repro, script) = (root.join("repro"), root.join("repro.sh"));
+    for _ in 0..2 {
+        dynode(&[
+            "reproduce",
+            "fig8",
+            "--config",
+            s(&config),
+            "--out",
+            s(&repro),
+            "--slurm",
+            s(&script),
+        ])
+        .unwrap();
+    }
+    assert!(repro.join("config.ron").is_file() && !repro.join("runs").exists());
+    let (r, stdout) = dynode_tests::dynode_stdout(&[
+        "train-agent",
+        "--config",
+        s(&repro.join("config.ron")),
+        "--out",
+        s(&repro),
+        "--pending",
+    ]);
+    r.unwrap();
+    assert_eq!(stdout.trim(), "0,1");
 }
 
 #[test]

@@ -605,9 +605,26 @@ pub fn check_claimable(dir: &Path) -> Result<()> {
 
 /// Whether `dir` is a run directory as `dynode report` finds them: it holds `config.ron` and is
 /// not the output of a sweep or reproduction (whose config.ron is the experiment's, beside its
-/// `runs/`).
+/// `runs/`, or, before any run has started, e.g. after `reproduce --slurm`, alone: an
+/// experiment config has a top-level `name`, a run's an `experiment` label).
 pub fn is_run_dir(dir: &Path) -> bool {
-    dir.join(files::CONFIG).is_file() && !dir.join(files::RUNS).is_dir()
+    let config = dir.join(files::CONFIG);
+    config.is_file() && !dir.join(files::RUNS).is_dir() && !is_experiment_config(&config)
+}
+
+/// Whether the RON file at `path` is an experiment's config (a struct with a top-level `name`
+/// field: `ModelAccuracyConfig`, `AgentConfig`, `Fig3Config`, `FitConfig`), not a run's
+/// `config.ron` (whose experiment is its `experiment` field). Unreadable: not one.
+fn is_experiment_config(path: &Path) -> bool {
+    let Ok(text) = std::fs::read_to_string(path) else {
+        return false;
+    };
+    match ron::from_str::<ron::Value>(&text) {
+        Ok(ron::Value::Map(m)) => m
+            .iter()
+            .any(|(k, _)| *k == ron::Value::String("name".into())),
+        _ => false,
+    }
 }
 
 /// Refuses `out`, the output directory of `flag` (`report --out`, `reproduce --out`), if it is
@@ -1272,6 +1289,32 @@ pub(crate) mod tests {
         .unwrap()
         .runs()
         .remove(0)
+    }
+
+    /// A run's config.ron marks a run directory; an experiment's config.ron alone (a
+    /// reproduction root after `reproduce --slurm`, before its first run) does not, nor with
+    /// its `runs/` beside it.
+    #[test]
+    fn a_run_dir_is_told_from_an_experiment_root() {
+        let dir = scratch("run-or-root");
+        let (run, root) = (dir.path().join("run"), dir.path().join("root"));
+        std::fs::create_dir_all(&run).unwrap();
+        std::fs::create_dir_all(&root).unwrap();
+        write_atomic(&run.join(files::CONFIG), to_ron(&quick_run()).as_bytes()).unwrap();
+        let experiment = std::fs::read_to_string(
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/quick/fig8.ron"),
+        )
+        .unwrap();
+        write_atomic(&root.join(files::CONFIG), experiment.as_bytes()).unwrap();
+        assert!(is_run_dir(&run));
+        assert!(!is_run_dir(&root));
+        assert!(refuse_run_dir_as_out("--out", &root).is_ok());
+        std::fs::create_dir_all(root.join(files::RUNS)).unwrap();
+        assert!(!is_run_dir(&root));
+        // An unreadable config.ron still counts as a run's (refused as an --out).
+        write_atomic(&root.join(files::CONFIG), b"(not ron").unwrap();
+        std::fs::remove_dir(root.join(files::RUNS)).unwrap();
+        assert!(is_run_dir(&root));
     }
 
     #[test]
