@@ -47,6 +47,18 @@ impl ActionScale {
         self.low.len()
     }
 
+    /// [`RlError::Input`] of `op` unless the scale is `expected` wide (the width of the actions
+    /// it is to convert).
+    pub(crate) fn check_dim(&self, op: &str, expected: usize) -> Result<()> {
+        if self.dim() != expected {
+            return Err(RlError::Input(format!(
+                "{op}: action scale of width {}, the actions have {expected}",
+                self.dim()
+            )));
+        }
+        Ok(())
+    }
+
     /// Env actions from policy actions, row by row (`policy.len()` a multiple of the width).
     pub fn to_env(&self, policy: &[f64], out: &mut Vec<f64>) {
         let d = self.dim();
@@ -251,18 +263,6 @@ impl ReplayBuffer {
         Ok(())
     }
 
-    /// [`RlError::Input`] unless `scale` has the buffer's action width.
-    fn check_scale(&self, scale: &ActionScale) -> Result<()> {
-        if scale.dim() != self.act_dim {
-            return Err(RlError::Input(format!(
-                "replay: action scale of width {}, the buffer's actions have {}",
-                scale.dim(),
-                self.act_dim
-            )));
-        }
-        Ok(())
-    }
-
     /// Physical slot of the `j`-th oldest transition.
     fn slot(&self, j: usize) -> usize {
         if self.len < self.capacity {
@@ -327,7 +327,7 @@ impl ReplayBuffer {
         scale: &ActionScale,
         rng: &mut impl Rng,
     ) -> Result<Windows> {
-        self.check_scale(scale)?;
+        scale.check_dim("replay", self.act_dim)?;
         if horizon == 0 || self.len < horizon {
             return Err(RlError::Input(format!(
                 "replay: {} transitions, cannot sample windows of {horizon}",
@@ -372,7 +372,7 @@ impl ReplayBuffer {
     ///
     /// An error when `scale` is not as wide as the buffer's actions.
     pub fn to_dataset(&self, scale: &ActionScale) -> Result<Dataset> {
-        self.check_scale(scale)?;
+        scale.check_dim("replay", self.act_dim)?;
         let (o, a) = (self.obs_dim, self.act_dim);
         let mut data = Dataset::new(o, a);
         let mut current: Option<Rollout> = None;

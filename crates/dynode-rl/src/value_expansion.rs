@@ -208,12 +208,7 @@ pub fn expand(
             model.act_dim()
         )));
     }
-    if scale.dim() != ad {
-        return Err(RlError::Input(format!(
-            "expand: action scale of width {}, agent for act {ad}",
-            scale.dim()
-        )));
-    }
+    scale.check_dim("expand", ad)?;
     check_batch("expand", batch, od, ad)?;
     let update = sac.updates();
     out.rows = (h + 1) * b;
