@@ -253,27 +253,37 @@ impl<T: Scalar> Sgd<T> {
     ///
     /// # Panics
     /// If `lr` is not finite and >= 0 (a programming error: a NaN rate would make every weight
-    /// NaN, a negative one ascend), or a parameter was created by another tape.
+    /// NaN, a negative one ascend), or a parameter was created by another tape; see
+    /// [`Sgd::try_new`].
     #[track_caller]
     pub fn new(tape: &Tape<T>, params: Vec<Param>, lr: f64) -> Self {
-        assert!(
-            lr.is_finite() && lr >= 0.0,
-            "Sgd::new: learning rate {lr} must be finite and >= 0"
-        );
+        Self::try_new(tape, params, lr).unwrap_or_else(|e| panic!("{e}"))
+    }
+
+    /// Plain SGD, or an error for a learning rate that is not finite and >= 0 or a parameter of
+    /// another tape.
+    pub fn try_new(tape: &Tape<T>, params: Vec<Param>, lr: f64) -> Result<Self> {
+        if !(lr.is_finite() && lr >= 0.0) {
+            return Err(AutodiffError::InvalidArgument {
+                op: "Sgd",
+                why: format!("learning rate {lr} must be finite and >= 0"),
+            });
+        }
         let velocity = params
             .iter()
             .map(|&p| {
+                tape.try_param_index(p, "Sgd")?;
                 let (r, c) = tape.param_shape(p);
-                vec![T::ZERO; r * c]
+                Ok(vec![T::ZERO; r * c])
             })
-            .collect();
-        Sgd {
+            .collect::<Result<Vec<Vec<T>>>>()?;
+        Ok(Sgd {
             params,
             lr,
             momentum: 0.0,
             weight_decay: 0.0,
             velocity,
-        }
+        })
     }
 
     /// With momentum `mu` (PyTorch's formulation: `b = mu b + g`, `p -= lr b`).

@@ -513,10 +513,25 @@ fn a_param_of_another_tape_is_an_error_where_results_are_returned() {
             .unwrap(),
         "Adam",
     );
+    foreign(Sgd::try_new(&b, vec![q, p], 0.1).err().unwrap(), "Sgd");
     let snap = a.snapshot(&[p]);
     foreign(b.restore(&[p], &snap).unwrap_err(), "restore");
     // Nothing changed.
     assert_eq!((a.param_value(p)[0], b.param_value(q)[0]), (1.0, 2.0));
+}
+
+#[test]
+fn sgd_refuses_a_bad_learning_rate() {
+    let tape = Tape::<f32>::new();
+    let p = tape.param("p", vec![1.0], 1, 1);
+    for lr in [f64::NAN, f64::INFINITY, -0.1] {
+        let err = Sgd::try_new(&tape, vec![p], lr).err().unwrap();
+        assert!(
+            matches!(&err, AutodiffError::InvalidArgument { op: "Sgd", why } if why.contains("finite and >= 0")),
+            "{err}"
+        );
+    }
+    assert!(Sgd::try_new(&tape, vec![p], 0.0).is_ok());
 }
 
 #[test]

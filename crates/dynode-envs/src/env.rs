@@ -66,6 +66,14 @@ pub enum EnvError {
     /// A batch buffer's length is not a multiple of the row length, or the batches disagree.
     #[error("batch shape mismatch: {0}")]
     BatchShape(String),
+    /// One row of a batch call ([`Env::reward_batch`]) failed: which row, and why.
+    #[error("row {row} of the batch: {error}")]
+    InRow {
+        /// The row (0-based).
+        row: usize,
+        /// The row's own error.
+        error: Box<EnvError>,
+    },
     /// An action spec that cannot be sampled uniformly: an infinite bound, or low > high.
     #[error(
         "action spec component {index}: bounds [{low}, {high}] cannot be sampled uniformly (need \
@@ -195,7 +203,8 @@ pub trait Env: Send {
         Ok(false)
     }
     /// [`reward`](Env::reward) over a batch of row-major rows: `obs` and `next_obs` hold
-    /// `n x obs_dim`, `actions` `n x action_dim`, `out` `n` values.
+    /// `n x obs_dim`, `actions` `n x action_dim`, `out` `n` values. A row that [`reward`](Env::reward)
+    /// refuses is an [`EnvError::InRow`] naming it.
     fn reward_batch(
         &self,
         obs: &[f64],
@@ -219,11 +228,16 @@ pub trait Env: Send {
             )));
         }
         for i in 0..n {
-            out[i] = self.reward(
-                &obs[i * od..(i + 1) * od],
-                &actions[i * ad..(i + 1) * ad],
-                &next_obs[i * od..(i + 1) * od],
-            )?;
+            out[i] = self
+                .reward(
+                    &obs[i * od..(i + 1) * od],
+                    &actions[i * ad..(i + 1) * ad],
+                    &next_obs[i * od..(i + 1) * od],
+                )
+                .map_err(|e| EnvError::InRow {
+                    row: i,
+                    error: Box::new(e),
+                })?;
         }
         Ok(())
     }

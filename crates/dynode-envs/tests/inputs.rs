@@ -46,6 +46,37 @@ fn the_error_says_observation() {
     assert_eq!(err.to_string(), "observation[1] is not finite (NaN)");
 }
 
+/// A batch's bad row is named, with the row's own error, in every env.
+#[test]
+fn reward_batch_names_the_row_that_fails() {
+    for &task in TASKS {
+        let mut env = make(task).unwrap();
+        let obs = env.reset(Some(0)).to_vec();
+        let (od, ad) = (obs.len(), env.action_spec().dim());
+        let mut batch: Vec<f64> = obs.iter().copied().cycle().take(3 * od).collect();
+        let actions = vec![0.0; 3 * ad];
+        let mut out = vec![0.0; 3];
+        env.reward_batch(&batch, &actions, &batch, &mut out)
+            .unwrap();
+        batch[2 * od] = f64::NAN;
+        let err = env
+            .reward_batch(&obs.repeat(3), &actions, &batch, &mut out)
+            .unwrap_err();
+        match &err {
+            EnvError::InRow { row: 2, error } => assert!(
+                matches!(**error, EnvError::NonFiniteObservation { index: 0, value } if value.is_nan()),
+                "{task}: {error:?}"
+            ),
+            other => panic!("{task}: {other:?}"),
+        }
+        assert_eq!(
+            err.to_string(),
+            "row 2 of the batch: observation[0] is not finite (NaN)",
+            "{task}"
+        );
+    }
+}
+
 #[test]
 #[should_panic(expected = "Trajectory::obs(6): the trajectory has 6 rows")]
 fn trajectory_obs_out_of_range_names_the_rows() {
