@@ -665,6 +665,27 @@ fn predict_cmd(a: PredictArgs, out: &mut Output) -> Result<()> {
         bail!("--out {}: name a .csv or .npy file", a.out.display());
     }
     check_new_output(&a.out)?;
+    // `fit --data DIR` reads every .csv/.npy file directly in DIR: a prediction written there
+    // would be read as data by the next fit (of the data predicted from, or the run's own).
+    for data in [&a.data, &logs.source.path] {
+        let parent = a.out.parent().unwrap_or(Path::new(""));
+        let parent = if parent.as_os_str().is_empty() {
+            Path::new(".")
+        } else {
+            parent
+        };
+        if data.is_dir()
+            && crate::rundir::resolved_path(parent) == crate::rundir::resolved_path(data)
+        {
+            bail!(
+                "--out {}: is in the data directory {}, whose .csv and .npy files `dynode fit \
+                 --data` reads as data: the next fit would read the prediction; write it \
+                 elsewhere",
+                a.out.display(),
+                data.display()
+            );
+        }
+    }
     let source = crate::logdata::LogSource {
         path: a.data.clone(),
         ..logs.source.clone()
