@@ -137,31 +137,24 @@ fn fit_predict_export_and_load_agree() {
     let logs = dir.join("logs");
     std::fs::create_dir(&logs).unwrap();
     std::fs::copy(&data, logs.join("pendulum.csv")).unwrap();
+    let predict_from_logs = |out: &Path| {
+        dynode(&[
+            "predict",
+            "--model",
+            s(&run),
+            "--data",
+            s(&logs),
+            "--out",
+            s(out),
+        ])
+    };
     let into_logs = logs.join("pred.csv");
-    let e = dynode(&[
-        "predict",
-        "--model",
-        s(&run),
-        "--data",
-        s(&logs),
-        "--out",
-        s(&into_logs),
-    ])
-    .unwrap_err();
+    let e = predict_from_logs(&into_logs).unwrap_err();
     assert!(e.to_string().contains("is in the data directory"), "{e:#}");
     assert!(!into_logs.exists());
     // Its subdirectories are not read by `fit`: allowed.
     let below = logs.join("predictions/pred.csv");
-    dynode(&[
-        "predict",
-        "--model",
-        s(&run),
-        "--data",
-        s(&logs),
-        "--out",
-        s(&below),
-    ])
-    .unwrap();
+    predict_from_logs(&below).unwrap();
     assert!(below.is_file());
 
     // Export, then load it as a downstream crate would and predict the first episode.
