@@ -116,6 +116,23 @@ impl<T: Scalar> AdamState<T> {
     }
 }
 
+/// One zeroed buffer per parameter, of its size (an optimiser's moments or velocity); a
+/// parameter of another tape is `op`'s [`AutodiffError::InvalidArgument`].
+fn zero_buffers<T: Scalar>(
+    tape: &Tape<T>,
+    params: &[Param],
+    op: &'static str,
+) -> Result<Vec<Vec<T>>> {
+    params
+        .iter()
+        .map(|&p| {
+            tape.try_param_index(p, op)?;
+            let (r, c) = tape.param_shape(p);
+            Ok(vec![T::ZERO; r * c])
+        })
+        .collect()
+}
+
 impl<T: Scalar> Adam<T> {
     /// An optimiser for `params` (all of one tape).
     ///
@@ -130,14 +147,7 @@ impl<T: Scalar> Adam<T> {
     /// An optimiser, or an error for an invalid config or a parameter of another tape.
     pub fn try_new(tape: &Tape<T>, params: Vec<Param>, config: AdamConfig) -> Result<Self> {
         config.validate()?;
-        let zeros = params
-            .iter()
-            .map(|&p| {
-                tape.try_param_index(p, "Adam")?;
-                let (r, c) = tape.param_shape(p);
-                Ok(vec![T::ZERO; r * c])
-            })
-            .collect::<Result<Vec<Vec<T>>>>()?;
+        let zeros = zero_buffers(tape, &params, "Adam")?;
         Ok(Adam {
             params,
             config,
@@ -269,14 +279,7 @@ impl<T: Scalar> Sgd<T> {
                 why: format!("learning rate {lr} must be finite and >= 0"),
             });
         }
-        let velocity = params
-            .iter()
-            .map(|&p| {
-                tape.try_param_index(p, "Sgd")?;
-                let (r, c) = tape.param_shape(p);
-                Ok(vec![T::ZERO; r * c])
-            })
-            .collect::<Result<Vec<Vec<T>>>>()?;
+        let velocity = zero_buffers(tape, &params, "Sgd")?;
         Ok(Sgd {
             params,
             lr,

@@ -53,7 +53,7 @@ fn reward_batch_names_the_row_that_fails() {
         let mut env = make(task).unwrap();
         let obs = env.reset(Some(0)).to_vec();
         let (od, ad) = (obs.len(), env.action_spec().dim());
-        let mut batch: Vec<f64> = obs.iter().copied().cycle().take(3 * od).collect();
+        let mut batch = obs.repeat(3);
         let actions = vec![0.0; 3 * ad];
         let mut out = vec![0.0; 3];
         env.reward_batch(&batch, &actions, &batch, &mut out)

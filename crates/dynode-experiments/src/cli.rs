@@ -667,16 +667,12 @@ fn predict_cmd(a: PredictArgs, out: &mut Output) -> Result<()> {
     check_new_output(&a.out)?;
     // `fit --data DIR` reads every .csv/.npy file directly in DIR: a prediction written there
     // would be read as data by the next fit (of the data predicted from, or the run's own).
+    let out_dir = match a.out.parent() {
+        Some(p) if !p.as_os_str().is_empty() => crate::rundir::resolved_path(p),
+        _ => crate::rundir::resolved_path(Path::new(".")),
+    };
     for data in [&a.data, &logs.source.path] {
-        let parent = a.out.parent().unwrap_or(Path::new(""));
-        let parent = if parent.as_os_str().is_empty() {
-            Path::new(".")
-        } else {
-            parent
-        };
-        if data.is_dir()
-            && crate::rundir::resolved_path(parent) == crate::rundir::resolved_path(data)
-        {
+        if data.is_dir() && out_dir == crate::rundir::resolved_path(data) {
             bail!(
                 "--out {}: is in the data directory {}, whose .csv and .npy files `dynode fit \
                  --data` reads as data: the next fit would read the prediction; write it \
