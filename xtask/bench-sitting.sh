@@ -69,7 +69,7 @@ cp "$ROOT/target/release/xtask" "$OUT/bin/xtask-new"
 if [[ -n "$BASE" ]]; then
     BASE_SHA="$(git -C "$ROOT" rev-parse --verify "$BASE^{commit}")"
     TREE="$(mktemp -d)/dynode-base"
-    git -C "$ROOT" worktree add --detach "$TREE" "$BASE_SHA" >/dev/null
+    git -C "$ROOT" worktree add --quiet --detach "$TREE" "$BASE_SHA"
     trap 'git -C "$ROOT" worktree remove --force "$TREE" 2>/dev/null || true' EXIT
     (cd "$TREE" && CARGO_TARGET_DIR="$ROOT/target/bench-sitting/target-base" cargo build --release --locked -p xtask)
     cp "$ROOT/target/bench-sitting/target-base/release/xtask" "$OUT/bin/xtask-base"
