@@ -20,8 +20,10 @@
 #   --base COMMIT    also bench COMMIT's xtask (issue 16's "today" is 9019125)
 #   --install-peers  make target/peers-venv with jax, optax and torch from PyPI when it is missing
 #   --no-peers       dynode only
-# Needs: cargo, git, python3, taskset (util-linux). Takes ~(3 + 9 x 4 x SECS) s per round plus
-# the builds (a cold release build of xtask is several minutes; the base's as much again).
+#   --secs S         seconds per dynode workload (the peers' scripts time 4 s each, fixed)
+# Needs: cargo, git, python3, taskset (util-linux). A round takes ~(4 x SECS + 5) s per dynode
+# configuration and ~35 s per peer run (one round at --secs 1 with the peers: 3.5 min in all),
+# plus the builds (a cold release build of xtask is several minutes; the base's as much again).
 set -euo pipefail
 
 ROOT="$(cd "$(dirname "$0")/.." && pwd)"
@@ -36,13 +38,13 @@ THREADED=(dynode_euler_h20_b64 sac_update_b128_h256)
 
 while [[ $# -gt 0 ]]; do
     case "$1" in
-        --rounds) ROUNDS="$2"; shift 2 ;;
-        --secs) SECS="$2"; shift 2 ;;
-        --base) BASE="$2"; shift 2 ;;
-        --out) OUT="$2"; shift 2 ;;
+        --rounds) ROUNDS="${2:?--rounds needs a value}"; shift 2 ;;
+        --secs) SECS="${2:?--secs needs a value}"; shift 2 ;;
+        --base) BASE="${2:?--base needs a commit}"; shift 2 ;;
+        --out) OUT="${2:?--out needs a directory}"; shift 2 ;;
         --install-peers) INSTALL_PEERS=1; shift ;;
         --no-peers) PEERS=0; shift ;;
-        -h|--help) sed -n '2,25p' "$0"; exit 0 ;;
+        -h|--help) awk 'NR > 1 && /^#/ { sub(/^# ?/, ""); print; next } NR > 1 { exit }' "$0"; exit 0 ;;
         *) echo "bench-sitting: unknown argument '$1' (--help lists them)" >&2; exit 2 ;;
     esac
 done
@@ -65,12 +67,13 @@ echo "bench-sitting: output in $OUT"
 
 # Fixed builds, copied aside.
 (cd "$ROOT" && cargo build --release --locked -p xtask)
-cp "$ROOT/target/release/xtask" "$OUT/bin/xtask-new"
+cp "${CARGO_TARGET_DIR:-$ROOT/target}/release/xtask" "$OUT/bin/xtask-new"
 if [[ -n "$BASE" ]]; then
     BASE_SHA="$(git -C "$ROOT" rev-parse --verify "$BASE^{commit}")"
-    TREE="$(mktemp -d)/dynode-base"
+    TMP="$(mktemp -d)"
+    TREE="$TMP/dynode-base"
     git -C "$ROOT" worktree add --quiet --detach "$TREE" "$BASE_SHA"
-    trap 'git -C "$ROOT" worktree remove --force "$TREE" 2>/dev/null || true' EXIT
+    trap 'git -C "$ROOT" worktree remove --force "$TREE" 2>/dev/null || true; rm -rf "$TMP"' EXIT
     (cd "$TREE" && CARGO_TARGET_DIR="$ROOT/target/bench-sitting/target-base" cargo build --release --locked -p xtask)
     cp "$ROOT/target/bench-sitting/target-base/release/xtask" "$OUT/bin/xtask-base"
 fi
@@ -104,18 +107,25 @@ run() {
         exit 1
     }
 }
+# bench NAME XTASK [LEVEL]: the workloads on core 0, dispatch capped at LEVEL (else detected).
+bench() {
+    local name="$1" xtask="$2" level="${3:-}"
+    local simd=(-u DYNODE_SIMD)
+    [[ -n "$level" ]] && simd=("DYNODE_SIMD=$level")
+    run "$name" env "${simd[@]}" taskset -c 0 "$xtask" bench --secs "$SECS" "${WORKLOADS[@]}"
+}
 PEERS_DIR="$ROOT/xtask/bench-peers"
 for r in $(seq 1 "$ROUNDS"); do
     DIR="$OUT/round-$r"
     mkdir -p "$DIR"
     echo "round $r of $ROUNDS ($(date -u +%TZ))"
-    run "dynode-$LEVEL" env -u DYNODE_SIMD taskset -c 0 "$OUT/bin/xtask-new" bench --secs "$SECS" "${WORKLOADS[@]}"
+    bench "dynode-$LEVEL" "$OUT/bin/xtask-new"
     if [[ "$LEVEL" == avx512 ]]; then
-        run dynode-avx2 env DYNODE_SIMD=avx2 taskset -c 0 "$OUT/bin/xtask-new" bench --secs "$SECS" "${WORKLOADS[@]}"
+        bench dynode-avx2 "$OUT/bin/xtask-new" avx2
     fi
-    run dynode-baseline env DYNODE_SIMD=baseline taskset -c 0 "$OUT/bin/xtask-new" bench --secs "$SECS" "${WORKLOADS[@]}"
+    bench dynode-baseline "$OUT/bin/xtask-new" baseline
     if [[ -n "$BASE" ]]; then
-        run base env -u DYNODE_SIMD taskset -c 0 "$OUT/bin/xtask-base" bench --secs "$SECS" "${WORKLOADS[@]}"
+        bench base "$OUT/bin/xtask-base"
     fi
     if [[ $PEERS -eq 1 ]]; then
         run jax-1core taskset -c 0 "$PY" "$PEERS_DIR/jax_reference.py"
