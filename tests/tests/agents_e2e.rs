@@ -6,6 +6,7 @@
 
 use std::path::Path;
 
+use dynode_experiments::provenance::{Machine, Stretch};
 use dynode_experiments::record::read_scalars;
 use dynode_experiments::results::{AgentSummary, read_agent_metrics, read_agent_summary};
 use dynode_tests::{dynode, s, tmp};
@@ -80,6 +81,19 @@ fn train_agent_is_deterministic_and_resumes_bit_for_bit() {
         let m = read_agent_metrics(&cut.join(run).join("metrics.csv")).unwrap();
         assert_eq!(m.iter().map(|r| r.step).max(), Some(250), "{run}");
     }
+    // The first part of SAC's run as if computed on another CPU (what a run resumed in a
+    // later session on another machine looks like): its history must say so.
+    let ck_path = cut.join(RUNS[0]).join("checkpoint.json");
+    let mut ck: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&ck_path).unwrap()).unwrap();
+    let part = &mut ck["computed_on"][0];
+    assert_eq!(
+        (&part["from"], &part["to"]),
+        (&0.into(), &250.into()),
+        "{part:#}"
+    );
+    part["machine"]["cpu"] = "Another CPU".into();
+    std::fs::write(&ck_path, ck.to_string()).unwrap();
     dynode(&[
         "train-agent",
         "--config",
@@ -112,7 +126,29 @@ fn train_agent_is_deterministic_and_resumes_bit_for_bit() {
             "{run}"
         );
         assert_eq!(results(&da), results(&db), "{run}");
-        assert_eq!(results(&da), results(&dc), "{run}");
+        // Resumed on the machine that began it: one stretch, as if never stopped.
+        let here = Machine::this();
+        let whole = vec![Stretch {
+            from: 0,
+            to: 400,
+            machine: Some(here.clone()),
+        }];
+        assert_eq!(results(&da).computed_on, whole, "{run}");
+        let mut resumed = results(&dc);
+        if run == RUNS[0] {
+            let parts: Vec<(u64, u64, String)> = resumed
+                .computed_on
+                .iter()
+                .map(|p| (p.from, p.to, p.machine.as_ref().unwrap().cpu.clone()))
+                .collect();
+            assert_eq!(
+                parts,
+                [(0, 250, "Another CPU".into()), (250, 400, here.cpu.clone())]
+            );
+            // The numbers are the same (the "other CPU" was this one).
+            resumed.computed_on = whole;
+        }
+        assert_eq!(results(&da), resumed, "{run}");
         let sum = results(&da);
         assert_eq!(sum.steps, 400);
         assert_eq!(
@@ -172,6 +208,23 @@ fn train_agent_is_deterministic_and_resumes_bit_for_bit() {
             .starts_with(b"\x89PNG")
     );
     assert!(!rep.join("table1.md").exists());
+    // The report names the machine, and the run resumed on another one.
+    assert!(
+        md.contains(&format!(
+            "## Computed on\n\n- {}: 2 of 2 runs",
+            Machine::this()
+        )),
+        "{md}"
+    );
+    assert!(!md.contains("Resumed on another machine"), "{md}");
+    let rep_cut = root.join("report-cut");
+    dynode(&["report", s(&cut), "--out", s(&rep_cut)]).unwrap();
+    let md = std::fs::read_to_string(rep_cut.join("agents.md")).unwrap();
+    assert!(md.contains("- Another CPU ("), "{md}");
+    assert!(
+        md.contains("- mountaincar-continuous sac seed 0: steps 0-250 on Another CPU"),
+        "{md}"
+    );
 }
 
 /// `--slurm` writes a job array of `train-agent` tasks (one per run) and runs nothing;

@@ -8,6 +8,7 @@
 
 use std::path::{Path, PathBuf};
 
+use dynode_experiments::provenance::{Machine, Stretch};
 use dynode_experiments::record::{read_scalars, read_views};
 use dynode_experiments::results::{RunSummary, read_metrics, read_summary};
 use dynode_tests::{dynode, dynode_stdout, s, tmp};
@@ -243,6 +244,15 @@ fn interrupted_run_resumes_bit_for_bit() {
         std::fs::read(cut.join("metrics.csv")).unwrap()
     );
     assert_eq!(results(&full), results(&cut));
+    // Stopped and resumed on one machine: one stretch of history, as if never stopped.
+    assert_eq!(
+        results(&cut).computed_on,
+        [Stretch {
+            from: 0,
+            to: 40,
+            machine: Some(Machine::this())
+        }]
+    );
     // `evaluate` on the finished run reproduces the summary's MPE.
     let report = root.join("eval.json");
     dynode(&["evaluate", s(&full), "--out", s(&report)]).unwrap();

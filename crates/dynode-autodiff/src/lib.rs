@@ -90,7 +90,7 @@ pub use nn::{Activation, Linear, Mlp, MlpConfig, Module};
 pub use optim::{Adam, AdamConfig, AdamState, Sgd, clip_grad_norm};
 pub use parallel::{ParallelPlan, PlanSource, Rung};
 pub use scalar::Scalar;
-pub use simd::{SimdLevel, simd_level, with_simd_level};
+pub use simd::{SimdLevel, cpu_model, simd_level, with_simd_level};
 pub use snapshot::{ParamRecord, ParamSnapshot, SNAPSHOT_VERSION};
 pub use tape::{Param, Tape, TapeStats};
 pub use var::Var;

@@ -51,6 +51,14 @@ impl SimdLevel {
         })
     }
 
+    /// The best level this CPU supports, whatever `DYNODE_SIMD` says: what identifies the
+    /// machine's arithmetic (faer picks its matrix-product kernels by the same detection;
+    /// the elementwise kernels give the same bits at every level).
+    pub fn of_cpu() -> SimdLevel {
+        static CPU: OnceLock<SimdLevel> = OnceLock::new();
+        *CPU.get_or_init(detect)
+    }
+
     /// The level `DYNODE_SIMD` names: `Ok(None)` when it is unset, an error naming the value
     /// when it names no level (then [`SimdLevel::detected`] ignores it).
     pub fn env_cap() -> Result<Option<SimdLevel>> {
@@ -112,6 +120,20 @@ fn detect() -> SimdLevel {
 #[cfg(not(target_arch = "x86_64"))]
 fn detect() -> SimdLevel {
     SimdLevel::Baseline
+}
+
+/// The CPU's model name as the OS reports it (`model name` of `/proc/cpuinfo` on Linux), or
+/// `"unknown"`: to name the machine a measurement or a run was made on.
+pub fn cpu_model() -> String {
+    std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|t| {
+            t.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split_once(':'))
+                .map(|(_, v)| v.trim().to_string())
+        })
+        .unwrap_or_else(|| "unknown".into())
 }
 
 thread_local! {

@@ -37,6 +37,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::arrayfile::{ArrayFile, ArrayFormat};
 use crate::config::agent::AgentRunSpec;
+use crate::provenance::{self, Machine, Stretch};
 use crate::results::{AgentMetric, AgentSummary, AgentTiming};
 use crate::run::RunOptions;
 use crate::rundir::{
@@ -83,6 +84,10 @@ pub struct AgentCheckpoint {
     /// checkpoints of older versions, which hold them inline).
     #[serde(default)]
     pub files: Vec<ArrayFile>,
+    /// The machines and versions that computed its env steps ([`crate::provenance`]; empty in
+    /// checkpoints of older versions).
+    #[serde(default)]
+    pub computed_on: Vec<Stretch>,
 }
 
 /// How an agent run ended.
@@ -195,12 +200,14 @@ fn save(
     trainer: &Trainer,
     rows: &[AgentMetric],
     train_seconds: f64,
+    computed_on: Vec<Stretch>,
 ) -> Result<()> {
     dir.save_checkpoint(rows, |stamp| AgentCheckpoint {
         trainer: trainer.checkpoint(),
         train_seconds,
         stamp,
         files: Vec::new(),
+        computed_on,
     })
 }
 
@@ -246,14 +253,26 @@ fn execute_inner(spec: &AgentRunSpec, dir: &Path, opts: &RunOptions) -> Result<A
         }
         ck.stamp.check_owner(&ck_path, dir.spec_hash())
     };
-    let (mut trainer, rows, mut train_seconds) = if let Some(ck) = dir.checkpoint(check)? {
+    let (mut trainer, rows, mut train_seconds, earlier) = if let Some(ck) = dir.checkpoint(check)? {
         let trainer = Trainer::from_checkpoint(&ck.trainer, env)
             .with_context(|| format!("restoring checkpoint {}", ck_path.display()))?;
         let step = trainer.step_count();
         let rows = dir.resume_metrics(&ck.stamp, |r| r.step <= step)?;
-        (trainer, rows, ck.train_seconds)
+        (trainer, rows, ck.train_seconds, ck.computed_on)
     } else {
-        (Trainer::new(spec.rl.clone(), env)?, Vec::new(), 0.0)
+        (
+            Trainer::new(spec.rl.clone(), env)?,
+            Vec::new(),
+            0.0,
+            Vec::new(),
+        )
+    };
+    // Where this process took the run up, and who it is ([`crate::provenance`]).
+    let (resumed_at, machine) = (trainer.step_count(), Machine::this());
+    let computed_on = |to: u64| {
+        let mut h = earlier.clone();
+        provenance::record(&mut h, resumed_at, to, &machine);
+        h
     };
     if spec.rl.matmul_threads >= 2 {
         // Decided on this machine at start (results never depend on it).
@@ -283,7 +302,7 @@ fn execute_inner(spec: &AgentRunSpec, dir: &Path, opts: &RunOptions) -> Result<A
         if (ck_every > 0 && s.is_multiple_of(ck_every) && s < total) || stop {
             train_seconds += session.elapsed().as_secs_f64();
             session = Instant::now();
-            save(&dir, &trainer, &sink.rows, train_seconds)?;
+            save(&dir, &trainer, &sink.rows, train_seconds, computed_on(s))?;
         }
         if stop {
             return Ok(AgentOutcome::Stopped(s));
@@ -293,7 +312,14 @@ fn execute_inner(spec: &AgentRunSpec, dir: &Path, opts: &RunOptions) -> Result<A
     let run = trainer.train(&mut sink)?;
     sink.flush();
     train_seconds += session.elapsed().as_secs_f64();
-    save(&dir, &trainer, &sink.rows, train_seconds)?;
+    let computed_on = computed_on(trainer.step_count());
+    save(
+        &dir,
+        &trainer,
+        &sink.rows,
+        train_seconds,
+        computed_on.clone(),
+    )?;
     let summary = AgentSummary {
         task: spec.task.clone(),
         algorithm: spec.rl.algorithm.name().to_string(),
@@ -308,6 +334,7 @@ fn execute_inner(spec: &AgentRunSpec, dir: &Path, opts: &RunOptions) -> Result<A
             steps_per_second: run.steps as f64 / train_seconds.max(1e-9),
         },
         spec_hash: dir.spec_hash().to_string(),
+        computed_on,
     };
     check_finite_returns(&summary)?;
     if spec.output.recording {

@@ -323,6 +323,7 @@ mod tests {
                 steps_per_second: 0.0,
             },
             spec_hash: String::new(),
+            computed_on: Vec::new(),
         }
     }
 

@@ -254,7 +254,7 @@ fn policy_rollouts(trainer: &dynode_rl::Trainer, d: &PolicyData) -> Result<Vec<R
             trainer
                 .agent()
                 .act(&obs, !d.stochastic, &mut noise, &mut a)?;
-            scale.to_env(&a, &mut env_a);
+            scale.to_env(&a, &mut env_a)?;
             let step = env.step(&env_a)?;
             r.actions.extend_from_slice(&env_a);
             r.rewards.push(step.reward);

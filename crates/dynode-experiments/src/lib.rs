@@ -81,6 +81,7 @@ pub mod logdata;
 pub mod output;
 pub mod paper;
 pub mod plot;
+pub mod provenance;
 pub mod record;
 pub mod report;
 pub mod reproduce;

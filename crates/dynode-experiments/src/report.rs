@@ -901,6 +901,17 @@ pub fn write_report(c: &Collection, out: &Path, fig4_samples: usize) -> Result<R
             md.push_str(&agreement.markdown());
         }
         md.push_str(&unfinished());
+        md.push_str(&crate::provenance::markdown(
+            c.groups.values().flatten().map(|r| {
+                (
+                    format!(
+                        "{} {} {} samples seed {}",
+                        r.task, r.model, r.samples, r.seed
+                    ),
+                    r.computed_on.as_slice(),
+                )
+            }),
+        ));
         md.push_str(&from_csv(c));
         let table = out.join("table1.md");
         write_noted(&mut files, &table, md.as_bytes())?;
@@ -945,6 +956,14 @@ pub fn write_report(c: &Collection, out: &Path, fig4_samples: usize) -> Result<R
             }
         }
         md.push_str(&unfinished());
+        md.push_str(&crate::provenance::markdown(
+            c.agents.values().flatten().map(|r| {
+                (
+                    format!("{} {} seed {}", r.task, r.algorithm, r.seed),
+                    r.computed_on.as_slice(),
+                )
+            }),
+        ));
         let table = out.join("agents.md");
         write_noted(&mut files, &table, md.as_bytes())?;
         let csv = out.join("agents.csv");
@@ -998,6 +1017,7 @@ mod tests {
                 eval_seconds: 1.0,
             },
             spec_hash: String::new(),
+            computed_on: Vec::new(),
         }
     }
 

@@ -18,6 +18,7 @@ use serde::{Deserialize, Serialize};
 use crate::config::RunSpec;
 use crate::config::agent::AgentRunSpec;
 use crate::paper::{PAPER_MODELS, PAPER_TABLE1};
+use crate::provenance::Stretch;
 use crate::rundir::{
     MetricsCsv, RunKind, SUMMARY_REMEDY, SummaryFile, check_summary_in, check_summary_values,
     files, summary_kind,
@@ -63,6 +64,10 @@ pub struct RunSummary {
     /// [`crate::rundir::RunDir::spec_hash`] of the run (empty in summaries of older versions).
     #[serde(default)]
     pub spec_hash: String,
+    /// The machines and versions that computed its training iterations
+    /// ([`crate::provenance`]; empty in summaries of older versions).
+    #[serde(default)]
+    pub computed_on: Vec<Stretch>,
 }
 
 impl RunSummary {
@@ -164,6 +169,10 @@ pub struct AgentSummary {
     /// [`crate::rundir::RunDir::spec_hash`] of the run (empty in summaries of older versions).
     #[serde(default)]
     pub spec_hash: String,
+    /// The machines and versions that computed its env steps ([`crate::provenance`]; empty in
+    /// summaries of older versions).
+    #[serde(default)]
+    pub computed_on: Vec<Stretch>,
 }
 
 impl SummaryFile for AgentSummary {
@@ -562,6 +571,7 @@ pub fn read_runs_csv(path: &Path) -> Result<Vec<RunSummary>> {
                 eval_seconds: f64::NAN,
             },
             spec_hash: String::new(),
+            computed_on: Vec::new(),
         };
         let said: bool = field("diverged")
             .parse()
@@ -635,6 +645,7 @@ mod tests {
                 eval_seconds: 2.0,
             },
             spec_hash: spec_hash.into(),
+            computed_on: Vec::new(),
         }
     }
 

@@ -39,6 +39,7 @@ use dynode_autodiff::Arrays;
 use crate::arrayfile::{ArrayFile, ArrayFormat};
 use crate::config::{EvalConfig, RunSpec};
 use crate::data;
+use crate::provenance::{self, Machine, Stretch};
 use crate::results::{MetricsRow, RunSummary, Timing};
 use crate::rundir::{
     CheckpointFile, DirSpec, RunDir, Stamp, claim_dir, files, label_mismatch, load_checkpoint,
@@ -64,6 +65,10 @@ pub struct RunCheckpoint {
     /// of older versions, which hold them inline).
     #[serde(default)]
     pub files: Vec<ArrayFile>,
+    /// The machines and versions that computed its iterations ([`crate::provenance`]; empty
+    /// in checkpoints of older versions).
+    #[serde(default)]
+    pub computed_on: Vec<Stretch>,
 }
 
 /// Prefix of the model's arrays in `checkpoint.<sha>.safetensors`.
@@ -153,6 +158,7 @@ fn save_checkpoint(
     rows: &[MetricsRow],
     last_loss: f64,
     train_seconds: f64,
+    computed_on: Vec<Stretch>,
 ) -> Result<()> {
     dir.save_checkpoint(rows, |stamp| RunCheckpoint {
         model: model.checkpoint(),
@@ -160,6 +166,7 @@ fn save_checkpoint(
         last_loss,
         stamp,
         files: Vec::new(),
+        computed_on,
     })
 }
 
@@ -220,21 +227,29 @@ fn execute_inner(spec: &RunSpec, dir: &Path, opts: &RunOptions) -> Result<RunOut
 
     let ck_path = dir.file(files::CHECKPOINT);
     let checkpoint = dir.checkpoint(|ck| check_checkpoint(spec, &hash, ck, &ck_path, od, ad))?;
-    let (mut model, mut rows, mut last_loss, mut train_seconds) = if let Some(ck) = checkpoint {
-        let model = load_model(&ck.model)
-            .with_context(|| format!("restoring checkpoint {}", ck_path.display()))?;
-        let it = model.iteration();
-        let rows = dir.resume_metrics(&ck.stamp, |r| r.iteration <= it)?;
-        let last_loss = if ck.stamp.is_legacy() {
-            rows.last().map_or(f64::NAN, |r| r.loss)
+    let (mut model, mut rows, mut last_loss, mut train_seconds, earlier) =
+        if let Some(ck) = checkpoint {
+            let model = load_model(&ck.model)
+                .with_context(|| format!("restoring checkpoint {}", ck_path.display()))?;
+            let it = model.iteration();
+            let rows = dir.resume_metrics(&ck.stamp, |r| r.iteration <= it)?;
+            let last_loss = if ck.stamp.is_legacy() {
+                rows.last().map_or(f64::NAN, |r| r.loss)
+            } else {
+                ck.last_loss
+            };
+            (model, rows, last_loss, ck.train_seconds, ck.computed_on)
         } else {
-            ck.last_loss
+            let mut model = build_model(&spec.model, od, ad, env_dt)?;
+            model.fit_normalizer(&dataset)?;
+            (model, Vec::new(), f64::NAN, 0.0, Vec::new())
         };
-        (model, rows, last_loss, ck.train_seconds)
-    } else {
-        let mut model = build_model(&spec.model, od, ad, env_dt)?;
-        model.fit_normalizer(&dataset)?;
-        (model, Vec::new(), f64::NAN, 0.0)
+    // Where this process took the run up, and who it is ([`crate::provenance`]).
+    let (resumed_at, machine) = (model.iteration(), Machine::this());
+    let computed_on = |to: u64| {
+        let mut h = earlier.clone();
+        provenance::record(&mut h, resumed_at, to, &machine);
+        h
     };
 
     let total = spec.model.iterations;
@@ -254,7 +269,14 @@ fn execute_inner(spec: &RunSpec, dir: &Path, opts: &RunOptions) -> Result<RunOut
         if (ck_every > 0 && it % ck_every == 0 && it < total) || stop {
             train_seconds += session.elapsed().as_secs_f64();
             session = Instant::now();
-            if let Err(e) = save_checkpoint(&dir, model, &rows, last_loss, train_seconds) {
+            if let Err(e) = save_checkpoint(
+                &dir,
+                model,
+                &rows,
+                last_loss,
+                train_seconds,
+                computed_on(it),
+            ) {
                 return ControlFlow::Break(Err(e));
             }
         }
@@ -267,7 +289,15 @@ fn execute_inner(spec: &RunSpec, dir: &Path, opts: &RunOptions) -> Result<RunOut
         return Ok(RunOutcome::Stopped(stopped?));
     }
     train_seconds += session.elapsed().as_secs_f64();
-    save_checkpoint(&dir, model.as_ref(), &rows, last_loss, train_seconds)?;
+    let computed_on = computed_on(model.iteration());
+    save_checkpoint(
+        &dir,
+        model.as_ref(),
+        &rows,
+        last_loss,
+        train_seconds,
+        computed_on.clone(),
+    )?;
 
     let t_eval = Instant::now();
     let set = source.held_out(spec, &spec.eval)?;
@@ -289,6 +319,7 @@ fn execute_inner(spec: &RunSpec, dir: &Path, opts: &RunOptions) -> Result<RunOut
             eval_seconds,
         },
         spec_hash: hash,
+        computed_on,
     };
     if spec.output.recording {
         let pred = predict(model.as_ref(), &set)

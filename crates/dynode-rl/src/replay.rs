@@ -59,24 +59,42 @@ impl ActionScale {
         Ok(())
     }
 
-    /// Env actions from policy actions, row by row (`policy.len()` a multiple of the width).
-    pub fn to_env(&self, policy: &[f64], out: &mut Vec<f64>) {
+    /// [`RlError::Input`] of `op` unless `policy` is whole rows of this scale's width (and the
+    /// scale itself is well formed: its fields are public, so it may be built by hand or read
+    /// from a file).
+    fn check_rows(&self, op: &str, len: usize) -> Result<usize> {
         let d = self.dim();
+        if d == 0 || self.high.len() != d || len % d != 0 {
+            return Err(RlError::Input(format!(
+                "{op}: {len} policy action values for an action scale with {d} lower and {} \
+                 upper bounds (need whole rows of one width)",
+                self.high.len()
+            )));
+        }
+        Ok(d)
+    }
+
+    /// Env actions from policy actions, row by row; an error unless `policy.len()` is a
+    /// multiple of the width.
+    pub fn to_env(&self, policy: &[f64], out: &mut Vec<f64>) -> Result<()> {
+        let d = self.check_rows("to_env", policy.len())?;
         out.clear();
         out.extend(policy.iter().enumerate().map(|(i, &a)| {
             let j = i % d;
             self.low[j] + 0.5 * (a + 1.0) * (self.high[j] - self.low[j])
         }));
+        Ok(())
     }
 
     /// [`to_env`](Self::to_env) for `f32` policy actions.
-    pub fn to_env_f32(&self, policy: &[f32], out: &mut Vec<f64>) {
-        let d = self.dim();
+    pub fn to_env_f32(&self, policy: &[f32], out: &mut Vec<f64>) -> Result<()> {
+        let d = self.check_rows("to_env_f32", policy.len())?;
         out.clear();
         out.extend(policy.iter().enumerate().map(|(i, &a)| {
             let j = i % d;
             self.low[j] + 0.5 * (a as f64 + 1.0) * (self.high[j] - self.low[j])
         }));
+        Ok(())
     }
 }
 
@@ -356,7 +374,7 @@ impl ReplayBuffer {
             w.start[b * o..(b + 1) * o].copy_from_slice(&self.obs[s0 * o..(s0 + 1) * o]);
             for k in 0..horizon {
                 let s = self.slot(j + k);
-                scale.to_env(&self.actions[s * a..(s + 1) * a], &mut env_a);
+                scale.to_env(&self.actions[s * a..(s + 1) * a], &mut env_a)?;
                 w.actions[(k * batch + b) * a..(k * batch + b + 1) * a].copy_from_slice(&env_a);
                 w.targets[(k * batch + b) * o..(k * batch + b + 1) * o]
                     .copy_from_slice(&self.next_obs[s * o..(s + 1) * o]);
@@ -393,7 +411,7 @@ impl ReplayBuffer {
                 actions: Vec::new(),
                 rewards: Vec::new(),
             });
-            scale.to_env(&self.actions[s * a..(s + 1) * a], &mut env_a);
+            scale.to_env(&self.actions[s * a..(s + 1) * a], &mut env_a)?;
             r.actions.extend_from_slice(&env_a);
             r.observations
                 .extend_from_slice(&self.next_obs[s * o..(s + 1) * o]);
@@ -520,6 +538,31 @@ mod tests {
             x += 100.0;
         }
         rb
+    }
+
+    #[test]
+    fn action_scale_maps_whole_rows_and_rejects_the_rest() {
+        let scale = ActionScale::new(&[-2.0, 0.0], &[2.0, 10.0]).unwrap();
+        let mut out = Vec::new();
+        scale.to_env(&[-1.0, 1.0, 0.5, 0.0], &mut out).unwrap();
+        assert_eq!(out, vec![-2.0, 10.0, 1.0, 5.0]);
+        scale.to_env_f32(&[1.0, -1.0], &mut out).unwrap();
+        assert_eq!(out, vec![2.0, 0.0]);
+        // Three values for a width of two: an error, not a silently wrapped row.
+        let err = scale.to_env(&[0.0; 3], &mut out).unwrap_err().to_string();
+        assert!(err.contains("to_env: 3 policy action values"), "{err}");
+        assert!(scale.to_env_f32(&[0.0; 3], &mut out).is_err());
+        // A scale built by hand (public fields) with no or mismatched bounds: an error, no panic.
+        let empty = ActionScale {
+            low: vec![],
+            high: vec![],
+        };
+        assert!(empty.to_env(&[], &mut out).is_err());
+        let ragged = ActionScale {
+            low: vec![-1.0, -1.0],
+            high: vec![1.0],
+        };
+        assert!(ragged.to_env(&[0.0, 0.0], &mut out).is_err());
     }
 
     #[test]

@@ -342,7 +342,8 @@ impl Trainer {
                 &mut self.policy_action,
             )?;
         }
-        self.scale.to_env(&self.policy_action, &mut self.env_action);
+        self.scale
+            .to_env(&self.policy_action, &mut self.env_action)?;
         let max_steps = self.env.max_episode_steps() as u64;
         let out = self.env.step(&self.env_action)?;
         let (reward, terminated, env_truncated) = (out.reward, out.terminated, out.truncated);
@@ -520,7 +521,7 @@ impl Trainer {
             let mut ret = 0.0;
             for t in 0..max_steps {
                 self.sac.act(&obs, true, &mut dummy, &mut a)?;
-                self.scale.to_env(&a, &mut env_a);
+                self.scale.to_env(&a, &mut env_a)?;
                 let out = self.eval_env.step(&env_a)?;
                 ret += out.reward;
                 obs.clear();

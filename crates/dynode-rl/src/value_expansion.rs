@@ -236,7 +236,7 @@ pub fn expand(
         }
         out.obs.extend_from_slice(&buf.state32);
         out.actions.extend_from_slice(&buf.actions);
-        scale.to_env_f32(&buf.actions, &mut buf.env_actions);
+        scale.to_env_f32(&buf.actions, &mut buf.env_actions)?;
         let next = world.predict(&buf.state, &buf.env_actions, b)?;
         if let Some(i) = next.iter().position(|v| !v.is_finite()) {
             return Err(RlError::NonFinite {

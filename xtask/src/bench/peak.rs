@@ -29,20 +29,8 @@ pub fn machine() -> &'static Machine {
     MACHINE.get_or_init(measure)
 }
 
-fn cpu_model() -> String {
-    std::fs::read_to_string("/proc/cpuinfo")
-        .ok()
-        .and_then(|t| {
-            t.lines()
-                .find(|l| l.starts_with("model name"))
-                .and_then(|l| l.split_once(':'))
-                .map(|(_, v)| v.trim().to_string())
-        })
-        .unwrap_or_else(|| "unknown".into())
-}
-
 fn measure() -> Machine {
-    let cpu = cpu_model();
+    let cpu = dynode_autodiff::cpu_model();
     #[cfg(target_arch = "x86_64")]
     {
         type Kernel = fn(u64) -> f32;
