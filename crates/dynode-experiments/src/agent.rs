@@ -65,6 +65,8 @@ impl DirSpec for AgentRunSpec {
                 self.rl.algorithm.name(),
             ),
             label_mismatch("seed", s.seed, "rl.seed", self.rl.seed),
+            // A finished run has taken exactly its env steps.
+            label_mismatch("steps", s.steps, "rl.total_steps", self.rl.total_steps),
         ])
     }
 }

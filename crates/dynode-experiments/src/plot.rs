@@ -1,10 +1,14 @@
 //! PNG plots of the paper's figures with plotters (bitmap backend; text rendered with an
 //! embedded DejaVu Sans Mono font through `ab_glyph`, so no system font libraries are needed).
+//! Each plot is drawn in memory and written atomically as a PNG that carries a `Software`
+//! text chunk naming dynode ([`is_dynode_png`]): how a later report tells its own plots from a
+//! user's file of the same name.
 
 use std::path::Path;
 use std::sync::Once;
 
-use anyhow::{Result, anyhow};
+use anyhow::{Context, Result, anyhow};
+use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::FontStyle;
 
@@ -23,6 +27,44 @@ fn init_font() {
             let _ = plotters::style::register_font("sans-serif", style, FONT);
         }
     });
+}
+
+/// The `Software` text of every PNG dynode writes.
+const PNG_SOFTWARE: &str = "dynode report";
+
+/// Draws a `size` plot with `draw` in memory, then writes it to `path` atomically (a kill
+/// leaves the old plot or the new one) as a PNG marked as dynode's.
+fn render(
+    path: &Path,
+    size: (u32, u32),
+    draw: impl FnOnce(DrawingArea<BitMapBackend<'_>, Shift>) -> Result<()>,
+) -> Result<()> {
+    let mut rgb = vec![0u8; size.0 as usize * size.1 as usize * 3];
+    draw(BitMapBackend::with_buffer(&mut rgb, size).into_drawing_area())?;
+    let mut png = Vec::new();
+    let mut encoder = png::Encoder::new(&mut png, size.0, size.1);
+    encoder.set_color(png::ColorType::Rgb);
+    encoder.set_depth(png::BitDepth::Eight);
+    let encode = || -> std::result::Result<(), png::EncodingError> {
+        encoder.add_text_chunk("Software".into(), PNG_SOFTWARE.into())?;
+        let mut writer = encoder.write_header()?;
+        writer.write_image_data(&rgb)?;
+        writer.finish()
+    };
+    encode().with_context(|| format!("encoding {}", path.display()))?;
+    crate::rundir::write_atomic(path, &png)
+}
+
+/// Whether `bytes` is a PNG that dynode wrote (its `Software` text chunk, [`render`]).
+pub fn is_dynode_png(bytes: &[u8]) -> bool {
+    png::Decoder::new(std::io::Cursor::new(bytes))
+        .read_info()
+        .is_ok_and(|r| {
+            r.info()
+                .uncompressed_latin1_text
+                .iter()
+                .any(|t| t.keyword == "Software" && t.text == PNG_SOFTWARE)
+        })
 }
 
 /// Colour of a model's curves.
@@ -181,182 +223,190 @@ fn draw_panels(path: &Path, fig: &Figure, panels: &[(String, Vec<Curve>)]) -> Re
     init_font();
     let (rows, cols) = panel_grid(panels.len());
     let size = (560 * cols as u32, 80 + 400 * rows as u32);
-    let root = BitMapBackend::new(path, size).into_drawing_area();
-    let err = |e: &dyn std::fmt::Display| anyhow!("plotting {}: {e}", path.display());
-    root.fill(&WHITE).map_err(|e| err(&e))?;
-    let root = root
-        .titled(title, ("sans-serif", title_size(title, size.0)).into_font())
-        .map_err(|e| err(&e))?;
-    let areas = root.split_evenly((rows, cols));
-    for ((name, curves), area) in panels.iter().zip(areas) {
-        let xs: Vec<f64> = curves
-            .iter()
-            .flat_map(|c| c.x.iter().copied().chain(c.paper.iter().map(|p| p.0)))
-            .collect();
-        let (mut x0, mut x1) = xs
-            .iter()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {
-                (a.min(x), b.max(x))
-            });
-        let mut y1 = finite_values(curves).fold(0.0f64, f64::max);
-        if !x0.is_finite() {
-            (x0, x1) = (1.0, 2.0);
-        }
-        if x1 <= x0 {
-            x1 = x0 + 1.0;
-        }
-        let mut y0 = if nonneg {
-            0.0
-        } else {
-            finite_values(curves).fold(0.0f64, f64::min)
-        };
-        if !(y1.is_finite() && y1 > 0.0) {
-            y1 = 1.0;
-        }
-        // An error curve that diverges (a one-step NN rolled out open loop can reach 1e9) would
-        // flatten every other curve of a linear panel to zero: such panels get a log y axis.
-        // `cap`: where a diverged (+inf) median or band edge is drawn, above every finite value.
-        let log_y = nonneg && wide_range(curves, y1);
-        let (lo, cap, caption) = if log_y {
-            let floor = smallest_positive(curves).unwrap_or(y1 * 1e-6) * 0.8;
-            let cap = y1 * 1.25;
-            (y0, y1) = (floor, y1 * 1.6);
-            (floor, cap, format!("{name} (log scale)"))
-        } else {
-            let cap = y1 * 1.05;
-            (y1, y0) = (y1 * 1.1, y0 * 1.08);
-            (
-                if nonneg { 0.0 } else { f64::NEG_INFINITY },
-                cap,
-                name.clone(),
-            )
-        };
-        let at = |v: f64| if v == f64::INFINITY { cap } else { v.max(lo) };
-        let has_paper = curves.iter().any(|c| !c.paper.is_empty());
-        let has_diverged = curves.iter().any(|c| c.center.contains(&f64::INFINITY));
-        let mut builder = ChartBuilder::on(&area);
-        builder
-            .caption(caption, ("sans-serif", 20).into_font())
-            .margin(12)
-            .x_label_area_size(40)
-            .y_label_area_size(60);
-        macro_rules! body {
-            ($chart:ident) => {{
-                $chart
-                    .configure_mesh()
-                    .x_desc(x_label)
-                    .y_desc(y_label)
-                    .x_label_formatter(&tick)
-                    .y_label_formatter(&tick)
-                    .label_style(("sans-serif", 13))
-                    .draw()
-                    .map_err(|e| err(&e))?;
-                for c in curves {
-                    let band: Vec<(f64, f64)> =
-                        c.x.iter()
-                            .zip(&c.hi)
-                            .map(|(&x, &h)| (x, at(h)))
-                            .chain(c.x.iter().zip(&c.lo).rev().map(|(&x, &l)| (x, at(l))))
-                            .filter(|p| p.1.is_finite())
-                            .collect();
+    render(path, size, |root| {
+        let err = |e: &dyn std::fmt::Display| anyhow!("plotting {}: {e}", path.display());
+        root.fill(&WHITE).map_err(|e| err(&e))?;
+        let root = root
+            .titled(title, ("sans-serif", title_size(title, size.0)).into_font())
+            .map_err(|e| err(&e))?;
+        let areas = root.split_evenly((rows, cols));
+        for ((name, curves), area) in panels.iter().zip(areas) {
+            let xs: Vec<f64> = curves
+                .iter()
+                .flat_map(|c| c.x.iter().copied().chain(c.paper.iter().map(|p| p.0)))
+                .collect();
+            let (mut x0, mut x1) = xs
+                .iter()
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {
+                    (a.min(x), b.max(x))
+                });
+            let mut y1 = finite_values(curves).fold(0.0f64, f64::max);
+            if !x0.is_finite() {
+                (x0, x1) = (1.0, 2.0);
+            }
+            if x1 <= x0 {
+                x1 = x0 + 1.0;
+            }
+            let mut y0 = if nonneg {
+                0.0
+            } else {
+                finite_values(curves).fold(0.0f64, f64::min)
+            };
+            if !(y1.is_finite() && y1 > 0.0) {
+                y1 = 1.0;
+            }
+            // An error curve that diverges (a one-step NN rolled out open loop can reach 1e9) would
+            // flatten every other curve of a linear panel to zero: such panels get a log y axis.
+            // `cap`: where a diverged (+inf) median or band edge is drawn, above every finite value.
+            let log_y = nonneg && wide_range(curves, y1);
+            let (lo, cap, caption) = if log_y {
+                let floor = smallest_positive(curves).unwrap_or(y1 * 1e-6) * 0.8;
+                let cap = y1 * 1.25;
+                (y0, y1) = (floor, y1 * 1.6);
+                (floor, cap, format!("{name} (log scale)"))
+            } else {
+                let cap = y1 * 1.05;
+                (y1, y0) = (y1 * 1.1, y0 * 1.08);
+                (
+                    if nonneg { 0.0 } else { f64::NEG_INFINITY },
+                    cap,
+                    name.clone(),
+                )
+            };
+            let at = |v: f64| if v == f64::INFINITY { cap } else { v.max(lo) };
+            let has_paper = curves.iter().any(|c| !c.paper.is_empty());
+            let has_diverged = curves.iter().any(|c| c.center.contains(&f64::INFINITY));
+            let mut builder = ChartBuilder::on(&area);
+            builder
+                .caption(caption, ("sans-serif", 20).into_font())
+                .margin(12)
+                .x_label_area_size(40)
+                .y_label_area_size(60);
+            macro_rules! body {
+                ($chart:ident) => {{
                     $chart
-                        .draw_series(std::iter::once(Polygon::new(band, c.color.mix(0.2))))
+                        .configure_mesh()
+                        .x_desc(x_label)
+                        .y_desc(y_label)
+                        .x_label_formatter(&tick)
+                        .y_label_formatter(&tick)
+                        .label_style(("sans-serif", 13))
+                        .draw()
                         .map_err(|e| err(&e))?;
-                    let color = c.color;
-                    for (k, run) in finite_runs(&c.x, &c.center).into_iter().enumerate() {
-                        let line = $chart
-                            .draw_series(LineSeries::new(
-                                run.into_iter().map(|(x, y)| (x, y.max(lo))),
-                                color.stroke_width(2),
-                            ))
+                    for c in curves {
+                        let band: Vec<(f64, f64)> =
+                            c.x.iter()
+                                .zip(&c.hi)
+                                .map(|(&x, &h)| (x, at(h)))
+                                .chain(c.x.iter().zip(&c.lo).rev().map(|(&x, &l)| (x, at(l))))
+                                .filter(|p| p.1.is_finite())
+                                .collect();
+                        $chart
+                            .draw_series(std::iter::once(Polygon::new(band, c.color.mix(0.2))))
                             .map_err(|e| err(&e))?;
-                        if k == 0 {
-                            line.label(c.label.clone()).legend(move |(x, y)| {
-                                PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
-                            });
+                        let color = c.color;
+                        for (k, run) in finite_runs(&c.x, &c.center).into_iter().enumerate() {
+                            let line = $chart
+                                .draw_series(LineSeries::new(
+                                    run.into_iter().map(|(x, y)| (x, y.max(lo))),
+                                    color.stroke_width(2),
+                                ))
+                                .map_err(|e| err(&e))?;
+                            if k == 0 {
+                                line.label(c.label.clone()).legend(move |(x, y)| {
+                                    PathElement::new(
+                                        vec![(x, y), (x + 20, y)],
+                                        color.stroke_width(2),
+                                    )
+                                });
+                            }
                         }
-                    }
-                    if c.x.len() < 20 {
+                        if c.x.len() < 20 {
+                            $chart
+                                .draw_series(
+                                    c.x.iter().zip(&c.center).filter(|p| p.1.is_finite()).map(
+                                        |(&x, &m)| Circle::new((x, m.max(lo)), 3, color.filled()),
+                                    ),
+                                )
+                                .map_err(|e| err(&e))?;
+                        }
                         $chart
                             .draw_series(
                                 c.x.iter()
                                     .zip(&c.center)
-                                    .filter(|p| p.1.is_finite())
-                                    .map(|(&x, &m)| Circle::new((x, m.max(lo)), 3, color.filled())),
+                                    .filter(|p| *p.1 == f64::INFINITY)
+                                    .map(|(&x, _)| {
+                                        TriangleMarker::new((x, cap), 6, color.filled())
+                                    }),
+                            )
+                            .map_err(|e| err(&e))?;
+                        $chart
+                            .draw_series(
+                                c.paper
+                                    .iter()
+                                    .map(|&(x, y)| Circle::new((x, y), 6, color.stroke_width(2))),
                             )
                             .map_err(|e| err(&e))?;
                     }
+                    if has_paper {
+                        $chart
+                            .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())
+                            .map_err(|e| err(&e))?
+                            .label("paper (Table 1)")
+                            .legend(|(x, y)| Circle::new((x + 10, y), 5, BLACK.stroke_width(2)));
+                    }
+                    if has_diverged {
+                        $chart
+                            .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())
+                            .map_err(|e| err(&e))?
+                            .label("median diverged")
+                            .legend(|(x, y)| TriangleMarker::new((x + 10, y), 6, BLACK.filled()));
+                    }
                     $chart
-                        .draw_series(
-                            c.x.iter()
-                                .zip(&c.center)
-                                .filter(|p| *p.1 == f64::INFINITY)
-                                .map(|(&x, _)| TriangleMarker::new((x, cap), 6, color.filled())),
+                        .configure_series_labels()
+                        .position(legend.clone())
+                        .background_style(WHITE.mix(0.8))
+                        .border_style(BLACK)
+                        .label_font(("sans-serif", 13))
+                        .draw()
+                        .map_err(|e| err(&e))?;
+                }};
+            }
+            let xr = if log_x { x0 * 0.85..x1 * 1.15 } else { x0..x1 };
+            let ticks = readable_ticks(&xs);
+            match (log_x, log_y) {
+                (true, true) => {
+                    let mut chart = builder
+                        .build_cartesian_2d(
+                            xr.log_scale().with_key_points(ticks),
+                            (y0..y1).log_scale(),
                         )
                         .map_err(|e| err(&e))?;
-                    $chart
-                        .draw_series(
-                            c.paper
-                                .iter()
-                                .map(|&(x, y)| Circle::new((x, y), 6, color.stroke_width(2))),
-                        )
+                    body!(chart);
+                }
+                (true, false) => {
+                    let mut chart = builder
+                        .build_cartesian_2d(xr.log_scale().with_key_points(ticks), y0..y1)
                         .map_err(|e| err(&e))?;
+                    body!(chart);
                 }
-                if has_paper {
-                    $chart
-                        .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())
-                        .map_err(|e| err(&e))?
-                        .label("paper (Table 1)")
-                        .legend(|(x, y)| Circle::new((x + 10, y), 5, BLACK.stroke_width(2)));
+                (false, true) => {
+                    let mut chart = builder
+                        .build_cartesian_2d(xr, (y0..y1).log_scale())
+                        .map_err(|e| err(&e))?;
+                    body!(chart);
                 }
-                if has_diverged {
-                    $chart
-                        .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())
-                        .map_err(|e| err(&e))?
-                        .label("median diverged")
-                        .legend(|(x, y)| TriangleMarker::new((x + 10, y), 6, BLACK.filled()));
+                (false, false) => {
+                    let mut chart = builder
+                        .build_cartesian_2d(xr, y0..y1)
+                        .map_err(|e| err(&e))?;
+                    body!(chart);
                 }
-                $chart
-                    .configure_series_labels()
-                    .position(legend.clone())
-                    .background_style(WHITE.mix(0.8))
-                    .border_style(BLACK)
-                    .label_font(("sans-serif", 13))
-                    .draw()
-                    .map_err(|e| err(&e))?;
-            }};
-        }
-        let xr = if log_x { x0 * 0.85..x1 * 1.15 } else { x0..x1 };
-        let ticks = readable_ticks(&xs);
-        match (log_x, log_y) {
-            (true, true) => {
-                let mut chart = builder
-                    .build_cartesian_2d(xr.log_scale().with_key_points(ticks), (y0..y1).log_scale())
-                    .map_err(|e| err(&e))?;
-                body!(chart);
-            }
-            (true, false) => {
-                let mut chart = builder
-                    .build_cartesian_2d(xr.log_scale().with_key_points(ticks), y0..y1)
-                    .map_err(|e| err(&e))?;
-                body!(chart);
-            }
-            (false, true) => {
-                let mut chart = builder
-                    .build_cartesian_2d(xr, (y0..y1).log_scale())
-                    .map_err(|e| err(&e))?;
-                body!(chart);
-            }
-            (false, false) => {
-                let mut chart = builder
-                    .build_cartesian_2d(xr, y0..y1)
-                    .map_err(|e| err(&e))?;
-                body!(chart);
             }
         }
-    }
-    root.present().map_err(|e| err(&e))?;
-    Ok(())
+        root.present().map_err(|e| err(&e))?;
+        Ok(())
+    })
 }
 
 /// A curve of seed statistics: the median as the line, the 25% to 75% quantiles as the band.
@@ -553,46 +603,47 @@ pub fn phase_space(
     lines: &[(String, Vec<(f64, f64)>)],
 ) -> Result<()> {
     init_font();
-    let root = BitMapBackend::new(path, (800, 600)).into_drawing_area();
-    let err = |e: &dyn std::fmt::Display| anyhow!("plotting {}: {e}", path.display());
-    root.fill(&WHITE).map_err(|e| err(&e))?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 22).into_font())
-        .margin(12)
-        .x_label_area_size(40)
-        .y_label_area_size(70)
-        .build_cartesian_2d(-1.25..0.65, -0.075..0.075)
-        .map_err(|e| err(&e))?;
-    chart
-        .configure_mesh()
-        .x_desc("position")
-        .y_desc("velocity")
-        .draw()
-        .map_err(|e| err(&e))?;
-    chart
-        .draw_series(
-            training
-                .iter()
-                .map(|&(x, v)| Circle::new((x, v), 2, RGBColor(150, 150, 150).mix(0.5).filled())),
-        )
-        .map_err(|e| err(&e))?;
-    for (k, (label, pts)) in lines.iter().enumerate() {
-        let color = Palette99::pick(k);
-        let style = color.stroke_width(2);
+    render(path, (800, 600), |root| {
+        let err = |e: &dyn std::fmt::Display| anyhow!("plotting {}: {e}", path.display());
+        root.fill(&WHITE).map_err(|e| err(&e))?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 22).into_font())
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(70)
+            .build_cartesian_2d(-1.25..0.65, -0.075..0.075)
+            .map_err(|e| err(&e))?;
         chart
-            .draw_series(LineSeries::new(pts.iter().copied(), style))
-            .map_err(|e| err(&e))?
-            .label(label.clone())
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], style));
-    }
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .draw()
-        .map_err(|e| err(&e))?;
-    root.present().map_err(|e| err(&e))?;
-    Ok(())
+            .configure_mesh()
+            .x_desc("position")
+            .y_desc("velocity")
+            .draw()
+            .map_err(|e| err(&e))?;
+        chart
+            .draw_series(
+                training.iter().map(|&(x, v)| {
+                    Circle::new((x, v), 2, RGBColor(150, 150, 150).mix(0.5).filled())
+                }),
+            )
+            .map_err(|e| err(&e))?;
+        for (k, (label, pts)) in lines.iter().enumerate() {
+            let color = Palette99::pick(k);
+            let style = color.stroke_width(2);
+            chart
+                .draw_series(LineSeries::new(pts.iter().copied(), style))
+                .map_err(|e| err(&e))?
+                .label(label.clone())
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], style));
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(|e| err(&e))?;
+        root.present().map_err(|e| err(&e))?;
+        Ok(())
+    })
 }
 
 #[cfg(test)]

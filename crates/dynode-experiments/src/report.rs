@@ -759,10 +759,12 @@ const REPORT_FILES: [&str; 8] = [
     "fig8.png",
 ];
 
-/// Whether `bytes`, the content of the file `name` of [`REPORT_FILES`] in `dir`, is one an
-/// earlier report wrote: its Markdown heading or CSV header (of this version or an earlier
-/// one); a plot is a PNG beside such a Markdown table (a PNG has no text to tell).
-fn is_report_file(dir: &Path, name: &str, bytes: &[u8]) -> bool {
+/// Whether `bytes`, the content of the file `name` of [`REPORT_FILES`], is one an earlier
+/// report wrote: its Markdown heading or CSV header (of this version or an earlier one); a
+/// plot is a PNG marked as dynode's ([`crate::plot::is_dynode_png`]). Plots of versions
+/// before the mark are not told from a user's PNG of the same name, so they are refused too
+/// (the error says to delete them if they are a report's).
+fn is_report_file(name: &str, bytes: &[u8]) -> bool {
     let starts = |prefixes: &[&str]| prefixes.iter().any(|p| bytes.starts_with(p.as_bytes()));
     match name {
         "table1.md" => starts(&["# Table 1", "# Model accuracy"]),
@@ -770,12 +772,7 @@ fn is_report_file(dir: &Path, name: &str, bytes: &[u8]) -> bool {
         "agents.md" => starts(&["# Agents"]),
         "runs.csv" => starts(&["task,model,samples,seed,"]),
         "agents.csv" => starts(&["task,algorithm,seed,"]),
-        _ => {
-            bytes.starts_with(b"\x89PNG\r\n\x1a\n")
-                && ["table1.md", "agents.md"].iter().any(|md| {
-                    std::fs::read(dir.join(md)).is_ok_and(|b| is_report_file(dir, md, &b))
-                })
-        }
+        _ => crate::plot::is_dynode_png(bytes),
     }
 }
 
@@ -793,12 +790,18 @@ fn check_report_dir(out: &Path) -> Result<()> {
         let ours = m.is_file()
             && std::fs::read(&p)
                 .with_context(|| format!("reading {}", p.display()))
-                .map(|b| is_report_file(out, name, &b))?;
+                .map(|b| is_report_file(name, &b))?;
         if !ours {
+            let unmarked = if name.ends_with(".png") {
+                " (a plot of a dynode version before 2026-12-24 carries no mark and is taken \
+                 for a user's: delete it if it is a report's)"
+            } else {
+                ""
+            };
             anyhow::bail!(
-                "--out {}: {} exists and is not a file of an earlier dynode report (a report \
-                 writes {} there, replacing or removing its own earlier ones); choose another \
-                 --out directory, or move that file away",
+                "--out {}: {} exists and is not a file of an earlier dynode report{unmarked} (a \
+                 report writes {} there, replacing or removing its own earlier ones); choose \
+                 another --out directory, or move that file away",
                 out.display(),
                 p.display(),
                 REPORT_FILES.join(", ")
@@ -1263,6 +1266,32 @@ mod tests {
         assert!(dir.join("fig2.png").is_file());
         let files = write_report(&diverging(), &dir, 1000).unwrap();
         assert!(files.table.is_some() && files.plots.contains(&dir.join("fig2.png")));
+        assert!(crate::plot::is_dynode_png(
+            &std::fs::read(dir.join("fig2.png")).unwrap()
+        ));
+        // A user's real PNG (another program's, a dynode plot's bytes without the mark) put
+        // beside that report's own table1.md: refused, not taken for the report's plot.
+        let theirs = strip_text_chunks(&std::fs::read(dir.join("fig2.png")).unwrap());
+        assert!(theirs.starts_with(b"\x89PNG") && !crate::plot::is_dynode_png(&theirs));
+        std::fs::write(dir.join("fig2.png"), &theirs).unwrap();
+        let e = format!("{:#}", write_report(&diverging(), &dir, 1000).unwrap_err());
+        assert!(e.contains("carries no mark"), "{e}");
+        assert_eq!(std::fs::read(dir.join("fig2.png")).unwrap(), theirs);
+    }
+
+    /// A PNG without its `tEXt` chunks (chunks: length, type, data, CRC).
+    fn strip_text_chunks(png: &[u8]) -> Vec<u8> {
+        let mut out = png[..8].to_vec();
+        let mut at = 8;
+        while at < png.len() {
+            let len = u32::from_be_bytes(png[at..at + 4].try_into().unwrap()) as usize;
+            let chunk = &png[at..at + 12 + len];
+            if &chunk[4..8] != b"tEXt" {
+                out.extend_from_slice(chunk);
+            }
+            at += 12 + len;
+        }
+        out
     }
 
     /// A report made again from its own runs.csv ([`crate::results::read_runs_csv`]) has the

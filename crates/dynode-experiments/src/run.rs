@@ -147,6 +147,13 @@ impl DirSpec for RunSpec {
             label_mismatch("model", s.model.as_str(), "model", self.model.name()),
             label_mismatch("samples", s.samples, "samples", self.samples),
             label_mismatch("seed", s.seed, "seed", self.seed),
+            // A finished run has trained every iteration (a diverged one too, with a NaN loss).
+            label_mismatch(
+                "iterations",
+                s.iterations,
+                "model.iterations",
+                self.model.iterations,
+            ),
         ])
     }
 }

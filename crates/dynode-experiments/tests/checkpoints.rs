@@ -476,6 +476,12 @@ fn hand_edited_model_checkpoints_and_summaries_are_corrupt() {
             serde_json::json!("pendulum"),
             "its task is \"pendulum\", config.ron's task is \"mountaincar-continuous\"",
         ),
+        // Its own numbers too, where config.ron fixes them.
+        (
+            "iterations",
+            serde_json::json!(5),
+            "its iterations is 5, config.ron's model.iterations is 20",
+        ),
     ] {
         std::fs::write(&summary_path, &summary).unwrap();
         edit_json(&summary_path, |v| v[field] = value);
@@ -579,4 +585,15 @@ fn hand_edited_agent_checkpoints_are_corrupt_and_the_other_runs_go_on() {
     assert!(msg.contains(&want), "{msg}");
     let msg = format!("{:#}", train(&[]).unwrap_err());
     assert!(msg.contains(&want), "{msg}");
+
+    // Its step count edited (this run's spec hash kept): config.ron fixes it, so corrupt.
+    edit_json(&summary_path, |v| {
+        v["evals"][0]["returns"] = serde_json::json!([1.0]);
+        v["steps"] = serde_json::json!(100);
+    });
+    let msg = format!("{:#}", train(&[]).unwrap_err());
+    assert!(
+        msg.contains("its steps is 100, config.ron's rl.total_steps is"),
+        "{msg}"
+    );
 }
