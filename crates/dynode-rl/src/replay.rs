@@ -64,7 +64,7 @@ impl ActionScale {
     /// from a file).
     fn check_rows(&self, op: &str, len: usize) -> Result<usize> {
         let d = self.dim();
-        if d == 0 || self.high.len() != d || len % d != 0 {
+        if d == 0 || self.high.len() != d || !len.is_multiple_of(d) {
             return Err(RlError::Input(format!(
                 "{op}: {len} policy action values for an action scale with {d} lower and {} \
                  upper bounds (need whole rows of one width)",
