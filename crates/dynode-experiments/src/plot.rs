@@ -67,6 +67,25 @@ pub fn is_dynode_png(bytes: &[u8]) -> bool {
         })
 }
 
+/// Whether `bytes` looks like a plot of a dynode version that did not mark its PNGs: 8-bit
+/// RGB, of a size dynode draws (panels of 560 x 400 under an 80-pixel title, [`draw_panels`],
+/// or 800 x 600, [`phase_space`]), with no text chunk.
+pub fn is_unmarked_dynode_png(bytes: &[u8]) -> bool {
+    png::Decoder::new(std::io::Cursor::new(bytes))
+        .read_info()
+        .is_ok_and(|r| {
+            let i = r.info();
+            let (w, h) = (i.width, i.height);
+            let panels = w > 0 && w % 560 == 0 && h > 80 && (h - 80) % 400 == 0;
+            i.color_type == png::ColorType::Rgb
+                && i.bit_depth == png::BitDepth::Eight
+                && i.uncompressed_latin1_text.is_empty()
+                && i.utf8_text.is_empty()
+                && i.compressed_latin1_text.is_empty()
+                && (panels || (w, h) == (800, 600))
+        })
+}
+
 /// Colour of a model's curves.
 fn model_color(model: &str, k: usize) -> RGBColor {
     match model {

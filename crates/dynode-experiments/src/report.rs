@@ -759,12 +759,12 @@ const REPORT_FILES: [&str; 8] = [
     "fig8.png",
 ];
 
-/// Whether `bytes`, the content of the file `name` of [`REPORT_FILES`], is one an earlier
-/// report wrote: its Markdown heading or CSV header (of this version or an earlier one); a
-/// plot is a PNG marked as dynode's ([`crate::plot::is_dynode_png`]). Plots of versions
-/// before the mark are not told from a user's PNG of the same name, so they are refused too
-/// (the error says to delete them if they are a report's).
-fn is_report_file(name: &str, bytes: &[u8]) -> bool {
+/// Whether `bytes`, the content of the file `name` of [`REPORT_FILES`] in `dir`, is one an
+/// earlier report wrote: its Markdown heading or CSV header (of this version or an earlier
+/// one); a plot is a PNG marked as dynode's ([`crate::plot::is_dynode_png`]), or one of a
+/// version before the mark ([`crate::plot::is_unmarked_dynode_png`]: 8-bit RGB of a size
+/// dynode draws, without text chunks) beside an earlier report's Markdown table.
+fn is_report_file(dir: &Path, name: &str, bytes: &[u8]) -> bool {
     let starts = |prefixes: &[&str]| prefixes.iter().any(|p| bytes.starts_with(p.as_bytes()));
     match name {
         "table1.md" => starts(&["# Table 1", "# Model accuracy"]),
@@ -772,7 +772,13 @@ fn is_report_file(name: &str, bytes: &[u8]) -> bool {
         "agents.md" => starts(&["# Agents"]),
         "runs.csv" => starts(&["task,model,samples,seed,"]),
         "agents.csv" => starts(&["task,algorithm,seed,"]),
-        _ => crate::plot::is_dynode_png(bytes),
+        _ => {
+            crate::plot::is_dynode_png(bytes)
+                || (crate::plot::is_unmarked_dynode_png(bytes)
+                    && ["table1.md", "agents.md"].iter().any(|md| {
+                        std::fs::read(dir.join(md)).is_ok_and(|b| is_report_file(dir, md, &b))
+                    }))
+        }
     }
 }
 
@@ -790,18 +796,12 @@ fn check_report_dir(out: &Path) -> Result<()> {
         let ours = m.is_file()
             && std::fs::read(&p)
                 .with_context(|| format!("reading {}", p.display()))
-                .map(|b| is_report_file(name, &b))?;
+                .map(|b| is_report_file(out, name, &b))?;
         if !ours {
-            let unmarked = if name.ends_with(".png") {
-                " (a plot of a dynode version before 2026-12-24 carries no mark and is taken \
-                 for a user's: delete it if it is a report's)"
-            } else {
-                ""
-            };
             anyhow::bail!(
-                "--out {}: {} exists and is not a file of an earlier dynode report{unmarked} (a \
-                 report writes {} there, replacing or removing its own earlier ones); choose \
-                 another --out directory, or move that file away",
+                "--out {}: {} exists and is not a file of an earlier dynode report (a report \
+                 writes {} there, replacing or removing its own earlier ones); choose another \
+                 --out directory, or move that file away",
                 out.display(),
                 p.display(),
                 REPORT_FILES.join(", ")
@@ -1269,13 +1269,29 @@ mod tests {
         assert!(crate::plot::is_dynode_png(
             &std::fs::read(dir.join("fig2.png")).unwrap()
         ));
-        // A user's real PNG (another program's, a dynode plot's bytes without the mark) put
-        // beside that report's own table1.md: refused, not taken for the report's plot.
-        let theirs = strip_text_chunks(&std::fs::read(dir.join("fig2.png")).unwrap());
-        assert!(theirs.starts_with(b"\x89PNG") && !crate::plot::is_dynode_png(&theirs));
+        // A plot of a version before the mark (the same bytes without the text chunk):
+        // still the report's own, replaced.
+        let old = strip_text_chunks(&std::fs::read(dir.join("fig2.png")).unwrap());
+        assert!(!crate::plot::is_dynode_png(&old) && crate::plot::is_unmarked_dynode_png(&old));
+        std::fs::write(dir.join("fig2.png"), &old).unwrap();
+        write_report(&diverging(), &dir, 1000).unwrap();
+        assert!(crate::plot::is_dynode_png(
+            &std::fs::read(dir.join("fig2.png")).unwrap()
+        ));
+        // A user's real PNG (another program's: its own size) put beside that report's own
+        // table1.md: refused, not taken for the report's plot (was: replaced).
+        let mut theirs = Vec::new();
+        let mut enc = png::Encoder::new(&mut theirs, 3, 2);
+        enc.set_color(png::ColorType::Rgb);
+        let mut w = enc.write_header().unwrap();
+        w.write_image_data(&[200; 18]).unwrap();
+        w.finish().unwrap();
         std::fs::write(dir.join("fig2.png"), &theirs).unwrap();
         let e = format!("{:#}", write_report(&diverging(), &dir, 1000).unwrap_err());
-        assert!(e.contains("carries no mark"), "{e}");
+        assert!(
+            e.contains("is not a file of an earlier dynode report"),
+            "{e}"
+        );
         assert_eq!(std::fs::read(dir.join("fig2.png")).unwrap(), theirs);
     }
 
