@@ -94,6 +94,43 @@ fn train_agent_is_deterministic_and_resumes_bit_for_bit() {
     );
     part["machine"]["cpu"] = "Another CPU".into();
     std::fs::write(&ck_path, ck.to_string()).unwrap();
+    // `report --partial` shows the stopped runs at their checkpoint; without it they are
+    // listed as unfinished and there is nothing to report.
+    let rep_partial = root.join("report-partial");
+    assert!(dynode(&["report", s(&cut), "--out", s(&rep_partial)]).is_err());
+    dynode(&["report", s(&cut), "--partial", "--out", s(&rep_partial)]).unwrap();
+    let md = std::fs::read_to_string(rep_partial.join("agents.md")).unwrap();
+    assert!(
+        md.contains("| mountaincar-continuous | dynode-sac | 250 |"),
+        "{md}"
+    );
+    for run in RUNS {
+        assert!(md.contains(&format!("{run}: env step 250 of 400")), "{md}");
+    }
+    let csv = std::fs::read_to_string(rep_partial.join("agents.csv")).unwrap();
+    assert_eq!(
+        csv.lines().count(),
+        1 + 2,
+        "one evaluation (step 200) per run: {csv}"
+    );
+    // An impossible evaluation in the checkpoint: an error naming the file, nothing reported.
+    let good = std::fs::read(&ck_path).unwrap();
+    let mut bad = ck.clone();
+    bad["trainer"]["evals"][0]["step"] = 300.into();
+    std::fs::write(&ck_path, bad.to_string()).unwrap();
+    let e = format!(
+        "{:#}",
+        dynode(&["report", s(&cut), "--partial", "--out", s(&rep_partial)]).unwrap_err()
+    );
+    assert!(
+        e.contains(&format!(
+            "{} is corrupt: evals[0] (env step 300, 1 returns) is not an evaluation of a run at \
+             env step 250",
+            ck_path.display()
+        )),
+        "{e}"
+    );
+    std::fs::write(&ck_path, good).unwrap();
     dynode(&[
         "train-agent",
         "--config",

@@ -346,6 +346,64 @@ fn execute_inner(spec: &AgentRunSpec, dir: &Path, opts: &RunOptions) -> Result<A
     Ok(AgentOutcome::Finished(Box::new(summary)))
 }
 
+/// An unfinished agent run's evaluations so far, read from its `checkpoint.json` alone (the
+/// networks and the replay buffer are not loaded): a summary at the checkpoint's env step, for
+/// `dynode report --partial`. `None` when `dir` is not an agent run or has no checkpoint yet;
+/// an error when the checkpoint is another run's or its evaluations are impossible.
+pub fn partial_summary(dir: &Path) -> Result<Option<AgentSummary>> {
+    let Ok(spec) = crate::rundir::read_spec::<AgentRunSpec>(dir) else {
+        return Ok(None);
+    };
+    let ck_path = dir.join(files::CHECKPOINT);
+    if !ck_path.exists() {
+        return Ok(None);
+    }
+    let ck: AgentCheckpoint = crate::rundir::load_json(&ck_path, AgentCheckpoint::WHAT, "")?;
+    ck.stamp
+        .check_owner(&ck_path, &crate::rundir::stored_spec_hash(dir)?)?;
+    let t = &ck.trainer;
+    if t.config != spec.rl {
+        bail!(
+            "{} belongs to another run (its RL config differs from config.ron's: {})",
+            ck_path.display(),
+            crate::rundir::differing_settings(&t.config, &spec.rl)
+        );
+    }
+    let mut last = 0;
+    for (i, e) in t.evals.iter().enumerate() {
+        let finite = e.returns.iter().all(|r| r.is_finite());
+        if e.returns.is_empty() || !finite || e.step > t.step || e.step < last {
+            bail!(
+                "{} is corrupt: evals[{i}] (env step {}, {} returns{}) is not an evaluation of \
+                 a run at env step {}",
+                ck_path.display(),
+                e.step,
+                e.returns.len(),
+                if finite { "" } else { ", not all finite" },
+                t.step
+            );
+        }
+        last = e.step;
+    }
+    let summary = AgentSummary {
+        task: spec.task.clone(),
+        algorithm: spec.rl.algorithm.name().to_string(),
+        seed: spec.rl.seed,
+        steps: t.step,
+        episodes: t.episodes_done,
+        final_eval_return: t.evals.last().map(EvalRecord::mean),
+        best_eval_return: t.evals.iter().map(EvalRecord::mean).reduce(f64::max),
+        evals: t.evals.clone(),
+        timing: AgentTiming {
+            train_seconds: ck.train_seconds,
+            steps_per_second: t.step as f64 / ck.train_seconds.max(1e-9),
+        },
+        spec_hash: ck.stamp.spec_hash.clone(),
+        computed_on: ck.computed_on,
+    };
+    Ok(Some(summary))
+}
+
 /// Restores a finished (or checkpointed) agent run's trainer, e.g. to act with its policy.
 pub fn load_trainer(dir: &Path) -> Result<Trainer> {
     let ck_path = dir.join(files::CHECKPOINT);

@@ -333,6 +333,10 @@ struct ReportArgs {
     /// Training-set size of Figure 4 (the closest present is used).
     #[arg(long, default_value_t = 1000)]
     fig4_samples: usize,
+    /// Also report unfinished agent runs, at their last checkpoint (their evaluations so far):
+    /// to look at a long experiment while it runs, or between its parts.
+    #[arg(long)]
+    partial: bool,
 }
 
 #[derive(Args, Debug)]
@@ -947,7 +951,11 @@ fn train_agent(a: TrainAgentArgs, out: &mut Output) -> Result<()> {
 
 fn report_cmd(a: ReportArgs, out: &mut Output) -> Result<()> {
     crate::rundir::refuse_run_dir_as_out("--out", &a.out)?;
-    let c = crate::results::collect(&a.runs)?;
+    let c = if a.partial {
+        crate::results::collect_partial(&a.runs)?
+    } else {
+        crate::results::collect(&a.runs)?
+    };
     // Nothing at all to report is a wrong path, not an empty table (unfinished runs alone are
     // reported: the report lists them).
     if c.dirs.is_empty() && c.csv_files.is_empty() {

@@ -647,7 +647,15 @@ pub fn agents_markdown(c: &Collection) -> String {
     for ((task, algo), g) in &c.agents {
         let last: Vec<f64> = g.iter().filter_map(|s| s.final_eval_return).collect();
         let best: Vec<f64> = g.iter().filter_map(|s| s.best_eval_return).collect();
-        let steps = g.iter().map(|s| s.steps).max().unwrap_or(0);
+        let (lo, hi) = (
+            g.iter().map(|s| s.steps).min().unwrap_or(0),
+            g.iter().map(|s| s.steps).max().unwrap_or(0),
+        );
+        let steps = if lo == hi {
+            hi.to_string()
+        } else {
+            format!("{lo}-{hi}")
+        };
         let fmt = |xs: &[f64]| {
             if xs.is_empty() {
                 "—".to_string()
@@ -956,6 +964,20 @@ pub fn write_report(c: &Collection, out: &Path, fig4_samples: usize) -> Result<R
             let _ = writeln!(md, "\nNot available in this build or on this machine:");
             for (t, why) in &c.unavailable {
                 let _ = writeln!(md, "- {t}: {why}");
+            }
+        }
+        if !c.partial.is_empty() {
+            let _ = writeln!(
+                md,
+                "\nPartial report (`--partial`): {} unfinished runs are reported at their last \
+                 checkpoint, so their curves end there. The first table's final return is each \
+                 run's last evaluation, at its own step; the learning curves' numbers are over \
+                 the evaluation steps all runs of a group share (a comparison, over those both \
+                 groups share), \"at 100%\" meaning at the last of those:",
+                c.partial.len()
+            );
+            for (d, step, total) in &c.partial {
+                let _ = writeln!(md, "- {}: env step {step} of {total}", d.display());
             }
         }
         md.push_str(&unfinished());

@@ -21,7 +21,7 @@ use crate::paper::{PAPER_MODELS, PAPER_TABLE1};
 use crate::provenance::Stretch;
 use crate::rundir::{
     MetricsCsv, RunKind, SUMMARY_REMEDY, SummaryFile, check_summary_in, check_summary_values,
-    files, summary_kind,
+    files, read_spec, summary_kind,
 };
 use crate::stats::{SeedStats, diverged};
 
@@ -294,8 +294,12 @@ pub struct Collection {
     pub groups: BTreeMap<(String, String, usize), Vec<RunSummary>>,
     /// Run directories found.
     pub dirs: Vec<PathBuf>,
-    /// Directories with a `config.ron` but no `summary.json` (unfinished or failed runs).
+    /// Directories with a `config.ron` but no `summary.json` (unfinished or failed runs; with
+    /// [`collect_partial`], those not reported at their checkpoint).
     pub unfinished: Vec<PathBuf>,
+    /// Unfinished agent runs reported at their last checkpoint ([`collect_partial`]): the
+    /// directory, the env step reached and the run's total.
+    pub partial: Vec<(PathBuf, u64, u64)>,
     /// Tasks that could not run here, with the reason (filled by `reproduce`; their Table 1
     /// rows read "n/a").
     pub unavailable: BTreeMap<String, String>,
@@ -379,6 +383,17 @@ impl Collection {
 /// Finds every run directory (one holding `config.ron`) under the given paths, recursively, and
 /// reads the summaries of the finished ones, of both kinds.
 pub fn collect(paths: &[PathBuf]) -> Result<Collection> {
+    collect_runs(paths, false)
+}
+
+/// [`collect`], with every unfinished agent run that has a checkpoint reported at it
+/// ([`crate::agent::partial_summary`]: its evaluations so far), and listed in
+/// [`Collection::partial`]: a look at a long experiment while it runs, or between its parts.
+pub fn collect_partial(paths: &[PathBuf]) -> Result<Collection> {
+    collect_runs(paths, true)
+}
+
+fn collect_runs(paths: &[PathBuf], partial: bool) -> Result<Collection> {
     let mut dirs = Vec::new();
     let mut csv_files = Vec::new();
     for p in paths {
@@ -402,7 +417,21 @@ pub fn collect(paths: &[PathBuf]) -> Result<Collection> {
     let mut c = Collection::default();
     for d in &dirs {
         if !d.join(files::SUMMARY).exists() {
-            c.unfinished.push(d.clone());
+            match partial
+                .then(|| crate::agent::partial_summary(d))
+                .transpose()?
+                .flatten()
+            {
+                Some(s) => {
+                    let total = read_spec::<AgentRunSpec>(d)?.rl.total_steps;
+                    c.partial.push((d.clone(), s.steps, total));
+                    c.agents
+                        .entry((s.task.clone(), s.algorithm.clone()))
+                        .or_default()
+                        .push(s);
+                }
+                None => c.unfinished.push(d.clone()),
+            }
             continue;
         }
         match Summary::read(d)? {
