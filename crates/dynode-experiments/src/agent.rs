@@ -322,22 +322,14 @@ fn execute_inner(spec: &AgentRunSpec, dir: &Path, opts: &RunOptions) -> Result<A
         train_seconds,
         computed_on.clone(),
     )?;
-    let summary = AgentSummary {
-        task: spec.task.clone(),
-        algorithm: spec.rl.algorithm.name().to_string(),
-        seed: spec.rl.seed,
-        steps: run.steps,
-        episodes: run.episodes,
-        final_eval_return: run.final_eval_return(),
-        best_eval_return: run.evals.iter().map(EvalRecord::mean).reduce(f64::max),
-        evals: run.evals,
-        timing: AgentTiming {
-            train_seconds,
-            steps_per_second: run.steps as f64 / train_seconds.max(1e-9),
-        },
-        spec_hash: dir.spec_hash().to_string(),
+    let summary = summary_of(
+        spec,
+        (run.steps, run.episodes),
+        run.evals,
+        train_seconds,
+        dir.spec_hash().to_string(),
         computed_on,
-    };
+    );
     check_finite_returns(&summary)?;
     if spec.output.recording {
         crate::record::write_agent_recording(&dir.file(files::RECORDING), spec, &sink.rows)?;
@@ -385,23 +377,41 @@ pub fn partial_summary(dir: &Path) -> Result<Option<AgentSummary>> {
         }
         last = e.step;
     }
-    let summary = AgentSummary {
+    Ok(Some(summary_of(
+        &spec,
+        (t.step, t.episodes_done),
+        t.evals.clone(),
+        ck.train_seconds,
+        ck.stamp.spec_hash.clone(),
+        ck.computed_on,
+    )))
+}
+
+/// The summary of `spec`'s run at `(steps, episodes)` with its evaluations so far.
+fn summary_of(
+    spec: &AgentRunSpec,
+    (steps, episodes): (u64, u64),
+    evals: Vec<EvalRecord>,
+    train_seconds: f64,
+    spec_hash: String,
+    computed_on: Vec<Stretch>,
+) -> AgentSummary {
+    AgentSummary {
         task: spec.task.clone(),
         algorithm: spec.rl.algorithm.name().to_string(),
         seed: spec.rl.seed,
-        steps: t.step,
-        episodes: t.episodes_done,
-        final_eval_return: t.evals.last().map(EvalRecord::mean),
-        best_eval_return: t.evals.iter().map(EvalRecord::mean).reduce(f64::max),
-        evals: t.evals.clone(),
+        steps,
+        episodes,
+        final_eval_return: evals.last().map(EvalRecord::mean),
+        best_eval_return: evals.iter().map(EvalRecord::mean).reduce(f64::max),
+        evals,
         timing: AgentTiming {
-            train_seconds: ck.train_seconds,
-            steps_per_second: t.step as f64 / ck.train_seconds.max(1e-9),
+            train_seconds,
+            steps_per_second: steps as f64 / train_seconds.max(1e-9),
         },
-        spec_hash: ck.stamp.spec_hash.clone(),
-        computed_on: ck.computed_on,
-    };
-    Ok(Some(summary))
+        spec_hash,
+        computed_on,
+    }
 }
 
 /// Restores a finished (or checkpointed) agent run's trainer, e.g. to act with its policy.
