@@ -378,6 +378,58 @@ mod tests {
         assert_eq!(c.rl.model_training, reference.model_training);
     }
 
+    /// The Figure 8 variants differ from the profile only in what their comments declare:
+    /// cheetah-run at 100k steps (SAC and DyNODE-SAC), and mountain car with Figure 3's
+    /// exploration (the random steps, their repeat and the first update).
+    #[test]
+    fn fig8_variants_change_only_what_they_declare() {
+        let load = |name: &str| {
+            let path = crate::config::configs_dir().join(name);
+            let text = std::fs::read_to_string(&path).unwrap();
+            AgentConfig::from_ron(&text, &path).unwrap_or_else(|e| panic!("{e}"))
+        };
+        let profile = load("fig8-profile.ron");
+        let long = load("fig8-cheetah-100k.ron");
+        assert_eq!(long.tasks, ["cheetah-run"]);
+        assert_eq!(long.algorithms, ["sac", "dynode-sac"]);
+        assert_eq!(long.seeds, profile.seeds);
+        assert_eq!(long.rl.total_steps, 100_000);
+        let mut rl = long.rl.clone();
+        rl.total_steps = profile.rl.total_steps;
+        assert_eq!(rl, profile.rl);
+        assert_eq!(long.output, profile.output);
+
+        let explore = load("fig8-mountaincar-explore.ron");
+        assert_eq!(explore.tasks, ["mountaincar-continuous"]);
+        assert_eq!(
+            (&explore.algorithms, &explore.seeds),
+            (&profile.algorithms, &profile.seeds)
+        );
+        let fig3 = crate::fig3::Fig3Config::from_ron(
+            shipped_config(Target::Fig3, false).1,
+            Path::new("configs/fig3.ron"),
+        )
+        .unwrap();
+        let mut rl = explore.rl.clone();
+        assert_eq!(
+            (
+                rl.initial_random_steps,
+                rl.initial_action_repeat,
+                rl.learning_starts
+            ),
+            (
+                fig3.agent.initial_random_steps,
+                fig3.agent.initial_action_repeat,
+                fig3.agent.learning_starts
+            )
+        );
+        rl.initial_random_steps = profile.rl.initial_random_steps;
+        rl.initial_action_repeat = profile.rl.initial_action_repeat;
+        rl.learning_starts = profile.rl.learning_starts;
+        assert_eq!(rl, profile.rl);
+        assert_eq!(explore.output, profile.output);
+    }
+
     /// The default protocol, chosen by the protocol study (docs/reproduction.md, "The default").
     const DEFAULT_PROTOCOL: &str = "authors-code";
 
