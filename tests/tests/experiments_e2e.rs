@@ -95,9 +95,13 @@ fn test_profile_produces_outputs_and_reruns_identically() {
         table.contains("0.371 ± 0.065"),
         "paper value missing:\n{table}"
     );
+    // Where the runs were computed: this machine, every run.
+    let here = format!("## Computed on\n\n- {}: ", Machine::this());
+    assert!(table.contains(&here), "{table}");
     for png in ["fig2.png", "fig4.png"] {
         let bytes = std::fs::read(a.join(png)).unwrap();
         assert!(bytes.starts_with(b"\x89PNG"), "{png}");
+        assert!(dynode_experiments::plot::is_dynode_png(&bytes), "{png}");
         assert!(bytes.len() > 10_000, "{png} is suspiciously small");
     }
     assert!(a.join("config.ron").exists());
