@@ -387,6 +387,13 @@ pub fn partial_summary(dir: &Path) -> Result<Option<AgentSummary>> {
     )))
 }
 
+/// [`crate::results::collect`], with every unfinished agent run that has a checkpoint reported
+/// at it ([`partial_summary`]): a look at a long experiment while it runs, or between its parts
+/// (`dynode report --partial`).
+pub fn collect_partial(paths: &[std::path::PathBuf]) -> Result<crate::results::Collection> {
+    crate::results::collect_with(paths, Some(partial_summary))
+}
+
 /// The summary of `spec`'s run at `(steps, episodes)` with its evaluations so far.
 fn summary_of(
     spec: &AgentRunSpec,

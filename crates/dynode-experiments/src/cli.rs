@@ -952,7 +952,7 @@ fn train_agent(a: TrainAgentArgs, out: &mut Output) -> Result<()> {
 fn report_cmd(a: ReportArgs, out: &mut Output) -> Result<()> {
     crate::rundir::refuse_run_dir_as_out("--out", &a.out)?;
     let c = if a.partial {
-        crate::results::collect_partial(&a.runs)?
+        crate::agent::collect_partial(&a.runs)?
     } else {
         crate::results::collect(&a.runs)?
     };

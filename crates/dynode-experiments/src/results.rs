@@ -295,10 +295,11 @@ pub struct Collection {
     /// Run directories found.
     pub dirs: Vec<PathBuf>,
     /// Directories with a `config.ron` but no `summary.json` (unfinished or failed runs; with
-    /// [`collect_partial`], those not reported at their checkpoint).
+    /// [`collect_with`], those not reported so far).
     pub unfinished: Vec<PathBuf>,
-    /// Unfinished agent runs reported at their last checkpoint ([`collect_partial`]): the
-    /// directory, the env step reached and the run's total.
+    /// Unfinished agent runs reported so far ([`collect_with`],
+    /// [`crate::agent::collect_partial`]): the directory, the env step reached and the run's
+    /// total.
     pub partial: Vec<(PathBuf, u64, u64)>,
     /// Tasks that could not run here, with the reason (filled by `reproduce`; their Table 1
     /// rows read "n/a").
@@ -383,17 +384,16 @@ impl Collection {
 /// Finds every run directory (one holding `config.ron`) under the given paths, recursively, and
 /// reads the summaries of the finished ones, of both kinds.
 pub fn collect(paths: &[PathBuf]) -> Result<Collection> {
-    collect_runs(paths, false)
+    collect_with(paths, None)
 }
 
-/// [`collect`], with every unfinished agent run that has a checkpoint reported at it
-/// ([`crate::agent::partial_summary`]: its evaluations so far), and listed in
-/// [`Collection::partial`]: a look at a long experiment while it runs, or between its parts.
-pub fn collect_partial(paths: &[PathBuf]) -> Result<Collection> {
-    collect_runs(paths, true)
-}
+/// Reads an unfinished run's summary so far (`None`: not reported), e.g.
+/// [`crate::agent::partial_summary`].
+pub type PartialReader = fn(&Path) -> Result<Option<AgentSummary>>;
 
-fn collect_runs(paths: &[PathBuf], partial: bool) -> Result<Collection> {
+/// [`collect`], with every unfinished run that `partial` reads reported at what it read (and
+/// listed in [`Collection::partial`]); the others stay in [`Collection::unfinished`].
+pub fn collect_with(paths: &[PathBuf], partial: Option<PartialReader>) -> Result<Collection> {
     let mut dirs = Vec::new();
     let mut csv_files = Vec::new();
     for p in paths {
@@ -417,11 +417,7 @@ fn collect_runs(paths: &[PathBuf], partial: bool) -> Result<Collection> {
     let mut c = Collection::default();
     for d in &dirs {
         if !d.join(files::SUMMARY).exists() {
-            match partial
-                .then(|| crate::agent::partial_summary(d))
-                .transpose()?
-                .flatten()
-            {
+            match partial.map(|read| read(d)).transpose()?.flatten() {
                 Some(s) => {
                     let total = read_spec::<AgentRunSpec>(d)?.rl.total_steps;
                     c.partial.push((d.clone(), s.steps, total));
