@@ -55,7 +55,7 @@ fn render(
     crate::rundir::write_atomic(path, &png)
 }
 
-/// Whether `bytes` is a PNG that dynode wrote (its `Software` text chunk, [`render`]).
+/// Whether `bytes` is a PNG that dynode wrote (its `Software` text chunk).
 pub fn is_dynode_png(bytes: &[u8]) -> bool {
     png::Decoder::new(std::io::Cursor::new(bytes))
         .read_info()
@@ -68,8 +68,8 @@ pub fn is_dynode_png(bytes: &[u8]) -> bool {
 }
 
 /// Whether `bytes` looks like a plot of a dynode version that did not mark its PNGs: 8-bit
-/// RGB, of a size dynode draws (panels of 560 x 400 under an 80-pixel title, [`draw_panels`],
-/// or 800 x 600, [`phase_space`]), with no text chunk.
+/// RGB, of a size dynode draws (panels of 560 x 400 under an 80-pixel title, or 800 x 600,
+/// [`phase_space`]), with no text chunk.
 pub fn is_unmarked_dynode_png(bytes: &[u8]) -> bool {
     png::Decoder::new(std::io::Cursor::new(bytes))
         .read_info()
