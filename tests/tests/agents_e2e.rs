@@ -124,8 +124,7 @@ fn train_agent_is_deterministic_and_resumes_bit_for_bit() {
     );
     assert!(
         e.contains(&format!(
-            "{} is corrupt: evals[0] (env step 300, 1 returns) is not an evaluation of a run at \
-             env step 250",
+            "{} is corrupt: evals[0] is at env step 300, after the checkpoint's step 250",
             ck_path.display()
         )),
         "{e}"

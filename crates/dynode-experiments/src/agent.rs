@@ -37,7 +37,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::arrayfile::{ArrayFile, ArrayFormat};
 use crate::config::agent::AgentRunSpec;
-use crate::provenance::{self, Machine, Stretch};
+use crate::provenance::{self, Stretch};
 use crate::results::{AgentMetric, AgentSummary, AgentTiming};
 use crate::run::RunOptions;
 use crate::rundir::{
@@ -229,6 +229,26 @@ fn check_finite_returns(s: &AgentSummary) -> Result<()> {
     Ok(())
 }
 
+/// Checks that the checkpoint `ck` at `ck_path` is this run's: `spec`'s RL config and (if
+/// stamped) the run directory's identity `spec_hash`.
+fn check_owner(
+    spec: &AgentRunSpec,
+    spec_hash: &str,
+    ck: &AgentCheckpoint,
+    ck_path: &Path,
+) -> Result<()> {
+    if ck.trainer.config != spec.rl {
+        bail!(
+            "{} belongs to another run (its RL config differs from this directory's \
+             config.ron: {}, the checkpoint's vs config.ron's); put this run's checkpoint \
+             back, or delete it to restart this run from scratch",
+            ck_path.display(),
+            crate::rundir::differing_settings(&ck.trainer.config, &spec.rl)
+        );
+    }
+    ck.stamp.check_owner(ck_path, spec_hash)
+}
+
 /// Executes (or resumes, or skips) one agent run in `dir`.
 pub fn execute(spec: &AgentRunSpec, dir: &Path, opts: &RunOptions) -> Result<AgentOutcome> {
     let ctx = || format!("agent run {} in {}", spec.label(), dir.display());
@@ -243,18 +263,7 @@ fn execute_inner(spec: &AgentRunSpec, dir: &Path, opts: &RunOptions) -> Result<A
     let env = crate::tasks::make(&spec.task)?;
     let ck_path = dir.file(files::CHECKPOINT);
     let log_every = spec.output.log_every.max(1);
-    let check = |ck: &AgentCheckpoint| {
-        if ck.trainer.config != spec.rl {
-            bail!(
-                "{} belongs to another run (its RL config differs from this directory's \
-                 config.ron: {}, the checkpoint's vs config.ron's); put this run's checkpoint \
-                 back, or delete it to restart this run from scratch",
-                ck_path.display(),
-                crate::rundir::differing_settings(&ck.trainer.config, &spec.rl)
-            );
-        }
-        ck.stamp.check_owner(&ck_path, dir.spec_hash())
-    };
+    let check = |ck: &AgentCheckpoint| check_owner(spec, dir.spec_hash(), ck, &ck_path);
     let (mut trainer, rows, mut train_seconds, earlier) = if let Some(ck) = dir.checkpoint(check)? {
         let trainer = Trainer::from_checkpoint(&ck.trainer, env)
             .with_context(|| format!("restoring checkpoint {}", ck_path.display()))?;
@@ -270,12 +279,8 @@ fn execute_inner(spec: &AgentRunSpec, dir: &Path, opts: &RunOptions) -> Result<A
         )
     };
     // Where this process took the run up, and who it is ([`crate::provenance`]).
-    let (resumed_at, machine) = (trainer.step_count(), Machine::this());
-    let computed_on = |to: u64| {
-        let mut h = earlier.clone();
-        provenance::record(&mut h, resumed_at, to, &machine);
-        h
-    };
+    let session_part = provenance::Session::start(earlier, trainer.step_count());
+    let computed_on = |to: u64| session_part.history(to);
     if spec.rl.matmul_threads >= 2 {
         // Decided on this machine at start (results never depend on it).
         eprintln!(
@@ -340,9 +345,9 @@ fn execute_inner(spec: &AgentRunSpec, dir: &Path, opts: &RunOptions) -> Result<A
 
 /// An unfinished agent run's evaluations so far, read from its `checkpoint.json` alone (the
 /// networks and the replay buffer are not loaded): a summary at the checkpoint's env step, for
-/// `dynode report --partial`. `None` when `dir` is not an agent run or has no checkpoint yet;
+/// `dynode report --partial`, with the run's total env steps. `None` when `dir` is not an agent run or has no checkpoint yet;
 /// an error when the checkpoint is another run's or its evaluations are impossible.
-pub fn partial_summary(dir: &Path) -> Result<Option<AgentSummary>> {
+pub fn partial_summary(dir: &Path) -> Result<Option<(AgentSummary, u64)>> {
     let Ok(spec) = crate::rundir::read_spec::<AgentRunSpec>(dir) else {
         return Ok(None);
     };
@@ -351,40 +356,31 @@ pub fn partial_summary(dir: &Path) -> Result<Option<AgentSummary>> {
         return Ok(None);
     }
     let ck: AgentCheckpoint = crate::rundir::load_json(&ck_path, AgentCheckpoint::WHAT, "")?;
-    ck.stamp
-        .check_owner(&ck_path, &crate::rundir::stored_spec_hash(dir)?)?;
+    check_owner(&spec, &crate::rundir::stored_spec_hash(dir)?, &ck, &ck_path)?;
     let t = &ck.trainer;
-    if t.config != spec.rl {
+    t.validate_evals()
+        .map_err(|e| anyhow::anyhow!("{} is corrupt: {e}", ck_path.display()))?;
+    if let Some((i, e)) = t
+        .evals
+        .iter()
+        .enumerate()
+        .find(|(_, e)| e.returns.iter().any(|r| !r.is_finite()))
+    {
         bail!(
-            "{} belongs to another run (its RL config differs from config.ron's: {})",
+            "{} is corrupt: evals[{i}] (env step {}) has a return that is not finite",
             ck_path.display(),
-            crate::rundir::differing_settings(&t.config, &spec.rl)
+            e.step
         );
     }
-    let mut last = 0;
-    for (i, e) in t.evals.iter().enumerate() {
-        let finite = e.returns.iter().all(|r| r.is_finite());
-        if e.returns.is_empty() || !finite || e.step > t.step || e.step < last {
-            bail!(
-                "{} is corrupt: evals[{i}] (env step {}, {} returns{}) is not an evaluation of \
-                 a run at env step {}",
-                ck_path.display(),
-                e.step,
-                e.returns.len(),
-                if finite { "" } else { ", not all finite" },
-                t.step
-            );
-        }
-        last = e.step;
-    }
-    Ok(Some(summary_of(
+    let summary = summary_of(
         &spec,
         (t.step, t.episodes_done),
         t.evals.clone(),
         ck.train_seconds,
         ck.stamp.spec_hash.clone(),
         ck.computed_on,
-    )))
+    );
+    Ok(Some((summary, spec.rl.total_steps)))
 }
 
 /// [`crate::results::collect`], with every unfinished agent run that has a checkpoint reported

@@ -76,6 +76,32 @@ pub fn record(history: &mut Vec<Stretch>, from: u64, to: u64, machine: &Machine)
     }
 }
 
+/// A process's part of a run: the history it found (its checkpoint's), the step it took the
+/// run up at, and this machine. [`Session::history`] is what a checkpoint at `to` records.
+pub struct Session {
+    earlier: Vec<Stretch>,
+    resumed_at: u64,
+    machine: Machine,
+}
+
+impl Session {
+    /// This process takes up a run at step `resumed_at` (0 for a new run), after `earlier`.
+    pub fn start(earlier: Vec<Stretch>, resumed_at: u64) -> Session {
+        Session {
+            earlier,
+            resumed_at,
+            machine: Machine::this(),
+        }
+    }
+
+    /// The run's history once this process has reached step `to` ([`record`]).
+    pub fn history(&self, to: u64) -> Vec<Stretch> {
+        let mut h = self.earlier.clone();
+        record(&mut h, self.resumed_at, to, &self.machine);
+        h
+    }
+}
+
 /// The `## Computed on` section of a report: every machine that computed its runs, with the
 /// number of runs, and each run that more than one computed (or partly an unrecorded one),
 /// stretch by stretch. Empty when no run recorded any (summaries of older versions).

@@ -21,7 +21,7 @@ use crate::paper::{PAPER_MODELS, PAPER_TABLE1};
 use crate::provenance::Stretch;
 use crate::rundir::{
     MetricsCsv, RunKind, SUMMARY_REMEDY, SummaryFile, check_summary_in, check_summary_values,
-    files, read_spec, summary_kind,
+    files, summary_kind,
 };
 use crate::stats::{SeedStats, diverged};
 
@@ -387,9 +387,9 @@ pub fn collect(paths: &[PathBuf]) -> Result<Collection> {
     collect_with(paths, None)
 }
 
-/// Reads an unfinished run's summary so far (`None`: not reported), e.g.
-/// [`crate::agent::partial_summary`].
-pub type PartialReader = fn(&Path) -> Result<Option<AgentSummary>>;
+/// Reads an unfinished run's summary so far and its total env steps (`None`: not reported),
+/// e.g. [`crate::agent::partial_summary`].
+pub type PartialReader = fn(&Path) -> Result<Option<(AgentSummary, u64)>>;
 
 /// [`collect`], with every unfinished run that `partial` reads reported at what it read (and
 /// listed in [`Collection::partial`]); the others stay in [`Collection::unfinished`].
@@ -418,8 +418,7 @@ pub fn collect_with(paths: &[PathBuf], partial: Option<PartialReader>) -> Result
     for d in &dirs {
         if !d.join(files::SUMMARY).exists() {
             match partial.map(|read| read(d)).transpose()?.flatten() {
-                Some(s) => {
-                    let total = read_spec::<AgentRunSpec>(d)?.rl.total_steps;
+                Some((s, total)) => {
                     c.partial.push((d.clone(), s.steps, total));
                     c.agents
                         .entry((s.task.clone(), s.algorithm.clone()))

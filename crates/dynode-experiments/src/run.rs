@@ -39,7 +39,7 @@ use dynode_autodiff::Arrays;
 use crate::arrayfile::{ArrayFile, ArrayFormat};
 use crate::config::{EvalConfig, RunSpec};
 use crate::data;
-use crate::provenance::{self, Machine, Stretch};
+use crate::provenance::{self, Stretch};
 use crate::results::{MetricsRow, RunSummary, Timing};
 use crate::rundir::{
     CheckpointFile, DirSpec, RunDir, Stamp, claim_dir, files, label_mismatch, load_checkpoint,
@@ -252,12 +252,8 @@ fn execute_inner(spec: &RunSpec, dir: &Path, opts: &RunOptions) -> Result<RunOut
             (model, Vec::new(), f64::NAN, 0.0, Vec::new())
         };
     // Where this process took the run up, and who it is ([`crate::provenance`]).
-    let (resumed_at, machine) = (model.iteration(), Machine::this());
-    let computed_on = |to: u64| {
-        let mut h = earlier.clone();
-        provenance::record(&mut h, resumed_at, to, &machine);
-        h
-    };
+    let session_part = provenance::Session::start(earlier, model.iteration());
+    let computed_on = |to: u64| session_part.history(to);
 
     let total = spec.model.iterations;
     let (log_every, ck_every) = (spec.output.log_every, spec.output.checkpoint_every);

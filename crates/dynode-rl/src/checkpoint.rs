@@ -159,6 +159,13 @@ impl Checkpoint {
         if let Some(m) = &self.model {
             m.validate()?;
         }
+        self.validate_evals()
+    }
+
+    /// The evaluations' part of [`validate`](Self::validate): each has the run's
+    /// `eval.episodes` returns, and they are in step order up to the checkpoint's step (needs
+    /// no arrays: a reader of `checkpoint.json` alone can check it).
+    pub fn validate_evals(&self) -> std::result::Result<(), CorruptCheckpoint> {
         let mut previous = None;
         for (index, e) in self.evals.iter().enumerate() {
             if e.returns.len() != self.config.eval.episodes {
