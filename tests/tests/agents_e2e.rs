@@ -366,6 +366,11 @@ fn corrupt_agent_config_and_checkpoint_give_clear_errors() {
     for (from, to, want) in [
         ("seeds: [0],", "seeds: [0],\n    colour: 1,", "bad.ron:6:"),
         ("total_steps: 400", "total_steps: \"many\"", "bad.ron:7:"),
+        (
+            "total_steps: 400",
+            "total_steps: \"many\"",
+            "field `rl.total_steps`: Expected integer",
+        ),
         (r#"["sac"]"#, r#"["ppo"]"#, "field `algorithms[0]`"),
         (
             "batch_size: 16)",

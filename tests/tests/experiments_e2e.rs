@@ -315,13 +315,14 @@ fn corrupt_config_and_checkpoint_give_clear_errors_and_keep_results() {
     let msg = format!("{e:#}");
     assert!(msg.contains("bad.ron:11:"), "{msg}");
     assert!(msg.contains("sedes"), "{msg}");
-    // Wrong type.
+    // Wrong type: file, line, field.
     std::fs::write(&bad, small.replace("seeds: [0]", "seeds: [\"zero\"]")).unwrap();
     let msg = format!(
         "{:#}",
         dynode(&["sweep", s(&bad), "--out", s(&out)]).unwrap_err()
     );
     assert!(msg.contains("bad.ron:10:"), "{msg}");
+    assert!(msg.contains("field `seeds[0]`"), "{msg}");
     // Impossible values name the field.
     for (from, to, field) in [
         ("steps: 40", "steps: 0", "eval.steps"),

@@ -37,6 +37,8 @@ const APP_ONLY: &[&str] = &[
     "zip",
     "sha2",
     "csv",
+    "png",
+    "serde_path_to_error",
 ];
 
 const RULES: &[Rule] = &[

@@ -29,7 +29,7 @@ pub enum ConfigError {
         source: std::io::Error,
     },
     /// RON syntax, an unknown field, a missing field or a wrong type.
-    #[error("{path}:{line}:{col}: {reason}")]
+    #[error("{path}:{line}:{col}: {}{reason}", field.as_ref().map(|f| format!("field `{f}`: ")).unwrap_or_default())]
     Parse {
         /// The file.
         path: PathBuf,
@@ -37,6 +37,9 @@ pub enum ConfigError {
         line: usize,
         /// 1-based column.
         col: usize,
+        /// Where in the config the error is (`rl.total_steps`, `seeds[1]`); `None` at the top
+        /// level (a syntax error before the first field, a missing top-level field).
+        field: Option<String>,
         /// What ron reported.
         reason: String,
     },
@@ -434,21 +437,37 @@ pub trait ConfigFile: serde::de::DeserializeOwned {
     }
 }
 
-/// Parses a RON text of type `T` strictly; errors name `path`, the line and column.
+/// Parses a RON text of type `T` strictly; errors name `path`, the line and column, and the
+/// field the error is in (tracked by `serde_path_to_error`: ron's own messages name the field only
+/// for an unknown one).
 pub fn parse_ron<T: serde::de::DeserializeOwned>(
     text: &str,
     path: &Path,
 ) -> Result<T, ConfigError> {
-    ron::Options::default()
-        .from_str::<T>(text)
-        .map_err(|e| ConfigError::Parse {
-            path: path.to_path_buf(),
-            line: e.position.line,
-            col: e.position.col,
-            // ron writes names that are not Rust identifiers (`mve-sac`) as raw identifiers
-            // (`r#mve-sac`), which is not what a config may contain.
-            reason: e.code.to_string().replace("`r#", "`"),
-        })
+    let parse_error = |e: ron::error::SpannedError, field: Option<String>| ConfigError::Parse {
+        path: path.to_path_buf(),
+        line: e.position.line,
+        col: e.position.col,
+        field,
+        // ron writes names that are not Rust identifiers (`mve-sac`) as raw identifiers
+        // (`r#mve-sac`), which is not what a config may contain.
+        reason: e.code.to_string().replace("`r#", "`"),
+    };
+    let options = ron::Options::default();
+    let mut de = ron::Deserializer::from_str_with_options(text, &options)
+        .map_err(|e| parse_error(e, None))?;
+    let mut track = serde_path_to_error::Track::new();
+    let value = T::deserialize(serde_path_to_error::Deserializer::new(&mut de, &mut track))
+        .map_err(|e| {
+            // An error between fields (a bad separator after a value that parsed) ends the
+            // path in an unknown segment, `?`: the struct it is in is what can be named.
+            let field = track.path().to_string().replace("r#", "");
+            let field = field.trim_end_matches(".?");
+            let field = (!matches!(field, "." | "?")).then(|| field.to_string());
+            parse_error(de.span_error(e), field)
+        })?;
+    de.end().map_err(|e| parse_error(de.span_error(e), None))?;
+    Ok(value)
 }
 
 /// Serialises a value as pretty RON (the form written into run directories).
@@ -770,6 +789,48 @@ mod tests {
         assert_eq!(new, old);
         assert_eq!((old.models[0].window(), old.eval.steps), (7, 50));
         assert!(to_ron(&old).contains("window: 7") && to_ron(&old).contains("steps: 50"));
+    }
+
+    /// A value of the wrong type names the field it is in, nested or in a list, beside the line
+    /// and column (ron's own message names the field only when the field is unknown).
+    #[test]
+    fn parse_errors_name_the_field() {
+        let err = |from: &str, to: &str| {
+            let text = GOOD.replace(from, to);
+            assert_ne!(text, GOOD, "{from} is in GOOD");
+            match ModelAccuracyConfig::from_ron(&text, Path::new("p.ron")) {
+                Err(ConfigError::Parse { field, .. }) => field,
+                other => panic!("{to}: not a parse error: {other:?}"),
+            }
+        };
+        assert_eq!(
+            err("seeds: [0]", "seeds: [0, -1]").as_deref(),
+            Some("seeds[1]")
+        );
+        assert_eq!(
+            err("iterations: 10", "iterations: \"10\"").as_deref(),
+            Some("models[0].iterations")
+        );
+        assert_eq!(
+            err("samples: [200],", "samples: [200], eval: (steps: \"200\"),").as_deref(),
+            Some("eval.steps")
+        );
+        // `1.5` for an integer: ron reads `1`, then fails on `.5` where a comma should be, so
+        // the error is between fields of `eval`.
+        assert_eq!(
+            err("samples: [200],", "samples: [200], eval: (steps: 1.5),").as_deref(),
+            Some("eval")
+        );
+        assert_eq!(err("name: \"t\"", "name: 5").as_deref(), Some("name"));
+        // A typo is named by ron itself; the path says where the unknown field is.
+        let text = GOOD.replace("seeds: [0],", "seeds: [0], sedes: [1],");
+        let e = ModelAccuracyConfig::from_ron(&text, Path::new("p.ron")).unwrap_err();
+        let message = e.to_string();
+        assert!(message.starts_with("p.ron:"), "{message}");
+        assert!(message.contains("`sedes`"), "{message}");
+        // Syntax errors keep their position; a config that is not RON at all has no field.
+        let e = ModelAccuracyConfig::from_ron("(name: ", Path::new("p.ron")).unwrap_err();
+        assert!(matches!(e, ConfigError::Parse { .. }), "{e}");
     }
 
     /// Offset windows parse, serialise only when chosen (older run directories keep their
