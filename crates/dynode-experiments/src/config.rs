@@ -451,7 +451,11 @@ pub fn parse_ron<T: serde::de::DeserializeOwned>(
         field,
         // ron writes names that are not Rust identifiers (`mve-sac`) as raw identifiers
         // (`r#mve-sac`), which is not what a config may contain.
-        reason: e.code.to_string().replace("`r#", "`"),
+        reason: match e.code {
+            // An optional field's value must be written `Some(...)` (or `None`) in RON.
+            ron::Error::ExpectedOption => "Expected option: write `Some(...)` or `None`".into(),
+            code => code.to_string().replace("`r#", "`"),
+        },
     };
     let options = ron::Options::default();
     let mut de = ron::Deserializer::from_str_with_options(text, &options)
@@ -822,6 +826,12 @@ mod tests {
             Some("eval")
         );
         assert_eq!(err("name: \"t\"", "name: 5").as_deref(), Some("name"));
+        // An optional field written without `Some(...)`: the error says how to write it.
+        let text = GOOD.replace("iterations: 10", "iterations: 10, loss: Mse");
+        let e = ModelAccuracyConfig::from_ron(&text, Path::new("p.ron")).unwrap_err();
+        let message = e.to_string();
+        assert!(message.contains("field `models[0].loss`"), "{message}");
+        assert!(message.contains("write `Some(...)` or `None`"), "{message}");
         // A typo is named by ron itself; the path says where the unknown field is.
         let text = GOOD.replace("seeds: [0],", "seeds: [0], sedes: [1],");
         let e = ModelAccuracyConfig::from_ron(&text, Path::new("p.ron")).unwrap_err();
