@@ -799,48 +799,54 @@ mod tests {
     /// and column (ron's own message names the field only when the field is unknown).
     #[test]
     fn parse_errors_name_the_field() {
+        // The error of GOOD with `from` replaced by `to`: its field and its message.
         let err = |from: &str, to: &str| {
             let text = GOOD.replace(from, to);
             assert_ne!(text, GOOD, "{from} is in GOOD");
             match ModelAccuracyConfig::from_ron(&text, Path::new("p.ron")) {
-                Err(ConfigError::Parse { field, .. }) => field,
+                Err(e @ ConfigError::Parse { .. }) => {
+                    let message = e.to_string();
+                    let ConfigError::Parse { field, .. } = e else {
+                        unreachable!()
+                    };
+                    (field, message)
+                }
                 other => panic!("{to}: not a parse error: {other:?}"),
             }
         };
+        let field = |from: &str, to: &str| err(from, to).0;
         assert_eq!(
-            err("seeds: [0]", "seeds: [0, -1]").as_deref(),
+            field("seeds: [0]", "seeds: [0, -1]").as_deref(),
             Some("seeds[1]")
         );
         assert_eq!(
-            err("iterations: 10", "iterations: \"10\"").as_deref(),
+            field("iterations: 10", "iterations: \"10\"").as_deref(),
             Some("models[0].iterations")
         );
         assert_eq!(
-            err("samples: [200],", "samples: [200], eval: (steps: \"200\"),").as_deref(),
+            field("samples: [200],", "samples: [200], eval: (steps: \"200\"),").as_deref(),
             Some("eval.steps")
         );
         // `1.5` for an integer: ron reads `1`, then fails on `.5` where a comma should be, so
         // the error is between fields of `eval`.
         assert_eq!(
-            err("samples: [200],", "samples: [200], eval: (steps: 1.5),").as_deref(),
+            field("samples: [200],", "samples: [200], eval: (steps: 1.5),").as_deref(),
             Some("eval")
         );
-        assert_eq!(err("name: \"t\"", "name: 5").as_deref(), Some("name"));
+        assert_eq!(field("name: \"t\"", "name: 5").as_deref(), Some("name"));
         // An optional field written without `Some(...)`: the error says how to write it.
-        let text = GOOD.replace("iterations: 10", "iterations: 10, loss: Mse");
-        let e = ModelAccuracyConfig::from_ron(&text, Path::new("p.ron")).unwrap_err();
-        let message = e.to_string();
-        assert!(message.contains("field `models[0].loss`"), "{message}");
+        let (field, message) = err("iterations: 10", "iterations: 10, loss: Mse");
+        assert_eq!(field.as_deref(), Some("models[0].loss"));
         assert!(message.contains("write `Some(...)` or `None`"), "{message}");
-        // A typo is named by ron itself; the path says where the unknown field is.
-        let text = GOOD.replace("seeds: [0],", "seeds: [0], sedes: [1],");
-        let e = ModelAccuracyConfig::from_ron(&text, Path::new("p.ron")).unwrap_err();
-        let message = e.to_string();
+        // A typo is named by ron itself, and the path too.
+        let (field, message) = err("seeds: [0],", "seeds: [0], sedes: [1],");
+        assert_eq!(field.as_deref(), Some("sedes"));
         assert!(message.starts_with("p.ron:"), "{message}");
-        assert!(message.contains("`sedes`"), "{message}");
-        // Syntax errors keep their position; a config that is not RON at all has no field.
-        let e = ModelAccuracyConfig::from_ron("(name: ", Path::new("p.ron")).unwrap_err();
-        assert!(matches!(e, ConfigError::Parse { .. }), "{e}");
+        // A file cut short: a parse error with its position.
+        assert!(matches!(
+            ModelAccuracyConfig::from_ron("(name: ", Path::new("p.ron")),
+            Err(ConfigError::Parse { .. })
+        ));
     }
 
     /// Offset windows parse, serialise only when chosen (older run directories keep their
