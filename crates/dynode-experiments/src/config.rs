@@ -814,26 +814,29 @@ mod tests {
                 other => panic!("{to}: not a parse error: {other:?}"),
             }
         };
-        let field = |from: &str, to: &str| err(from, to).0;
-        assert_eq!(
-            field("seeds: [0]", "seeds: [0, -1]").as_deref(),
-            Some("seeds[1]")
-        );
-        assert_eq!(
-            field("iterations: 10", "iterations: \"10\"").as_deref(),
-            Some("models[0].iterations")
-        );
-        assert_eq!(
-            field("samples: [200],", "samples: [200], eval: (steps: \"200\"),").as_deref(),
-            Some("eval.steps")
-        );
-        // `1.5` for an integer: ron reads `1`, then fails on `.5` where a comma should be, so
-        // the error is between fields of `eval`.
-        assert_eq!(
-            field("samples: [200],", "samples: [200], eval: (steps: 1.5),").as_deref(),
-            Some("eval")
-        );
-        assert_eq!(field("name: \"t\"", "name: 5").as_deref(), Some("name"));
+        for (from, to, want) in [
+            ("seeds: [0]", "seeds: [0, -1]", "seeds[1]"),
+            (
+                "iterations: 10",
+                "iterations: \"10\"",
+                "models[0].iterations",
+            ),
+            (
+                "samples: [200],",
+                "samples: [200], eval: (steps: \"200\"),",
+                "eval.steps",
+            ),
+            // `1.5` for an integer: ron reads `1`, then fails on `.5` where a comma should
+            // be, so the error is between fields of `eval`.
+            (
+                "samples: [200],",
+                "samples: [200], eval: (steps: 1.5),",
+                "eval",
+            ),
+            ("name: \"t\"", "name: 5", "name"),
+        ] {
+            assert_eq!(err(from, to).0.as_deref(), Some(want), "{to}");
+        }
         // An optional field written without `Some(...)`: the error says how to write it.
         let (field, message) = err("iterations: 10", "iterations: 10, loss: Mse");
         assert_eq!(field.as_deref(), Some("models[0].loss"));
