@@ -217,16 +217,23 @@ fn save(
 /// reads back as no value (or fails), so the run's result would be lost or unreadable. Returns
 /// are finite unless the policy itself produced NaN (a diverged agent, worth stopping on).
 fn check_finite_returns(s: &AgentSummary) -> Result<()> {
-    for (i, e) in s.evals.iter().enumerate() {
-        if let Some((j, r)) = e.returns.iter().enumerate().find(|(_, r)| !r.is_finite()) {
-            bail!(
-                "summary field evals[{i}].returns[{j}] (env step {}) is {r}: the agent diverged; \
-                 summary.json is not written",
-                e.step
-            );
-        }
+    if let Some((i, j, e)) = first_non_finite_return(&s.evals) {
+        bail!(
+            "summary field evals[{i}].returns[{j}] (env step {}) is {}: the agent diverged; \
+             summary.json is not written",
+            e.step,
+            e.returns[j]
+        );
     }
     Ok(())
+}
+
+/// The first evaluation return that is not finite: `(evaluation, episode, evaluation)`.
+fn first_non_finite_return(evals: &[EvalRecord]) -> Option<(usize, usize, &EvalRecord)> {
+    evals.iter().enumerate().find_map(|(i, e)| {
+        let j = e.returns.iter().position(|r| !r.is_finite())?;
+        Some((i, j, e))
+    })
 }
 
 /// Checks that the checkpoint `ck` at `ck_path` is this run's: `spec`'s RL config and (if
@@ -345,8 +352,9 @@ fn execute_inner(spec: &AgentRunSpec, dir: &Path, opts: &RunOptions) -> Result<A
 
 /// An unfinished agent run's evaluations so far, read from its `checkpoint.json` alone (the
 /// networks and the replay buffer are not loaded): a summary at the checkpoint's env step, for
-/// `dynode report --partial`, with the run's total env steps. `None` when `dir` is not an agent run or has no checkpoint yet;
-/// an error when the checkpoint is another run's or its evaluations are impossible.
+/// `dynode report --partial`, with the run's total env steps. `None` when `dir` is not an
+/// agent run or has no checkpoint yet; an error when the checkpoint is another run's or its
+/// evaluations are impossible.
 pub fn partial_summary(dir: &Path) -> Result<Option<(AgentSummary, u64)>> {
     let Ok(spec) = crate::rundir::read_spec::<AgentRunSpec>(dir) else {
         return Ok(None);
@@ -360,12 +368,7 @@ pub fn partial_summary(dir: &Path) -> Result<Option<(AgentSummary, u64)>> {
     let t = &ck.trainer;
     t.validate_evals()
         .map_err(|e| anyhow::anyhow!("{} is corrupt: {e}", ck_path.display()))?;
-    if let Some((i, e)) = t
-        .evals
-        .iter()
-        .enumerate()
-        .find(|(_, e)| e.returns.iter().any(|r| !r.is_finite()))
-    {
+    if let Some((i, _, e)) = first_non_finite_return(&t.evals) {
         bail!(
             "{} is corrupt: evals[{i}] (env step {}) has a return that is not finite",
             ck_path.display(),
@@ -424,4 +427,28 @@ pub fn load_trainer(dir: &Path) -> Result<Trainer> {
     let env = crate::tasks::make(&ck.trainer.env_name)?;
     Trainer::from_checkpoint(&ck.trainer, env)
         .with_context(|| format!("restoring checkpoint {}", ck_path.display()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Both the summary check and `--partial` name the first non-finite return by its
+    /// evaluation and episode.
+    #[test]
+    fn the_first_non_finite_return_is_found() {
+        let eval = |step, returns: &[f64]| EvalRecord {
+            step,
+            returns: returns.to_vec(),
+        };
+        let good = [eval(10, &[1.0, 2.0]), eval(20, &[3.0, -4.0])];
+        assert!(first_non_finite_return(&good).is_none());
+        let bad = [
+            eval(10, &[1.0, 2.0]),
+            eval(20, &[3.0, f64::NAN]),
+            eval(30, &[f64::INFINITY, 0.0]),
+        ];
+        let (i, j, e) = first_non_finite_return(&bad).unwrap();
+        assert_eq!((i, j, e.step), (1, 1, 20));
+    }
 }
