@@ -79,6 +79,9 @@ impl Default for RewardHeadConfig {
     }
 }
 
+/// The latest revision of the training rules ([`ModelConfig::training_rules`]).
+pub const TRAINING_RULES: u32 = 2;
+
 /// A dynamics model's full configuration. Defaults follow the DyNODE reference code.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -233,6 +236,24 @@ impl ModelConfig {
         match self.kind {
             ModelKind::Nn => 1,
             ModelKind::DyNode { window, .. } => window,
+        }
+    }
+
+    /// The revision of this crate's training rules that decides this config's results, for
+    /// run directories and checkpoints to tell results of older builds from this one's
+    /// ([`TRAINING_RULES`] is the latest). A revision changes the results of some configs
+    /// only; each config names the latest revision that changed its own:
+    ///
+    /// - 1: every config, before 2026-12-24.
+    /// - 2: a reward head trains on every step of a window (revision 1: on the first step
+    ///   only, so with windows longer than one step it never saw an episode's last
+    ///   transitions). Configs with a reward head and a window above 1 are at revision 2;
+    ///   the others did not change.
+    pub fn training_rules(&self) -> u32 {
+        if self.reward_head.is_some() && self.window() > 1 {
+            2
+        } else {
+            1
         }
     }
 

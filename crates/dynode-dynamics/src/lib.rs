@@ -90,7 +90,7 @@ mod shared;
 mod train;
 
 pub use checkpoint::{CHECKPOINT_VERSION, CorruptCheckpoint, ModelCheckpoint};
-pub use config::{Loss, ModelConfig, ModelKind, RewardHeadConfig, Solver};
+pub use config::{Loss, ModelConfig, ModelKind, RewardHeadConfig, Solver, TRAINING_RULES};
 pub use dataset::{Dataset, Rollout, Windows};
 pub use dynode::{DyNode, NeuralOde};
 pub use error::{DynamicsError, Result, field_path};

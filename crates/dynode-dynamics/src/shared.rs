@@ -33,6 +33,9 @@ pub struct Prepared<T> {
     pub rewards: Vec<T>,
     /// `steps x [batch]`: each transition's duration in seconds; empty for fixed-step data.
     pub dts: Vec<T>,
+    /// `steps x [batch, obs]`: the state before each step (the start, then `targets` but the
+    /// last), the reward head's input; empty without a reward head or for one-step windows.
+    pub reward_states: Vec<T>,
 }
 
 impl<T: Scalar> Prepared<T> {
@@ -53,6 +56,7 @@ impl<T> Prepared<T> {
             targets: Vec::new(),
             rewards: Vec::new(),
             dts: Vec::new(),
+            reward_states: Vec::new(),
         }
     }
 }
@@ -293,16 +297,34 @@ impl<T: Scalar> Core<T> {
         p.rewards.extend(w.rewards.iter().map(|&r| T::from_f64(r)));
         p.dts.clear();
         p.dts.extend(w.dts.iter().map(|&d| T::from_f64(d)));
+        p.reward_states.clear();
+        if self.reward.is_some() && p.steps > 1 {
+            // The state before each step: the start, then the recorded states.
+            let before_last = (p.steps - 1) * p.batch * self.obs_dim;
+            p.reward_states.extend_from_slice(&p.start);
+            p.reward_states.extend_from_slice(&p.targets[..before_last]);
+        }
         Ok(())
     }
 
-    /// The reward head's MSE on the first step of every window.
+    /// The reward head's MSE over every step of every window ([training rules] revision 2):
+    /// step 0 on the window's (noisy) start, step `k >= 1` on the recorded state before it
+    /// (`targets[k - 1]`). Revision 1 used step 0 only, so a reward that only ever comes on
+    /// an episode's last transition (mountain car's goal) was never seen when windows are
+    /// longer than one step (they never run past a terminal).
+    ///
+    /// [training rules]: crate::ModelConfig::training_rules
     fn reward_loss<'t>(&self, tape: &'t Tape<T>, p: &Prepared<T>) -> Option<Var<'t, T>> {
         let head = self.reward.as_ref()?;
-        let (b, o, a) = (p.batch, self.obs_dim, self.act_dim);
-        let s = tape.constant(&p.start, b, o);
-        let act = tape.constant(&p.actions[..b * a], b, a);
-        let r = tape.constant(&p.rewards[..b], b, 1);
+        let (rows, o, a) = (p.batch * p.steps, self.obs_dim, self.act_dim);
+        let states = if p.steps == 1 {
+            &p.start
+        } else {
+            &p.reward_states
+        };
+        let s = tape.constant(states, rows, o);
+        let act = tape.constant(&p.actions, rows, a);
+        let r = tape.constant(&p.rewards, rows, 1);
         Some(
             (head.forward(tape.concat_cols(&[s, act])) - r)
                 .square()

@@ -188,6 +188,91 @@ fn small_config(kind: ModelKind) -> ModelConfig {
     cfg
 }
 
+/// The reward head trains on every step of a window (training rules revision 2): its loss is
+/// the MSE of its predictions at the state before each step, and a reward that comes only on
+/// a window's last step is learned. Revision 1 trained it on the first step only: with these
+/// windows it never saw a non-zero reward, so the last assertion fails under it.
+#[test]
+fn reward_head_trains_on_every_step_of_a_window() {
+    let (batch, steps, o, a) = (4, 3, 2, 1);
+    let mut cfg = small_config(ModelKind::DyNode {
+        solver: Solver::Rk4,
+        window: steps,
+        substeps: 1,
+    });
+    cfg.normalize = false; // predict_reward then sees the training inputs as they are
+    cfg.state_noise_std = 0.0;
+    cfg.optimizer.lr = 3e-3; // 12 rows to fit: converges in a few hundred steps
+    cfg.reward_head = Some(dynode_dynamics::RewardHeadConfig {
+        hidden: vec![16, 16],
+        ..Default::default()
+    });
+    assert_eq!(cfg.training_rules(), 2);
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let mut uniform =
+        |n: usize| -> Vec<f64> { (0..n).map(|_| rng.random_range(-1.0..1.0)).collect() };
+    let mut w = Windows::zeros(batch, steps, o, a);
+    w.start = uniform(batch * o);
+    w.actions = uniform(steps * batch * a);
+    w.targets = uniform(steps * batch * o);
+    // Reward 0.8 on the last step of every window only (mountain car's goal is the last
+    // transition of its episode, which a window never runs past).
+    w.rewards = (0..steps * batch)
+        .map(|i| if i / batch == steps - 1 { 0.8 } else { 0.0 })
+        .collect();
+    let mut m = DyNode::<f64>::new(&cfg, o, a, 0.05).unwrap();
+    // The states before each step: the start, then the recorded states.
+    let before: Vec<f64> = w
+        .start
+        .iter()
+        .chain(&w.targets[..(steps - 1) * batch * o])
+        .copied()
+        .collect();
+    let predicted = |m: &DyNode<f64>, k: usize| {
+        m.predict_reward(
+            &before[k * batch * o..(k + 1) * batch * o],
+            w.actions_at(k),
+            batch,
+        )
+        .unwrap()
+        .unwrap()
+    };
+    let expected: f64 = (0..steps)
+        .flat_map(|k| {
+            let r = &w.rewards[k * batch..(k + 1) * batch];
+            predicted(&m, k)
+                .into_iter()
+                .zip(r)
+                .map(|(p, r)| (p - r) * (p - r))
+                .collect::<Vec<_>>()
+        })
+        .sum::<f64>()
+        / (steps * batch) as f64;
+    let first_only: f64 = predicted(&m, 0).iter().map(|p| p * p).sum::<f64>() / batch as f64;
+    let got = m.train_on_batch(&w).unwrap().reward_loss.unwrap();
+    assert!(
+        (got - expected).abs() < 1e-12,
+        "reward loss {got}, the MSE over all steps {expected}"
+    );
+    assert!(
+        (got - first_only).abs() > 1e-3,
+        "{got} is the first step's MSE {first_only}"
+    );
+    for _ in 0..600 {
+        m.train_on_batch(&w).unwrap();
+    }
+    let last = predicted(&m, steps - 1);
+    assert!(
+        last.iter().all(|&p| (p - 0.8).abs() < 0.1),
+        "last-step rewards predicted {last:?}"
+    );
+    let first = predicted(&m, 0);
+    assert!(
+        first.iter().all(|&p| p.abs() < 0.1),
+        "first-step rewards predicted {first:?}"
+    );
+}
+
 #[test]
 fn checkpoints_round_trip_and_resume_bit_for_bit() {
     let data = linear_dataset(5, 20, 0.05, 3);

@@ -55,6 +55,9 @@ impl DirSpec for AgentRunSpec {
     fn set_experiment(&mut self, name: &str) {
         self.experiment = name.to_string();
     }
+    fn training_rules(&self) -> u32 {
+        self.training_rules
+    }
     fn summary_mismatch(&self, s: &AgentSummary) -> Option<String> {
         mismatches([
             label_mismatch("task", s.task.as_str(), "task", &self.task),

@@ -796,6 +796,7 @@ fn train_model(a: TrainModelArgs, out: &mut Output) -> Result<()> {
         }
         model.seed = a.seed;
         let spec = RunSpec {
+            training_rules: model.training_rules(),
             experiment: "train-model".into(),
             task: crate::tasks::canonical(&a.task).map_or_else(|_| a.task.clone(), str::to_string),
             model,

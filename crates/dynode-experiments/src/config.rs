@@ -629,6 +629,7 @@ impl ModelAccuracyConfig {
                         let mut model = model.clone();
                         model.seed = seed;
                         out.push(RunSpec {
+                            training_rules: model.training_rules(),
                             experiment: self.name.clone(),
                             task: task.clone(),
                             model,
@@ -673,6 +674,57 @@ pub struct RunSpec {
     /// specs of the built-in tasks.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub logs: Option<crate::logdata::LogRun>,
+    /// The revision of the training rules the run is made under: its model's
+    /// [`ModelConfig::training_rules`] (see [`TrainingRules`]).
+    #[serde(
+        default = "TrainingRules::first",
+        skip_serializing_if = "TrainingRules::is_first"
+    )]
+    pub training_rules: u32,
+}
+
+/// How a run spec records the revision of the training rules its results are made under
+/// ([`ModelConfig::training_rules`]), so that a run directory made by a build whose rules for
+/// that run have changed since is refused rather than resumed (or skipped as finished) under
+/// other rules. The field is written only above revision 1: the `config.ron` of a run that no
+/// revision has changed (and its spec hash) stays what older builds wrote.
+pub struct TrainingRules;
+
+impl TrainingRules {
+    /// Revision 1, which a `config.ron` without the field was written under.
+    pub fn first() -> u32 {
+        1
+    }
+
+    /// Whether `r` is revision 1 (the field is then left out).
+    pub fn is_first(r: &u32) -> bool {
+        *r == 1
+    }
+
+    /// Checks that a spec's recorded revision `recorded` is the one this build gives its model
+    /// (`model`: `None` for a run without one).
+    pub fn check(
+        recorded: u32,
+        model: Option<&ModelConfig>,
+        path: &Path,
+    ) -> Result<(), ConfigError> {
+        let current = model.map_or(1, ModelConfig::training_rules);
+        if recorded == current {
+            return Ok(());
+        }
+        Err(ConfigError::invalid(
+            path,
+            "training_rules",
+            format!(
+                "{recorded}: this run is made under revision {current} of the training rules by                  this build{}; its results would not be the recorded revision's. Run it with                  the build that wrote it, or in a new directory",
+                if recorded < current {
+                    " (a learned reward head now trains on every step of a model window, not                      the first only)"
+                } else {
+                    ""
+                }
+            ),
+        ))
+    }
 }
 
 impl RunSpec {
@@ -701,6 +753,7 @@ impl RunSpec {
     /// and the spec's field (`task`, `model.iterations`, `samples`, `eval.seed`, ...).
     pub fn validate(&self, path: &Path) -> Result<(), ConfigError> {
         check_name(&self.experiment, path).map_err(|e| e.within("experiment"))?;
+        TrainingRules::check(self.training_rules, Some(&self.model), path)?;
         if let Some(logs) = &self.logs {
             check_name(&self.task, path).map_err(|e| e.within("task"))?;
             logs.source
@@ -772,6 +825,35 @@ mod tests {
         assert_eq!(field(&|s| s.data.max_len = 0), "data.max_len");
         assert_eq!(field(&|s| s.output.log_every = 0), "output.log_every");
         assert_eq!(field(&|s| s.experiment = "a/b".into()), "experiment");
+    }
+
+    /// A run spec whose recorded training rules are not the ones this build gives its model
+    /// (an older build's config.ron, run with `train-model --config`) is an error naming the
+    /// field; a model without a reward head, or with one-step windows, is at revision 1.
+    #[test]
+    fn run_specs_record_their_training_rules() {
+        let c = ModelAccuracyConfig::from_ron(GOOD, Path::new("good.ron")).unwrap();
+        let mut spec = c.runs().remove(0);
+        assert_eq!(spec.training_rules, 1);
+        spec.model.reward_head = Some(Default::default());
+        assert_eq!(
+            spec.model.training_rules(),
+            1,
+            "the NN's windows are one step"
+        );
+        spec.model = ModelConfig::dynode_rk4();
+        spec.model.reward_head = Some(Default::default());
+        let e = spec.validate(Path::new("s.ron")).unwrap_err().to_string();
+        assert!(
+            e.starts_with("s.ron: field `training_rules`: 1: this run is made under revision 2"),
+            "{e}"
+        );
+        spec.training_rules = spec.model.training_rules();
+        let e = spec.validate(Path::new("s.ron"));
+        assert!(
+            !matches!(&e, Err(ConfigError::Invalid { field, .. }) if field == "training_rules"),
+            "{e:?}"
+        );
     }
 
     /// Configs (and run directories' config.ron) of earlier versions, which called the

@@ -151,12 +151,12 @@ impl ConfigFile for Fig3Config {
 impl Fig3Config {
     /// The SAC agent run.
     pub fn agent_run(&self) -> AgentRunSpec {
-        AgentRunSpec {
-            experiment: self.name.clone(),
-            task: TASK.into(),
-            rl: self.agent.clone(),
-            output: self.agent_output.clone(),
-        }
+        AgentRunSpec::new(
+            &self.name,
+            TASK,
+            self.agent.clone(),
+            self.agent_output.clone(),
+        )
     }
 }
 

@@ -140,6 +140,9 @@ pub trait DirSpec: Clone + PartialEq + Serialize + DeserializeOwned {
     /// clauses joined by `; `; `None` if nothing. A stamped summary must agree too: the spec
     /// hash does not cover these labels, which the summary holds on its own.
     fn summary_mismatch(&self, s: &Self::Summary) -> Option<String>;
+    /// The revision of the training rules the spec records
+    /// ([`TrainingRules`](crate::config::TrainingRules)).
+    fn training_rules(&self) -> u32;
 }
 
 /// The `summary_mismatch` clause of a label, if the summary's `ours` is not config.ron's
@@ -533,7 +536,15 @@ pub fn claim_dir<T: DirSpec>(spec: &T, dir: &Path) -> Result<RunDir<T>> {
                 if &old == spec {
                     return Ok(claimed(&text, lock));
                 }
-                "its config.ron is another run's".to_string()
+                let (then, now) = (old.training_rules(), spec.training_rules());
+                if then != now {
+                    // Resuming, or skipping it as finished, would give results of two rules.
+                    format!(
+                        "its config.ron records revision {then} of the training rules, this                          build makes the run under revision {now}: its checkpoint and results                          are another build's; keep them with the build that made them"
+                    )
+                } else {
+                    "its config.ron is another run's".to_string()
+                }
             }
             Err(e) => format!("its config.ron is not a config of this kind of run: {e}"),
         };
@@ -1356,6 +1367,67 @@ pub(crate) mod tests {
         assert_ne!(hash_of(&other), hash_of(&table1));
         let err = claim_dir(&other, dir).unwrap_err().to_string();
         assert!(err.contains("holds a different run"), "{err}");
+    }
+
+    /// A run directory written before the training rules of its run changed (DyNODE-SAC's
+    /// reward head, revision 2) is refused, never resumed or skipped as finished under mixed
+    /// rules; the runs that no revision changed (SAC, MVE-SAC's one-step windows, Table 1's
+    /// models without a reward head) keep their config.ron text, so their directories (and
+    /// spec hashes) stay valid.
+    #[test]
+    fn a_run_dir_of_older_training_rules_is_refused() {
+        use crate::config::ConfigFile as _;
+        use crate::config::agent::AgentConfig;
+        let runs = AgentConfig::from_ron(
+            include_str!("../../../configs/quick/fig8.ron"),
+            Path::new("configs/quick/fig8.ron"),
+        )
+        .unwrap()
+        .runs();
+        let rules: Vec<(&str, u32)> = runs
+            .iter()
+            .map(|r| (r.rl.algorithm.name(), r.training_rules))
+            .collect();
+        assert_eq!(
+            rules,
+            [
+                ("sac", 1),
+                ("sac", 1),
+                ("mve-sac", 1),
+                ("mve-sac", 1),
+                ("dynode-sac", 2),
+                ("dynode-sac", 2)
+            ]
+        );
+        for r in &runs[..4] {
+            assert!(!to_ron(r).contains("training_rules"), "{}", to_ron(r));
+        }
+        assert!(
+            quick_run().training_rules == 1 && !to_ron(&quick_run()).contains("training_rules")
+        );
+        let dynode = &runs[4];
+        let text = to_ron(dynode);
+        assert!(text.contains("    training_rules: 2,\n"), "{text}");
+        // The config.ron an older build wrote for the same run.
+        let dir = scratch("old-rules");
+        let dir = dir.path();
+        let old = text.replace("    training_rules: 2,\n", "");
+        write_atomic(&dir.join(files::CONFIG), old.as_bytes()).unwrap();
+        let err = claim_dir(dynode, dir).unwrap_err().to_string();
+        assert!(
+            err.contains("holds a different run")
+                && err.contains("records revision 1 of the training rules"),
+            "{err}"
+        );
+        assert_eq!(
+            std::fs::read_to_string(dir.join(files::CONFIG)).unwrap(),
+            old,
+            "untouched"
+        );
+        // The same directory is the run of an unchanged SAC spec.
+        let sac = scratch("old-rules-sac");
+        write_atomic(&sac.path().join(files::CONFIG), to_ron(&runs[0]).as_bytes()).unwrap();
+        claim_dir(&runs[0], sac.path()).unwrap();
     }
 
     #[test]

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use dynode_rl::{Algorithm, RlConfig};
 use serde::{Deserialize, Serialize};
 
-use crate::config::{ConfigError, ConfigFile, LibraryConfigError};
+use crate::config::{ConfigError, ConfigFile, LibraryConfigError, TrainingRules};
 
 /// What an agent run writes besides its metrics and summary.
 ///
@@ -83,9 +83,35 @@ pub struct AgentRunSpec {
     pub rl: RlConfig,
     /// Checkpoints, metrics, recording.
     pub output: AgentOutputConfig,
+    /// The revision of the training rules the run is made under: its model's
+    /// [`ModelConfig::training_rules`](dynode_dynamics::ModelConfig::training_rules), 1 for
+    /// SAC (see [`TrainingRules`]).
+    #[serde(
+        default = "TrainingRules::first",
+        skip_serializing_if = "TrainingRules::is_first"
+    )]
+    pub training_rules: u32,
 }
 
 impl AgentRunSpec {
+    /// The run of `rl` on `task`, under this build's training rules.
+    pub fn new(experiment: &str, task: &str, rl: RlConfig, output: AgentOutputConfig) -> Self {
+        let training_rules = Self::rules_of(&rl);
+        AgentRunSpec {
+            experiment: experiment.to_string(),
+            task: task.to_string(),
+            rl,
+            output,
+            training_rules,
+        }
+    }
+
+    /// The revision of the training rules this build makes a run of `rl` under.
+    pub fn rules_of(rl: &RlConfig) -> u32 {
+        rl.model_config()
+            .map_or(TrainingRules::first(), |m| m.training_rules())
+    }
+
     /// The run's directory relative to an output directory:
     /// `runs/<task>/<algorithm>/seed<seed>`.
     pub fn rel_dir(&self) -> PathBuf {
@@ -216,12 +242,12 @@ impl AgentConfig {
                     let mut rl = self.rl.clone();
                     rl.algorithm = algorithm;
                     rl.seed = seed;
-                    out.push(AgentRunSpec {
-                        experiment: self.name.clone(),
-                        task: task.clone(),
+                    out.push(AgentRunSpec::new(
+                        &self.name,
+                        &task,
                         rl,
-                        output: self.output.clone(),
-                    });
+                        self.output.clone(),
+                    ));
                 }
             }
         }

@@ -102,6 +102,7 @@ impl FitConfig {
             self.eval.sequences,
         )?;
         let spec = RunSpec {
+            training_rules: model.training_rules(),
             experiment: "fit".into(),
             task: self.name.clone(),
             model,
