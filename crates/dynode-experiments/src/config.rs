@@ -716,9 +716,12 @@ impl TrainingRules {
             path,
             "training_rules",
             format!(
-                "{recorded}: this run is made under revision {current} of the training rules by                  this build{}; its results would not be the recorded revision's. Run it with                  the build that wrote it, or in a new directory",
+                "{recorded}: this run is made under revision {current} of the training rules by \
+                 this build{}; its results would not be the recorded revision's. Run it with \
+                 the build that wrote it, or in a new directory",
                 if recorded < current {
-                    " (a learned reward head now trains on every step of a model window, not                      the first only)"
+                    " (a learned reward head now trains on every step of a model window, not \
+                     the first only)"
                 } else {
                     ""
                 }

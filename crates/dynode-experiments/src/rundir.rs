@@ -540,7 +540,9 @@ pub fn claim_dir<T: DirSpec>(spec: &T, dir: &Path) -> Result<RunDir<T>> {
                 if then != now {
                     // Resuming, or skipping it as finished, would give results of two rules.
                     format!(
-                        "its config.ron records revision {then} of the training rules, this                          build makes the run under revision {now}: its checkpoint and results                          are another build's; keep them with the build that made them"
+                        "its config.ron records revision {then} of the training rules, this \
+                         build makes the run under revision {now}: its checkpoint and results \
+                         are another build's; keep them with the build that made them"
                     )
                 } else {
                     "its config.ron is another run's".to_string()
