@@ -717,8 +717,9 @@ impl TrainingRules {
             "training_rules",
             format!(
                 "{recorded}: this run is made under revision {current} of the training rules by \
-                 this build{}; its results would not be the recorded revision's. Run it with \
-                 the build that wrote it, or in a new directory",
+                 this build{}, whose results are not the recorded revision's: run it with \
+                 the build that wrote it, or write `training_rules: {current}` to make it anew \
+                 under this build's rules (in a new directory)",
                 if recorded < current {
                     " (a learned reward head now trains on every step of a model window, not \
                      the first only)"
