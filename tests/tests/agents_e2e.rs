@@ -363,27 +363,32 @@ fn corrupt_agent_config_and_checkpoint_give_clear_errors() {
     let summary = std::fs::read(done.join("summary.json")).unwrap();
 
     let bad = root.join("bad.ron");
-    for (from, to, want) in [
-        ("seeds: [0],", "seeds: [0],\n    colour: 1,", "bad.ron:6:"),
-        ("total_steps: 400", "total_steps: \"many\"", "bad.ron:7:"),
+    // Each wrong config once; every part its error must name.
+    let cases: [(&str, &str, &[&str]); 6] = [
+        (
+            "seeds: [0],",
+            "seeds: [0],\n    colour: 1,",
+            &["bad.ron:6:"],
+        ),
         (
             "total_steps: 400",
             "total_steps: \"many\"",
-            "field `rl.total_steps`: Expected integer",
+            &["bad.ron:7:", "field `rl.total_steps`: Expected integer"],
         ),
-        (r#"["sac"]"#, r#"["ppo"]"#, "field `algorithms[0]`"),
+        (r#"["sac"]"#, r#"["ppo"]"#, &["field `algorithms[0]`"]),
         (
             "batch_size: 16)",
             "batch_size: 0)",
-            "field `rl.sac.batch_size`",
+            &["field `rl.sac.batch_size`"],
         ),
         (
             "log_every: 50",
             "log_every: 30",
-            "field `output.checkpoint_every`",
+            &["field `output.checkpoint_every`"],
         ),
-        ("mountaincar-continuous", "pendulum", "field `tasks[0]`"),
-    ] {
+        ("mountaincar-continuous", "pendulum", &["field `tasks[0]`"]),
+    ];
+    for (from, to, wants) in cases {
         std::fs::write(&bad, sac_only.replace(from, to)).unwrap();
         let msg = format!(
             "{:#}",
@@ -397,10 +402,12 @@ fn corrupt_agent_config_and_checkpoint_give_clear_errors() {
             ])
             .unwrap_err()
         );
-        assert!(
-            msg.contains("bad.ron") && msg.contains(want),
-            "{want}: {msg}"
-        );
+        for want in wants {
+            assert!(
+                msg.contains("bad.ron") && msg.contains(want),
+                "{want}: {msg}"
+            );
+        }
     }
     // A corrupt checkpoint of an interrupted run: an error naming the file, which is kept.
     let longer = root.join("longer.ron");
