@@ -16,7 +16,7 @@ use crate::outln;
 use crate::output::Output;
 use crate::paper::{PAPER_MODELS, PAPER_TABLE1, PaperRow};
 use crate::results::Collection;
-use crate::rundir::write_atomic;
+use crate::rundir::{RunKind, write_atomic};
 use crate::stats::{DIVERGED_RATIO, SeedStats, mean_std};
 
 /// A Table 1 row: label, our task (if we have one), the paper's values (if any).
@@ -854,6 +854,31 @@ fn has_curves(c: &Collection, samples: usize) -> bool {
 
 /// Table 1's note on runs read from earlier reports' runs.csv files: which files, and that
 /// Figure 4 and the evaluation protocol need run directories.
+/// The reported runs of `kind` made under another revision of the training rules than this
+/// build's ([`Collection::other_rules`]), so that an older build's results are not read as
+/// this one's; empty if none.
+fn other_rules_markdown(c: &Collection, kind: RunKind) -> String {
+    let runs: Vec<_> = c.other_rules.iter().filter(|r| r.kind == kind).collect();
+    if runs.is_empty() {
+        return String::new();
+    }
+    let mut md = String::from(
+        "\nMade under another revision of the training rules than this build's (included: \
+         their results are the build's that made them, which this build would not reproduce; \
+         docs/dynamics.md, \"Training rules\"):\n",
+    );
+    for r in runs {
+        let _ = writeln!(
+            md,
+            "- {}: revision {} (this build: {})",
+            r.dir.display(),
+            r.recorded,
+            r.current
+        );
+    }
+    md
+}
+
 fn from_csv(c: &Collection) -> String {
     let mut md = String::new();
     if c.csv_files.is_empty() {
@@ -888,7 +913,7 @@ pub fn write_report(c: &Collection, out: &Path, fig4_samples: usize) -> Result<R
             c.csv_files.len()
         );
     }
-    let unfinished = || {
+    let unfinished = |kind: RunKind| {
         let mut md = String::new();
         if !c.unfinished.is_empty() {
             let _ = writeln!(md, "\nUnfinished or failed runs (not included):");
@@ -896,6 +921,7 @@ pub fn write_report(c: &Collection, out: &Path, fig4_samples: usize) -> Result<R
                 let _ = writeln!(md, "- {}", d.display());
             }
         }
+        md.push_str(&other_rules_markdown(c, kind));
         md
     };
     let mut files = ReportFiles::default();
@@ -911,7 +937,7 @@ pub fn write_report(c: &Collection, out: &Path, fig4_samples: usize) -> Result<R
             md.push('\n');
             md.push_str(&agreement.markdown());
         }
-        md.push_str(&unfinished());
+        md.push_str(&unfinished(RunKind::Model));
         md.push_str(&crate::provenance::markdown(
             c.groups.values().flatten().map(|r| {
                 (
@@ -980,7 +1006,7 @@ pub fn write_report(c: &Collection, out: &Path, fig4_samples: usize) -> Result<R
                 let _ = writeln!(md, "- {}: env step {step} of {total}", d.display());
             }
         }
-        md.push_str(&unfinished());
+        md.push_str(&unfinished(RunKind::Agent));
         md.push_str(&crate::provenance::markdown(
             c.agents.values().flatten().map(|r| {
                 (

@@ -21,7 +21,7 @@ use crate::paper::{PAPER_MODELS, PAPER_TABLE1};
 use crate::provenance::Stretch;
 use crate::rundir::{
     MetricsCsv, RunKind, SUMMARY_REMEDY, SummaryFile, check_summary_in, check_summary_values,
-    files, summary_kind,
+    files, read_spec, summary_kind,
 };
 use crate::stats::{SeedStats, diverged};
 
@@ -309,6 +309,46 @@ pub struct Collection {
     /// Earlier reports' `runs.csv` files whose runs were read ([`read_runs_csv`]): their runs
     /// have numbers but no curves.
     pub csv_files: Vec<PathBuf>,
+    /// Reported runs made under another revision of the training rules than this build gives
+    /// them ([`crate::config::TrainingRules`]): the directory, its kind, the revision its
+    /// config.ron records and this build's. Their results are the older build's.
+    pub other_rules: Vec<OtherRules>,
+}
+
+/// A reported run of another revision of the training rules ([`Collection::other_rules`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct OtherRules {
+    /// The run directory.
+    pub dir: PathBuf,
+    /// Its kind.
+    pub kind: RunKind,
+    /// The revision its config.ron records.
+    pub recorded: u32,
+    /// The revision this build makes the run under.
+    pub current: u32,
+}
+
+impl OtherRules {
+    /// The run in `dir` of `kind` if its config.ron records another revision than this
+    /// build's; `None` also when config.ron does not read (the summary checks report that).
+    fn of(dir: &Path, kind: RunKind) -> Option<OtherRules> {
+        let (recorded, current) = match kind {
+            RunKind::Agent => {
+                let s: AgentRunSpec = read_spec(dir).ok()?;
+                (s.training_rules, AgentRunSpec::rules_of(&s.rl))
+            }
+            RunKind::Model => {
+                let s: RunSpec = read_spec(dir).ok()?;
+                (s.training_rules, s.model.training_rules())
+            }
+        };
+        (recorded != current).then(|| OtherRules {
+            dir: dir.to_path_buf(),
+            kind,
+            recorded,
+            current,
+        })
+    }
 }
 
 impl Collection {
@@ -420,6 +460,7 @@ pub fn collect_with(paths: &[PathBuf], partial: Option<PartialReader>) -> Result
             match partial.map(|read| read(d)).transpose()?.flatten() {
                 Some((s, total)) => {
                     c.partial.push((d.clone(), s.steps, total));
+                    c.other_rules.extend(OtherRules::of(d, RunKind::Agent));
                     c.agents
                         .entry((s.task.clone(), s.algorithm.clone()))
                         .or_default()
@@ -429,7 +470,9 @@ pub fn collect_with(paths: &[PathBuf], partial: Option<PartialReader>) -> Result
             }
             continue;
         }
-        match Summary::read(d)? {
+        let summary = Summary::read(d)?;
+        c.other_rules.extend(OtherRules::of(d, summary.kind()));
+        match summary {
             Summary::Model(s) => c
                 .groups
                 .entry((s.task.clone(), s.model.clone(), s.samples))
@@ -693,6 +736,56 @@ mod tests {
     }
 
     /// A diverged model's summary (NaN loss, infinite errors: JSON `null`) reads back, as NaN.
+    /// A reported run whose config.ron records an older revision of the training rules than
+    /// this build gives it is listed, and its report says so; a run at this build's revision
+    /// is not.
+    #[test]
+    fn runs_of_older_training_rules_are_listed_in_the_report() {
+        let out = scratch("older-rules");
+        let out = out.path();
+        let mut spec = quick_run();
+        spec.model.kind = dynode_dynamics::ModelConfig::dynode_rk4().kind;
+        spec.model.reward_head = Some(Default::default());
+        spec.training_rules = spec.model.training_rules();
+        let mut old = spec.clone();
+        old.seed += 1;
+        old.model.seed = old.seed;
+        for (s, text) in [
+            (&spec, to_ron(&spec)),
+            (&old, to_ron(&old).replace("    training_rules: 2,\n", "")),
+        ] {
+            let run = out.join(s.rel_dir());
+            std::fs::create_dir_all(&run).unwrap();
+            std::fs::write(run.join(files::CONFIG), text).unwrap();
+            save_summary(&run.join(files::SUMMARY), &model_summary(s, "")).unwrap();
+        }
+        let c = collect(&[out.to_path_buf()]).unwrap();
+        assert_eq!(
+            c.other_rules,
+            vec![OtherRules {
+                dir: out.join(old.rel_dir()),
+                kind: RunKind::Model,
+                recorded: 1,
+                current: 2,
+            }]
+        );
+        let report = scratch("older-rules-report");
+        crate::report::write_report(&c, report.path(), 1000).unwrap();
+        let md = std::fs::read_to_string(report.path().join("table1.md")).unwrap();
+        let line = format!(
+            "- {}: revision 1 (this build: 2)",
+            out.join(old.rel_dir()).display()
+        );
+        assert!(
+            md.contains("another revision of the training rules") && md.contains(&line),
+            "{md}"
+        );
+        assert!(
+            !md.contains(&out.join(spec.rel_dir()).display().to_string()),
+            "{md}"
+        );
+    }
+
     #[test]
     fn summaries_with_non_finite_values_stay_readable() {
         let dir = scratch("nan");
