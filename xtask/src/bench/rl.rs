@@ -214,8 +214,8 @@ fn run_products(
     }
     // Model training: every network evaluation of the window forward and backward (input
     // gradients wherever the state depends on the parameters: all but the first evaluation
-    // for DyNODE's rollout, none for the NN's teacher-forced steps); the reward head on the
-    // windows' first step.
+    // for DyNODE's rollout, none for the NN's teacher-forced steps); the reward head on every
+    // step of the windows, one product over `window x batch` rows (training rules revision 2).
     let mb = m.batch_size;
     let t = "model training";
     match m.kind {
@@ -227,7 +227,7 @@ fn run_products(
         }
     }
     if let Some(r) = &head {
-        p.add(t, mlp_gemms(mb, r, false), model_steps);
+        p.add(t, mlp_gemms(m.window() * mb, r, false), model_steps);
     }
     p
 }
