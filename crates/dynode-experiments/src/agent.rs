@@ -58,6 +58,9 @@ impl DirSpec for AgentRunSpec {
     fn training_rules(&self) -> u32 {
         self.training_rules
     }
+    fn current_training_rules(&self) -> u32 {
+        Self::rules_of(&self.rl)
+    }
     fn summary_mismatch(&self, s: &AgentSummary) -> Option<String> {
         mismatches([
             label_mismatch("task", s.task.as_str(), "task", &self.task),

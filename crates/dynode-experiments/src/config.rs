@@ -16,6 +16,8 @@ use std::path::{Path, PathBuf};
 use dynode_dynamics::ModelConfig;
 use serde::{Deserialize, Serialize};
 
+use crate::rundir::DirSpec;
+
 /// A config that could not be read, parsed or validated. The message names the file, the
 /// position or field, and the reason.
 #[derive(Debug, thiserror::Error)]
@@ -701,14 +703,10 @@ impl TrainingRules {
         *r == 1
     }
 
-    /// Checks that a spec's recorded revision `recorded` is the one this build gives its model
-    /// (`model`: `None` for a run without one).
-    pub fn check(
-        recorded: u32,
-        model: Option<&ModelConfig>,
-        path: &Path,
-    ) -> Result<(), ConfigError> {
-        let current = model.map_or(1, ModelConfig::training_rules);
+    /// Checks that the revision `spec` records is the one this build makes its run under
+    /// ([`DirSpec::current_training_rules`]); errors name `path` and field `training_rules`.
+    pub fn check(spec: &impl DirSpec, path: &Path) -> Result<(), ConfigError> {
+        let (recorded, current) = (spec.training_rules(), spec.current_training_rules());
         if recorded == current {
             return Ok(());
         }
@@ -757,7 +755,7 @@ impl RunSpec {
     /// and the spec's field (`task`, `model.iterations`, `samples`, `eval.seed`, ...).
     pub fn validate(&self, path: &Path) -> Result<(), ConfigError> {
         check_name(&self.experiment, path).map_err(|e| e.within("experiment"))?;
-        TrainingRules::check(self.training_rules, Some(&self.model), path)?;
+        TrainingRules::check(self, path)?;
         if let Some(logs) = &self.logs {
             check_name(&self.task, path).map_err(|e| e.within("task"))?;
             logs.source

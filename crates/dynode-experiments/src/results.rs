@@ -20,8 +20,8 @@ use crate::config::agent::AgentRunSpec;
 use crate::paper::{PAPER_MODELS, PAPER_TABLE1};
 use crate::provenance::Stretch;
 use crate::rundir::{
-    MetricsCsv, RunKind, SUMMARY_REMEDY, SummaryFile, check_summary_in, check_summary_values,
-    files, read_spec, summary_kind,
+    DirSpec, MetricsCsv, RunKind, SUMMARY_REMEDY, SummaryFile, check_summary_in,
+    check_summary_values, files, read_spec, summary_kind,
 };
 use crate::stats::{SeedStats, diverged};
 
@@ -332,15 +332,13 @@ impl OtherRules {
     /// The run in `dir` of `kind` if its config.ron records another revision than this
     /// build's; `None` also when config.ron does not read (the summary checks report that).
     fn of(dir: &Path, kind: RunKind) -> Option<OtherRules> {
+        fn revisions<T: DirSpec>(dir: &Path) -> Option<(u32, u32)> {
+            let s: T = read_spec(dir).ok()?;
+            Some((s.training_rules(), s.current_training_rules()))
+        }
         let (recorded, current) = match kind {
-            RunKind::Agent => {
-                let s: AgentRunSpec = read_spec(dir).ok()?;
-                (s.training_rules, AgentRunSpec::rules_of(&s.rl))
-            }
-            RunKind::Model => {
-                let s: RunSpec = read_spec(dir).ok()?;
-                (s.training_rules, s.model.training_rules())
-            }
+            RunKind::Agent => revisions::<AgentRunSpec>(dir)?,
+            RunKind::Model => revisions::<RunSpec>(dir)?,
         };
         (recorded != current).then(|| OtherRules {
             dir: dir.to_path_buf(),

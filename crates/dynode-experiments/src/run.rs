@@ -144,6 +144,9 @@ impl DirSpec for RunSpec {
     fn training_rules(&self) -> u32 {
         self.training_rules
     }
+    fn current_training_rules(&self) -> u32 {
+        self.model.training_rules()
+    }
     fn summary_mismatch(&self, s: &RunSummary) -> Option<String> {
         mismatches([
             label_mismatch("task", s.task.as_str(), "task", &self.task),

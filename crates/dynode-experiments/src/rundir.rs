@@ -143,6 +143,9 @@ pub trait DirSpec: Clone + PartialEq + Serialize + DeserializeOwned {
     /// The revision of the training rules the spec records
     /// ([`TrainingRules`](crate::config::TrainingRules)).
     fn training_rules(&self) -> u32;
+    /// The revision this build makes the spec's run under (its model's
+    /// [`training_rules`](dynode_dynamics::ModelConfig::training_rules), 1 without a model).
+    fn current_training_rules(&self) -> u32;
 }
 
 /// The `summary_mismatch` clause of a label, if the summary's `ours` is not config.ron's
