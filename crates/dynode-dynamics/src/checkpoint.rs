@@ -42,6 +42,12 @@ pub struct ModelCheckpoint<T: Scalar = f32> {
     pub rng: ChaCha8Rng,
     /// Training steps taken.
     pub iteration: u64,
+    /// The revision of the training rules the model was trained under (the writing build's
+    /// [`ModelConfig::training_rules`]); `None` in checkpoints written before they recorded it
+    /// (2026-12-24), which are taken to be this build's. A model restored from a checkpoint of
+    /// another revision predicts, but refuses to train ([`DynamicsError::OtherTrainingRules`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub training_rules: Option<u32>,
 }
 
 /// What makes a checkpoint's values impossible for the model it describes (a hand-edited or
@@ -93,6 +99,19 @@ impl<T: Scalar> ModelCheckpoint<T> {
         Ok(())
     }
 
+    /// [`DynamicsError::OtherTrainingRules`] if the checkpoint records another revision of the
+    /// training rules than this build gives its config: what training the restored model would
+    /// refuse, for a caller that resumes training to say before it starts.
+    pub fn check_training_rules(&self) -> Result<()> {
+        let current = self.config.training_rules();
+        match self.training_rules {
+            Some(recorded) if recorded != current => {
+                Err(DynamicsError::OtherTrainingRules { recorded, current })
+            }
+            _ => Ok(()),
+        }
+    }
+
     /// Moves the parameters (`{prefix}.params.NAME`, `[rows, cols]`) and Adam's moments
     /// (`{prefix}.adam.m.I`, `{prefix}.adam.v.I`) into `arrays`, leaving the metadata: how a
     /// checkpoint file keeps them in a tensor format.
@@ -128,6 +147,7 @@ impl<T: Scalar> Core<T> {
             optimizer: self.adam.state().clone(),
             rng: self.rng.clone(),
             iteration: self.iteration,
+            training_rules: Some(self.trained_under),
         }
     }
 
@@ -167,6 +187,7 @@ impl<T: Scalar> Core<T> {
         self.dt = c.dt;
         self.rng = c.rng.clone();
         self.iteration = c.iteration;
+        self.trained_under = c.training_rules.unwrap_or(self.config.training_rules());
         Ok(())
     }
 }

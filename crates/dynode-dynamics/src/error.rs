@@ -64,6 +64,20 @@ pub enum DynamicsError {
     /// A checkpoint that does not fit this model.
     #[error("checkpoint: {0}")]
     Checkpoint(String),
+    /// Training a model restored from a checkpoint made under another revision of the
+    /// training rules ([`ModelConfig::training_rules`](crate::ModelConfig::training_rules)):
+    /// training on would give a model of two rules. Predicting with it is allowed.
+    #[error(
+        "this model's checkpoint was trained under revision {recorded} of the training rules, \
+         this build trains its config under revision {current}: training on would mix the two \
+         (predicting with it is fine); train it with the build that made it, or anew"
+    )]
+    OtherTrainingRules {
+        /// The revision the checkpoint records.
+        recorded: u32,
+        /// The revision this build gives the model's config.
+        current: u32,
+    },
     /// A checkpoint (or an exported model) whose values cannot be a model's: hand-edited or
     /// damaged. Nothing was restored. (The message includes what is wrong, so it is not also a
     /// `source`.)

@@ -191,6 +191,8 @@ impl<D: Dynamics, T: Scalar> DynamicsModel<T> for Model<D, T> {
         self.core.fit_normalizer(data)
     }
     fn train_step(&mut self, data: &Dataset) -> Result<TrainMetrics> {
+        // Before sampling: a refused step leaves the RNG where it was.
+        self.core.check_trainable()?;
         let h = self.core.config.window();
         let b = self.core.config.batch_size;
         let w = data.sample_windows(b, h, &mut self.core.rng)?;

@@ -77,6 +77,9 @@ pub struct Core<T: Scalar> {
     pub out_affine: Option<OutMap<T>>,
     pub rng: ChaCha8Rng,
     pub iteration: u64,
+    /// The revision of the training rules the parameters were trained under: the config's
+    /// own, or a restored checkpoint's (training then refuses if it is another).
+    pub trained_under: u32,
     pub(crate) prepared: Prepared<T>,
 }
 
@@ -203,6 +206,7 @@ impl<T: Scalar> Core<T> {
             out_affine: None,
             rng,
             iteration: 0,
+            trained_under: config.training_rules(),
             prepared: Prepared::empty(0, 0),
         };
         core.set_normalizer(Normalizer::identity(obs_dim, act_dim))
@@ -332,12 +336,27 @@ impl<T: Scalar> Core<T> {
         )
     }
 
+    /// [`DynamicsError::OtherTrainingRules`] if the parameters were trained under another
+    /// revision of the training rules than this build gives the config (a restored
+    /// checkpoint's): checked before a training step changes anything.
+    pub fn check_trainable(&self) -> Result<()> {
+        let current = self.config.training_rules();
+        if self.trained_under == current {
+            return Ok(());
+        }
+        Err(DynamicsError::OtherTrainingRules {
+            recorded: self.trained_under,
+            current,
+        })
+    }
+
     /// One optimisation step: prepare, record the loss, backward, clip, Adam.
     pub fn train_on_batch(
         &mut self,
         w: &Windows,
         dynamics: &impl Dynamics,
     ) -> Result<TrainMetrics> {
+        self.check_trainable()?;
         self.prepare(w)?;
         self.tape.reset();
         let tape = &self.tape;

@@ -1,6 +1,7 @@
 //! Model tests: DyNODE-Euler with H = 1 is a residual one-step model, path-loss gradients pass
 //! gradcheck, DyNODE recovers a known linear vector field, checkpoints round-trip bit for bit,
-//! bad input (a hand-edited checkpoint included) is an error.
+//! checkpoints of other training rules refuse to train, bad input (a hand-edited checkpoint
+//! included) is an error.
 
 use dynode_autodiff::{GradcheckConfig, Init, gradcheck};
 use dynode_dynamics::{
@@ -328,6 +329,79 @@ fn checkpoints_round_trip_and_resume_bit_for_bit() {
             assert_eq!(b.checkpoint(), before);
         }
     }
+}
+
+/// A checkpoint records the revision of the training rules its model was trained under. A
+/// model restored from one of another revision predicts as it did, but refuses to train on
+/// (which would give a model of two rules), and says so before anything changes; a checkpoint
+/// written before checkpoints recorded it is taken to be this build's.
+#[test]
+fn a_checkpoint_of_other_training_rules_predicts_but_refuses_to_train() {
+    let data = linear_dataset(5, 20, 0.05, 3);
+    let mut cfg = small_config(ModelKind::DyNode {
+        solver: Solver::Rk4,
+        window: 3,
+        substeps: 1,
+    });
+    cfg.reward_head = Some(Default::default());
+    assert_eq!(cfg.training_rules(), 2);
+    let mut a = dynode_dynamics::build_model(&cfg, 2, 1, 0.05).unwrap();
+    a.fit_normalizer(&data).unwrap();
+    a.train_step(&data).unwrap();
+    let ckpt = a.checkpoint();
+    assert_eq!(ckpt.training_rules, Some(2));
+    assert!(ckpt.check_training_rules().is_ok());
+
+    let mut old = ckpt.clone();
+    old.training_rules = Some(1);
+    let e = old.check_training_rules().unwrap_err();
+    assert!(
+        matches!(
+            e,
+            DynamicsError::OtherTrainingRules {
+                recorded: 1,
+                current: 2
+            }
+        ),
+        "{e}"
+    );
+    let mut b = load_model(&old).unwrap();
+    let (obs, actions) = ([0.1, 0.2], [0.5, -0.5, 0.3]);
+    assert_eq!(
+        b.rollout(&obs, &actions, 1).unwrap(),
+        a.rollout(&obs, &actions, 1).unwrap()
+    );
+    let e = b.train_step(&data).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            DynamicsError::OtherTrainingRules {
+                recorded: 1,
+                current: 2
+            }
+        ),
+        "{e}"
+    );
+    let msg = e.to_string();
+    assert!(
+        msg.contains("revision 1") && msg.contains("revision 2"),
+        "{msg}"
+    );
+    // Nothing moved, and its checkpoint still records the older revision.
+    assert!(
+        b.checkpoint() == old,
+        "a refused training step changed the model"
+    );
+
+    // Written before checkpoints recorded the revision: no field, taken as this build's.
+    let json = serde_json::to_string(&ckpt).unwrap();
+    assert!(json.contains("\"training_rules\":2"), "{json}");
+    let unrecorded: ModelCheckpoint =
+        serde_json::from_str(&json.replace(",\"training_rules\":2", "")).unwrap();
+    assert_eq!(unrecorded.training_rules, None);
+    let mut c = load_model(&unrecorded).unwrap();
+    c.train_step(&data).unwrap();
+    assert_eq!(c.checkpoint().training_rules, Some(2));
 }
 
 /// A checkpoint edited by hand: its normaliser's vectors of the wrong length, stds of 0,

@@ -619,6 +619,8 @@ impl Trainer {
         ckpt.replay.check()?;
         match (t.model.as_mut(), &ckpt.model) {
             (Some(m), Some(c)) => {
+                // Refused now rather than at the next model round, steps later.
+                c.check_training_rules()?;
                 m.restore(c)?;
                 t.sync_twin()?;
             }

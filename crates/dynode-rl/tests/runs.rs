@@ -3,7 +3,7 @@
 //! restore on a fresh env, continue) equal to an uninterrupted one bit for bit.
 
 use dynode_autodiff::ParallelPlan;
-use dynode_dynamics::ModelConfig;
+use dynode_dynamics::{DynamicsError, ModelConfig};
 use dynode_rl::{
     ActionScale, Algorithm, Checkpoint, MetricsSink, RewardSource, RlConfig, RlError, Sac,
     SacConfig, Trainer, TwinPolicy, VecSink,
@@ -344,5 +344,22 @@ fn corrupt_checkpoints_are_refused() {
             Err(e) => panic!("{want}: wrong error {e}"),
             Ok(_) => panic!("{want}: accepted"),
         }
+    }
+    // A model trained under another revision of the training rules than this build's: refused
+    // when the run is restored, not at its next model round.
+    let mut other = good.clone();
+    let m = other.model.as_mut().unwrap();
+    let current = m.config.training_rules();
+    assert_eq!(m.training_rules, Some(current));
+    m.training_rules = Some(current + 1);
+    match Trainer::from_checkpoint(&other, make()) {
+        Err(RlError::Dynamics(DynamicsError::OtherTrainingRules {
+            recorded,
+            current: c,
+        })) => {
+            assert_eq!((recorded, c), (current + 1, current))
+        }
+        Err(e) => panic!("other training rules: wrong error {e}"),
+        Ok(_) => panic!("other training rules: accepted"),
     }
 }
