@@ -36,7 +36,7 @@ use crate::{data, report, sweep};
 #[derive(Parser, Debug)]
 #[command(
     name = "dynode",
-    version,
+    version = env!("DYNODE_VERSION"),
     about = "Neural-ODE dynamics models for continuous control: reproduce the DyNODE paper",
     long_about = "Collect data, train and evaluate dynamics models, run sweeps, build reports \
                   and reproduce the DyNODE paper's tables and figures. Every run writes its own \

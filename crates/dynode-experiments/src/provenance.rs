@@ -3,7 +3,7 @@
 //! another kernel may sum in another order) or by another version of dynode goes on correctly
 //! but is then the bit-for-bit run of neither. So each run's checkpoint and summary keep the
 //! stretches of its steps (env steps, or training iterations) that each machine and version
-//! computed, and a report names the runs that mixed them.
+//! (with the git commit of the build) computed, and a report names the runs that mixed them.
 
 use std::fmt::Write as _;
 
@@ -18,7 +18,10 @@ pub struct Machine {
     /// The best SIMD level the CPU has ([`dynode_autodiff::SimdLevel::of_cpu`]; not capped by
     /// `DYNODE_SIMD`, which changes no result).
     pub simd: String,
-    /// dynode's version (`dynode-experiments`' package version).
+    /// dynode's version: `dynode-experiments`' package version, then `+` and the git commit
+    /// the binary was built from when it was built in a git checkout (`0.1.0+68f0f91ab`;
+    /// uncommitted changes are not recorded). Runs of older builds record the package version
+    /// only.
     pub version: String,
 }
 
@@ -28,9 +31,15 @@ impl Machine {
         Machine {
             cpu: dynode_autodiff::cpu_model(),
             simd: dynode_autodiff::SimdLevel::of_cpu().name().to_string(),
-            version: env!("CARGO_PKG_VERSION").to_string(),
+            version: version(),
         }
     }
+}
+
+/// This build's version: the package version, `+commit` when built from a git checkout
+/// (`build.rs`).
+pub fn version() -> String {
+    env!("DYNODE_VERSION").to_string()
 }
 
 impl std::fmt::Display for Machine {
@@ -163,6 +172,26 @@ mod tests {
             cpu: cpu.into(),
             simd: "avx2".into(),
             version: "0.1.0".into(),
+        }
+    }
+
+    #[test]
+    fn the_version_names_the_commit_of_a_git_build() {
+        let v = version();
+        let (package, commit) = v.split_once('+').unwrap_or((&v, ""));
+        assert_eq!(package, env!("CARGO_PKG_VERSION"));
+        // Built in a git checkout (this repository's tests are), the commit is HEAD's.
+        if let Ok(out) = std::process::Command::new("git")
+            .args(["rev-parse", "HEAD"])
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .output()
+            && out.status.success()
+        {
+            let head = String::from_utf8(out.stdout).unwrap();
+            assert!(
+                commit.len() >= 7 && head.trim().starts_with(commit),
+                "version {v}, HEAD {head}"
+            );
         }
     }
 
