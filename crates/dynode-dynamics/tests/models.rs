@@ -354,17 +354,17 @@ fn a_checkpoint_of_other_training_rules_predicts_but_refuses_to_train() {
 
     let mut old = ckpt.clone();
     old.training_rules = Some(1);
-    let e = old.check_training_rules().unwrap_err();
-    assert!(
+    let from_1_to_2 = |e: &DynamicsError| {
         matches!(
             e,
             DynamicsError::OtherTrainingRules {
                 recorded: 1,
                 current: 2
             }
-        ),
-        "{e}"
-    );
+        )
+    };
+    let e = old.check_training_rules().unwrap_err();
+    assert!(from_1_to_2(&e), "{e}");
     let mut b = load_model(&old).unwrap();
     let (obs, actions) = ([0.1, 0.2], [0.5, -0.5, 0.3]);
     assert_eq!(
@@ -372,16 +372,7 @@ fn a_checkpoint_of_other_training_rules_predicts_but_refuses_to_train() {
         a.rollout(&obs, &actions, 1).unwrap()
     );
     let e = b.train_step(&data).unwrap_err();
-    assert!(
-        matches!(
-            e,
-            DynamicsError::OtherTrainingRules {
-                recorded: 1,
-                current: 2
-            }
-        ),
-        "{e}"
-    );
+    assert!(from_1_to_2(&e), "{e}");
     let msg = e.to_string();
     assert!(
         msg.contains("revision 1") && msg.contains("revision 2"),
