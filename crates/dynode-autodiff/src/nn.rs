@@ -55,6 +55,20 @@ impl Activation {
         }
     }
 
+    /// The closed hull of the values the activation can output, `(low, high)` (infinite when
+    /// unbounded): what a network ending in it can predict at all (tanh: `[-1, 1]`).
+    pub fn range(self) -> (f64, f64) {
+        match self {
+            Activation::Identity => (f64::NEG_INFINITY, f64::INFINITY),
+            Activation::Relu | Activation::Softplus => (0.0, f64::INFINITY),
+            Activation::Tanh => (-1.0, 1.0),
+            Activation::Sigmoid => (0.0, 1.0),
+            Activation::Elu => (-1.0, f64::INFINITY),
+            // x sigmoid(x) is smallest at x = -1.2785: -0.2785.
+            Activation::Silu => (-0.278_464_542_761_074, f64::INFINITY),
+        }
+    }
+
     /// The elementwise op behind the activation (`None` for the identity).
     pub(crate) fn unary(self) -> Option<Unary> {
         match self {

@@ -558,3 +558,40 @@ fn clamp_with_lo_above_hi_panics_clearly() {
     let tape = Tape::<f32>::new();
     let _ = tape.constant(&[0.5], 1, 1).clamp(1.0, 0.0);
 }
+
+/// `Activation::range` is the hull of what each activation outputs: every output of a wide grid
+/// lies in it, and the grid comes within 1e-3 of each finite bound.
+#[test]
+fn activation_ranges_hold_their_outputs() {
+    let xs: Vec<f64> = (-4000..=4000).map(|i| i as f64 * 0.005).collect();
+    let tape = Tape::<f64>::new();
+    for act in [
+        Activation::Identity,
+        Activation::Relu,
+        Activation::Tanh,
+        Activation::Sigmoid,
+        Activation::Elu,
+        Activation::Silu,
+        Activation::Softplus,
+    ] {
+        let (lo, hi) = act.range();
+        let ys = act.apply(tape.constant(&xs, 1, xs.len())).to_vec();
+        let (min, max) = ys
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &y| {
+                (a.min(y), b.max(y))
+            });
+        assert!(
+            lo <= min && max <= hi,
+            "{act:?}: outputs {min}..{max}, range {lo}..{hi}"
+        );
+        for (bound, reached) in [(lo, min), (hi, max)] {
+            if bound.is_finite() {
+                assert!(
+                    (bound - reached).abs() < 1e-3,
+                    "{act:?}: {bound} vs {reached}"
+                );
+            }
+        }
+    }
+}

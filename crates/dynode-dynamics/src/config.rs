@@ -67,6 +67,24 @@ pub struct RewardHeadConfig {
     pub activation: Activation,
     /// Output activation (tanh bounds rewards to [-1, 1], which suits dm_control's [0, 1]).
     pub output_activation: Activation,
+    /// The head predicts `scale` times its output activation, so that a bounded activation
+    /// covers a task's rewards (tanh with `scale: 100.0` spans mountain car's goal reward of
+    /// 100); 1 (the reference code's, and left out when written) changes nothing.
+    #[serde(skip_serializing_if = "RewardHeadConfig::is_unscaled")]
+    pub scale: f64,
+}
+
+impl RewardHeadConfig {
+    /// The closed interval the head can predict: its output activation's range times
+    /// [`scale`](Self::scale).
+    pub fn range(&self) -> (f64, f64) {
+        let (lo, hi) = self.output_activation.range();
+        (lo * self.scale, hi * self.scale)
+    }
+
+    fn is_unscaled(scale: &f64) -> bool {
+        *scale == 1.0
+    }
 }
 
 impl Default for RewardHeadConfig {
@@ -75,6 +93,7 @@ impl Default for RewardHeadConfig {
             hidden: vec![200; 3],
             activation: Activation::Relu,
             output_activation: Activation::Tanh,
+            scale: 1.0,
         }
     }
 }
@@ -348,6 +367,14 @@ impl ModelConfig {
             if substeps == 0 {
                 return bad("kind.substeps", "must be at least 1".into());
             }
+        }
+        if let Some(r) = &self.reward_head
+            && !(r.scale.is_finite() && r.scale > 0.0)
+        {
+            return bad(
+                "reward_head.scale",
+                format!("{}: must be finite and > 0", r.scale),
+            );
         }
         if self.hidden.is_empty() || self.hidden.contains(&0) {
             return bad(

@@ -330,10 +330,20 @@ impl<T: Scalar> Core<T> {
         let act = tape.constant(&p.actions, rows, a);
         let r = tape.constant(&p.rewards, rows, 1);
         Some(
-            (head.forward(tape.concat_cols(&[s, act])) - r)
+            (self.reward_of(head, tape.concat_cols(&[s, act])) - r)
                 .square()
                 .mean(),
         )
+    }
+
+    /// The reward head's prediction on `[s̃, ã]` rows: its output times the config's scale
+    /// (no op for the reference code's 1, so that its results stay bit for bit).
+    fn reward_of<'t>(&self, head: &Mlp, x: Var<'t, T>) -> Var<'t, T> {
+        let y = head.forward(x);
+        match self.config.reward_head.as_ref().map(|r| r.scale) {
+            Some(scale) if scale != 1.0 => y.scale(T::from_f64(scale)),
+            _ => y,
+        }
     }
 
     /// [`DynamicsError::OtherTrainingRules`] if the parameters were trained under another
@@ -552,7 +562,7 @@ impl<T: Scalar> Core<T> {
                 t.constant(&s, batch, self.obs_dim),
                 t.constant(&act, batch, self.act_dim),
             ]);
-            head.forward(x).to_vec()
+            self.reward_of(head, x).to_vec()
         });
         Ok(Some(r.into_iter().map(T::to_f64).collect()))
     }

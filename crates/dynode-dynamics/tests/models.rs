@@ -274,6 +274,63 @@ fn reward_head_trains_on_every_step_of_a_window() {
     );
 }
 
+/// A tanh reward head predicts at most 1, so it cannot learn a reward of 60 (mountain car's
+/// goal gives 100); with `scale: 100` the same head does. Scale 1 is the reference code's head
+/// bit for bit and is left out of the written config; a scale of 0 or NaN is a config error.
+#[test]
+fn a_scaled_reward_head_covers_rewards_beyond_its_activation() {
+    let (batch, o, a) = (8, 2, 1);
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let mut w = Windows::zeros(batch, 1, o, a);
+    w.start = (0..batch * o)
+        .map(|_| rng.random_range(-1.0..1.0))
+        .collect();
+    w.actions = (0..batch * a)
+        .map(|_| rng.random_range(-1.0..1.0))
+        .collect();
+    w.targets = w.start.clone();
+    w.rewards = (0..batch)
+        .map(|i| if i % 2 == 0 { 60.0 } else { 0.0 })
+        .collect();
+    let learned = |scale: f64| {
+        let mut cfg = small_config(ModelKind::Nn);
+        cfg.normalize = false;
+        cfg.state_noise_std = 0.0;
+        cfg.optimizer.lr = 3e-3;
+        cfg.reward_head = Some(dynode_dynamics::RewardHeadConfig {
+            hidden: vec![16, 16],
+            scale,
+            ..Default::default()
+        });
+        let mut m = NnModel::<f64>::new(&cfg, o, a, 0.05).unwrap();
+        for _ in 0..800 {
+            m.train_on_batch(&w).unwrap();
+        }
+        m.predict_reward(&w.start, &w.actions, batch)
+            .unwrap()
+            .unwrap()
+    };
+    let capped = learned(1.0);
+    assert!(capped.iter().all(|&r| r <= 1.0), "{capped:?}");
+    let scaled = learned(100.0);
+    for (p, r) in scaled.iter().zip(&w.rewards) {
+        assert!((p - r).abs() < 3.0, "predicted {p} for {r}: {scaled:?}");
+    }
+
+    let mut cfg = ModelConfig::nn();
+    cfg.reward_head = Some(Default::default());
+    assert_eq!(cfg.reward_head.as_ref().unwrap().range(), (-1.0, 1.0));
+    let text = serde_json::to_string(&cfg).unwrap();
+    assert!(!text.contains("scale"), "{text}");
+    for bad in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+        cfg.reward_head.as_mut().unwrap().scale = bad;
+        match cfg.validate() {
+            Err(DynamicsError::Config { field, .. }) => assert_eq!(field, "reward_head.scale"),
+            other => panic!("scale {bad}: {other:?}"),
+        }
+    }
+}
+
 #[test]
 fn checkpoints_round_trip_and_resume_bit_for_bit() {
     let data = linear_dataset(5, 20, 0.05, 3);

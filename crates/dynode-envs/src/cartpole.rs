@@ -195,6 +195,10 @@ impl Env for Cartpole {
     fn max_episode_steps(&self) -> usize {
         TIME_LIMIT
     }
+    /// dm_control's rewards: products of tolerances, each in `[0, 1]`.
+    fn reward_range(&self) -> Option<(f64, f64)> {
+        Some((0.0, 1.0))
+    }
     fn elapsed_steps(&self) -> usize {
         self.steps
     }

@@ -196,6 +196,13 @@ pub trait Env: Send {
     /// `action` is the raw (unclipped) action, as the peers' rewards use it. Wrong lengths and
     /// NaN or infinite values are errors ([`check::transition`]).
     fn reward(&self, obs: &[f64], action: &[f64], next_obs: &[f64]) -> Result<f64, EnvError>;
+    /// The closed interval `(low, high)` that every reward lies in for actions inside the
+    /// action spec, when the task declares one (`None`: not declared). A learned reward model
+    /// must be able to output it (a tanh-bounded head covers dm_control's `[0, 1]`, not
+    /// mountain car's goal reward of 100).
+    fn reward_range(&self) -> Option<(f64, f64)> {
+        None
+    }
     /// Whether `next_obs` is a terminal observation (only mountain car has terminal states).
     /// A wrong length or a NaN or infinite value is an error ([`check::observation`]).
     fn terminal(&self, next_obs: &[f64]) -> Result<bool, EnvError> {

@@ -244,6 +244,12 @@ impl Env for MountainCar {
     fn max_episode_steps(&self) -> usize {
         TIME_LIMIT
     }
+    /// `100 terminated - 0.1 a^2` with `a` inside the action spec: `[-0.1 a_max^2, 100]`.
+    fn reward_range(&self) -> Option<(f64, f64)> {
+        let spec = self.action_spec();
+        let a_max = spec.low[0].abs().max(spec.high[0].abs());
+        Some((reward_of(false, a_max), reward_of(true, 0.0)))
+    }
     fn elapsed_steps(&self) -> usize {
         self.steps
     }
@@ -350,7 +356,9 @@ mod tests {
         assert!(out.terminated);
         // raw action in the reward: 100 - 0.1 * 1.5^2
         assert!((out.reward - (100.0 - 0.225)).abs() < 1e-12);
-        let obs = out.obs.to_vec();
+        let (reward, obs) = (out.reward, out.obs.to_vec());
+        let (lo, hi) = env.reward_range().unwrap();
+        assert!(lo <= reward && reward <= hi, "{reward}");
         assert!(env.terminal(&obs).unwrap());
     }
 

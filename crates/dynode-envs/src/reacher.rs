@@ -198,6 +198,10 @@ impl Env for Reacher {
     fn max_episode_steps(&self) -> usize {
         TIME_LIMIT
     }
+    /// dm_control's reward: a tolerance, in `[0, 1]`.
+    fn reward_range(&self) -> Option<(f64, f64)> {
+        Some((0.0, 1.0))
+    }
     fn elapsed_steps(&self) -> usize {
         self.steps
     }

@@ -129,6 +129,39 @@ mod tests {
         }
     }
 
+    /// Every task declares the range of its rewards, and random episodes inside the action
+    /// spec stay in it (mountain car's goal is checked with the env's own tests).
+    #[test]
+    fn rewards_lie_in_the_declared_range() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        for name in TASKS {
+            let mut env = make(name).unwrap();
+            let (lo, hi) = env
+                .reward_range()
+                .expect("every built-in task declares one");
+            assert!(lo < hi, "{name}");
+            let spec = env.action_spec().clone();
+            env.reset(Some(1));
+            for _ in 0..300 {
+                let a: Vec<f64> = (0..spec.dim())
+                    .map(|i| rng.random_range(spec.low[i]..=spec.high[i]))
+                    .collect();
+                let out = env.step(&a).unwrap();
+                let (r, done) = (out.reward, out.terminated || out.truncated);
+                assert!(
+                    (lo..=hi).contains(&r),
+                    "{name}: reward {r} outside {lo}..{hi}"
+                );
+                if done {
+                    env.reset(None);
+                }
+            }
+        }
+        let mc = make("mountaincar-continuous").unwrap();
+        assert_eq!(mc.reward_range(), Some((-0.1, 100.0)));
+    }
+
     #[test]
     fn seeding_drawing_and_initial_states() {
         for name in TASKS {

@@ -143,6 +143,20 @@ fn mujoco_info(task: &'static str) -> Result<TaskInfo, TaskError> {
     Err(TaskError::FeatureOff { name: task })
 }
 
+/// The range of a task's rewards ([`Env::reward_range`]) without MuJoCo: the pure-Rust
+/// tasks' own, and dm_control's `[0, 1]` for the MuJoCo tasks (checked against their envs by
+/// the tests when MuJoCo is there). `None` for an unknown name.
+pub fn reward_range(name: &str) -> Option<(f64, f64)> {
+    let task = canonical(name).ok()?;
+    if MUJOCO_TASKS.contains(&task) {
+        return Some(MUJOCO_REWARD_RANGE);
+    }
+    dynode_envs::make(task).ok()?.reward_range()
+}
+
+/// The rewards of dm_control's cheetah-run and walker-walk: products of tolerances.
+const MUJOCO_REWARD_RANGE: (f64, f64) = (0.0, 1.0);
+
 /// Checks that a task can run here (creates it once); `Ok` for every pure-Rust task.
 pub fn check_available(name: &str) -> Result<(), TaskError> {
     make(name).map(|_| ())
@@ -167,6 +181,20 @@ mod tests {
         assert!(is_mujoco("walker-walk") && !is_mujoco("cartpole-swingup"));
         assert_eq!(all().len(), dynode_envs::TASKS.len() + 2);
         assert!(make("cartpole-balance").is_ok());
+    }
+
+    #[test]
+    fn every_task_has_its_envs_reward_range() {
+        for task in all() {
+            let range = reward_range(task);
+            assert!(range.is_some(), "{task}");
+            // Where the env can be made (MuJoCo's only with the library), it agrees.
+            if let Ok(env) = make(task) {
+                assert_eq!(env.reward_range(), range, "{task}");
+            }
+        }
+        assert_eq!(reward_range("mountaincar-continuous"), Some((-0.1, 100.0)));
+        assert_eq!(reward_range("pendulum"), None);
     }
 
     #[test]

@@ -524,6 +524,14 @@ impl Env for MujocoEnv {
     fn elapsed_steps(&self) -> usize {
         self.steps
     }
+    /// dm_control's tasks: products of tolerances, in `[0, 1]`; an XML model's own reward
+    /// declares none.
+    fn reward_range(&self) -> Option<(f64, f64)> {
+        match self.task {
+            Task::CheetahRun | Task::WalkerWalk { .. } => Some((0.0, 1.0)),
+            Task::Xml { .. } => None,
+        }
+    }
 
     fn reset(&mut self, seed: Option<u64>) -> &[f64] {
         if let Some(seed) = seed {

@@ -136,6 +136,13 @@ pub struct MveConfig {
     /// Stop imagined trajectories at states the env's [`Env::terminal`](dynode_envs::Env::terminal)
     /// calls terminal (true; no effect on envs without terminal states).
     pub imagined_termination: bool,
+    /// The learned reward head's [`scale`](dynode_dynamics::RewardHeadConfig::scale) (the preset
+    /// head's or a configured one's): `None` leaves it (1 for the preset, the reference code's
+    /// tanh head, which predicts rewards in `[-1, 1]`). A task whose rewards the head cannot
+    /// reach ([`Env::reward_range`](dynode_envs::Env::reward_range)) is refused by
+    /// [`Trainer::new`](crate::Trainer::new) with the scale it needs (mountain car: 100).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub reward_scale: Option<f64>,
 }
 
 impl SacConfig {
@@ -214,6 +221,7 @@ impl Default for MveConfig {
             start_step: 5000,
             reward: RewardSource::Learned,
             imagined_termination: true,
+            reward_scale: None,
         }
     }
 }
@@ -368,10 +376,72 @@ impl RlConfig {
         if self.mve.reward == RewardSource::Learned && m.reward_head.is_none() {
             m.reward_head = Some(RewardHeadConfig::default());
         }
+        if let (Some(scale), Some(head)) = (self.mve.reward_scale, m.reward_head.as_mut()) {
+            head.scale = scale;
+        }
         if self.model.is_none() {
             m.seed = self.seed.wrapping_add(17);
         }
         Some(m)
+    }
+
+    /// Whether the learned reward head can predict every reward of an env whose rewards lie
+    /// in `range` ([`Env::reward_range`](dynode_envs::Env::reward_range)): `Err` naming
+    /// `mve.reward_scale`, with why and the scale that would ([`Self::covering_reward_scale`]),
+    /// when it cannot. Nothing to check without a learned reward or a declared range.
+    pub fn check_reward_range(&self, range: Option<(f64, f64)>) -> Result<()> {
+        let (Some((lo, hi)), Some(head)) = (range, self.learned_reward_head()) else {
+            return Ok(());
+        };
+        let (can_lo, can_hi) = head.range();
+        if can_lo <= lo && hi <= can_hi {
+            return Ok(());
+        }
+        let remedy = match self.covering_reward_scale(range) {
+            Some(scale) => {
+                format!("set mve.reward_scale to at least {scale} (or use mve.reward: env)")
+            }
+            None => format!(
+                "no scale helps ({:?} has the wrong sign): use another output activation, or \
+                 mve.reward: env",
+                head.output_activation
+            ),
+        };
+        Err(RlError::Config {
+            field: "mve.reward_scale".into(),
+            why: format!(
+                "the learned reward head predicts rewards in [{can_lo}, {can_hi}] ({:?} output \
+                 times scale {}), but the env's rewards lie in [{lo}, {hi}]: {remedy}",
+                head.output_activation, head.scale
+            ),
+        })
+    }
+
+    /// The smallest [`MveConfig::reward_scale`] whose head covers rewards in `range`, when the
+    /// head in effect does not and a scale can (`None` otherwise: covered, nothing learned or
+    /// declared, or an output activation of the wrong sign).
+    pub fn covering_reward_scale(&self, range: Option<(f64, f64)>) -> Option<f64> {
+        let (lo, hi) = range?;
+        let head = self.learned_reward_head()?;
+        let (can_lo, can_hi) = head.range();
+        if can_lo <= lo && hi <= can_hi {
+            return None;
+        }
+        let (act_lo, act_hi) = head.output_activation.range();
+        if (lo < 0.0 && act_lo >= 0.0) || (hi > 0.0 && act_hi <= 0.0) {
+            return None;
+        }
+        let needs_hi = if hi > 0.0 { hi / act_hi } else { 0.0 };
+        let needs_lo = if lo < 0.0 { lo / act_lo } else { 0.0 };
+        Some(needs_hi.max(needs_lo))
+    }
+
+    /// The reward head value expansion learns from, if rewards are learned.
+    fn learned_reward_head(&self) -> Option<RewardHeadConfig> {
+        match self.model_config() {
+            Some(m) if self.mve.reward == RewardSource::Learned => m.reward_head,
+            _ => None,
+        }
     }
 
     /// Checks the memory the sizes imply ([`dynode_dynamics::limits`]): the networks, one
@@ -487,6 +557,14 @@ impl RlConfig {
             return bad(
                 "eval.episodes",
                 "must be at least 1 when eval.every > 0".into(),
+            );
+        }
+        if let Some(scale) = self.mve.reward_scale
+            && !(scale.is_finite() && scale > 0.0)
+        {
+            return bad(
+                "mve.reward_scale",
+                format!("{scale}: must be finite and > 0"),
             );
         }
         if let Some(m) = self.model_config() {

@@ -124,6 +124,7 @@ impl Trainer {
     /// the first episode.
     pub fn new(config: RlConfig, mut env: Box<dyn Env>) -> Result<Self> {
         config.validate()?;
+        config.check_reward_range(env.reward_range())?;
         let (od, ad) = (env.observation_spec().dim(), env.action_spec().dim());
         let spec = env.action_spec();
         let scale = ActionScale::new(&spec.low, &spec.high).map_err(|e| RlError::EnvMismatch {

@@ -98,6 +98,7 @@ fn learned_mve(horizon: usize) -> MveConfig {
         start_step: 0,
         reward: RewardSource::Learned,
         imagined_termination: false,
+        reward_scale: None,
     }
 }
 

@@ -89,6 +89,48 @@ fn mve_sac_with_the_true_reward_runs() {
     assert!(summary.final_eval_return().unwrap().is_finite());
 }
 
+/// A learned reward head that cannot reach the env's rewards is refused before anything runs,
+/// naming `mve.reward_scale` and the scale that would: mountain car's goal reward of 100 is
+/// beyond the reference code's tanh head. With that scale (or the env's reward, or SAC, or a
+/// dm_control task) the trainer is built.
+#[test]
+fn a_learned_reward_that_cannot_reach_the_tasks_rewards_is_refused() {
+    let mc = || dynode_envs::make("mountaincar-continuous").unwrap();
+    for algorithm in [Algorithm::MveSac, Algorithm::DynodeSac] {
+        let config = small(algorithm, 300);
+        match Trainer::new(config.clone(), mc()) {
+            Err(RlError::Config { field, why }) => {
+                assert_eq!(field, "mve.reward_scale");
+                assert!(
+                    why.contains("[-1, 1]")
+                        && why.contains("[-0.1, 100]")
+                        && why.contains("at least 100"),
+                    "{why}"
+                );
+            }
+            Err(e) => panic!("{algorithm:?}: wrong error {e}"),
+            Ok(_) => panic!("{algorithm:?}: accepted"),
+        }
+        let mut scaled = config.clone();
+        scaled.mve.reward_scale = Some(100.0);
+        let t = Trainer::new(scaled, mc()).unwrap();
+        let head = t.config().model_config().unwrap().reward_head.unwrap();
+        assert_eq!(head.range(), (-100.0, 100.0));
+        let mut env_reward = config.clone();
+        env_reward.mve.reward = RewardSource::Env;
+        Trainer::new(env_reward, mc()).unwrap();
+        let swingup = dynode_envs::make("cartpole-swingup").unwrap();
+        Trainer::new(config, swingup).unwrap();
+    }
+    Trainer::new(small(Algorithm::Sac, 300), mc()).unwrap();
+    let mut bad = small(Algorithm::DynodeSac, 300);
+    bad.mve.reward_scale = Some(0.0);
+    match Trainer::new(bad, mc()) {
+        Err(RlError::Config { field, .. }) => assert_eq!(field, "mve.reward_scale"),
+        other => panic!("scale 0: {:?}", other.err()),
+    }
+}
+
 /// Records only after a given step (the part a resumed run repeats).
 struct After(u64, VecSink);
 impl MetricsSink for After {

@@ -94,8 +94,15 @@ pub struct AgentRunSpec {
 }
 
 impl AgentRunSpec {
-    /// The run of `rl` on `task`, under this build's training rules.
-    pub fn new(experiment: &str, task: &str, rl: RlConfig, output: AgentOutputConfig) -> Self {
+    /// The run of `rl` on `task`, under this build's training rules. A learned reward head
+    /// that cannot reach the task's rewards ([`crate::tasks::reward_range`]; mountain car's
+    /// goal reward of 100 against the preset tanh head's `[-1, 1]`) gets the
+    /// `mve.reward_scale` that covers them, when the config sets none: written in the run's
+    /// config.ron (so its spec is not the capped head's run of older builds).
+    pub fn new(experiment: &str, task: &str, mut rl: RlConfig, output: AgentOutputConfig) -> Self {
+        if rl.mve.reward_scale.is_none() {
+            rl.mve.reward_scale = rl.covering_reward_scale(crate::tasks::reward_range(task));
+        }
         let training_rules = Self::rules_of(&rl);
         AgentRunSpec {
             experiment: experiment.to_string(),
@@ -282,6 +289,51 @@ mod tests {
         let text = to_ron(&runs[3]);
         let back: AgentRunSpec = parse_ron(&text, Path::new("x.ron")).unwrap();
         assert_eq!(back, runs[3]);
+    }
+
+    /// On mountain car the learned reward head is scaled to reach the goal reward of 100, in
+    /// the spec; a dm_control task's specs (and their hashes) are what they were, and a scale
+    /// the config sets is kept.
+    #[test]
+    fn a_learned_reward_is_scaled_to_the_tasks_rewards() {
+        let text = GOOD.replace(
+            r#"tasks: ["mountaincar-continuous"]"#,
+            r#"tasks: ["mountaincar-continuous", "cartpole-swingup"]"#,
+        );
+        let runs = AgentConfig::from_ron(&text, Path::new("a.ron"))
+            .unwrap()
+            .runs();
+        let scale = |task: &str, algorithm| {
+            let r = runs
+                .iter()
+                .find(|r| r.task == task && r.rl.algorithm == algorithm)
+                .unwrap();
+            (r.rl.mve.reward_scale, to_ron(r).contains("reward_scale"))
+        };
+        assert_eq!(
+            scale("mountaincar-continuous", Algorithm::DynodeSac),
+            (Some(100.0), true)
+        );
+        assert_eq!(
+            scale("mountaincar-continuous", Algorithm::Sac),
+            (None, false)
+        );
+        assert_eq!(
+            scale("cartpole-swingup", Algorithm::DynodeSac),
+            (None, false)
+        );
+        let set = text.replace(
+            "mve: (start_step: 200)",
+            "mve: (start_step: 200, reward_scale: Some(150.0))",
+        );
+        let runs = AgentConfig::from_ron(&set, Path::new("a.ron"))
+            .unwrap()
+            .runs();
+        assert!(
+            runs.iter()
+                .filter(|r| r.rl.algorithm == Algorithm::DynodeSac)
+                .all(|r| r.rl.mve.reward_scale == Some(150.0))
+        );
     }
 
     #[test]
