@@ -41,6 +41,17 @@ pub enum Activation {
 }
 
 impl Activation {
+    /// Every activation, in declaration order (for tests and listings).
+    pub const ALL: [Activation; 7] = [
+        Activation::Identity,
+        Activation::Relu,
+        Activation::Tanh,
+        Activation::Sigmoid,
+        Activation::Elu,
+        Activation::Silu,
+        Activation::Softplus,
+    ];
+
     /// Applies the activation.
     #[track_caller]
     pub fn apply<'t, T: Scalar>(self, x: Var<'t, T>) -> Var<'t, T> {

@@ -171,16 +171,7 @@ fn grad_linear() {
 /// (fused or not) and every SIMD level of this machine.
 #[test]
 fn grad_linear_act_and_fused_equals_split() {
-    let acts = [
-        Activation::Identity,
-        Activation::Relu,
-        Activation::Tanh,
-        Activation::Sigmoid,
-        Activation::Elu,
-        Activation::Silu,
-        Activation::Softplus,
-    ];
-    for act in acts {
+    for act in Activation::ALL {
         let mut tape = Tape::<f64>::new();
         let x = param(&tape, "x", 5, 3, -1.0, 1.0, 18);
         let w = param(&tape, "w", 3, 7, -1.0, 1.0, 19);

@@ -565,15 +565,7 @@ fn clamp_with_lo_above_hi_panics_clearly() {
 fn activation_ranges_hold_their_outputs() {
     let xs: Vec<f64> = (-4000..=4000).map(|i| i as f64 * 0.005).collect();
     let tape = Tape::<f64>::new();
-    for act in [
-        Activation::Identity,
-        Activation::Relu,
-        Activation::Tanh,
-        Activation::Sigmoid,
-        Activation::Elu,
-        Activation::Silu,
-        Activation::Softplus,
-    ] {
+    for act in Activation::ALL {
         let (lo, hi) = act.range();
         let ys = act.apply(tape.constant(&xs, 1, xs.len())).to_vec();
         let (min, max) = ys
