@@ -103,13 +103,8 @@ impl<T: Scalar> ModelCheckpoint<T> {
     /// training rules than this build gives its config: what training the restored model would
     /// refuse, for a caller that resumes training to say before it starts.
     pub fn check_training_rules(&self) -> Result<()> {
-        let current = self.config.training_rules();
-        match self.training_rules {
-            Some(recorded) if recorded != current => {
-                Err(DynamicsError::OtherTrainingRules { recorded, current })
-            }
-            _ => Ok(()),
-        }
+        self.training_rules
+            .map_or(Ok(()), |recorded| trained_under(recorded, &self.config))
     }
 
     /// Moves the parameters (`{prefix}.params.NAME`, `[rows, cols]`) and Adam's moments
@@ -131,6 +126,16 @@ impl<T: Scalar> ModelCheckpoint<T> {
             .put_arrays(&format!("{prefix}.adam"), arrays)?;
         Ok(())
     }
+}
+
+/// [`DynamicsError::OtherTrainingRules`] unless parameters trained under revision `recorded`
+/// may train on under `config`'s revision in this build.
+pub(crate) fn trained_under(recorded: u32, config: &ModelConfig) -> Result<()> {
+    let current = config.training_rules();
+    if recorded == current {
+        return Ok(());
+    }
+    Err(DynamicsError::OtherTrainingRules { recorded, current })
 }
 
 impl<T: Scalar> Core<T> {

@@ -350,14 +350,7 @@ impl<T: Scalar> Core<T> {
     /// revision of the training rules than this build gives the config (a restored
     /// checkpoint's): checked before a training step changes anything.
     pub fn check_trainable(&self) -> Result<()> {
-        let current = self.config.training_rules();
-        if self.trained_under == current {
-            return Ok(());
-        }
-        Err(DynamicsError::OtherTrainingRules {
-            recorded: self.trained_under,
-            current,
-        })
+        crate::checkpoint::trained_under(self.trained_under, &self.config)
     }
 
     /// One optimisation step: prepare, record the loss, backward, clip, Adam.

@@ -390,13 +390,10 @@ impl RlConfig {
     /// `mve.reward_scale`, with why and the scale that would ([`Self::covering_reward_scale`]),
     /// when it cannot. Nothing to check without a learned reward or a declared range.
     pub fn check_reward_range(&self, range: Option<(f64, f64)>) -> Result<()> {
-        let (Some((lo, hi)), Some(head)) = (range, self.learned_reward_head()) else {
+        let Some((head, (lo, hi))) = self.uncovered_reward_head(range) else {
             return Ok(());
         };
         let (can_lo, can_hi) = head.range();
-        if can_lo <= lo && hi <= can_hi {
-            return Ok(());
-        }
         let remedy = match self.covering_reward_scale(range) {
             Some(scale) => {
                 format!("set mve.reward_scale to at least {scale} (or use mve.reward: env)")
@@ -421,12 +418,7 @@ impl RlConfig {
     /// head in effect does not and a scale can (`None` otherwise: covered, nothing learned or
     /// declared, or an output activation of the wrong sign).
     pub fn covering_reward_scale(&self, range: Option<(f64, f64)>) -> Option<f64> {
-        let (lo, hi) = range?;
-        let head = self.learned_reward_head()?;
-        let (can_lo, can_hi) = head.range();
-        if can_lo <= lo && hi <= can_hi {
-            return None;
-        }
+        let (head, (lo, hi)) = self.uncovered_reward_head(range)?;
         let (act_lo, act_hi) = head.output_activation.range();
         if (lo < 0.0 && act_lo >= 0.0) || (hi > 0.0 && act_hi <= 0.0) {
             return None;
@@ -436,12 +428,19 @@ impl RlConfig {
         Some(needs_hi.max(needs_lo))
     }
 
-    /// The reward head value expansion learns from, if rewards are learned.
-    fn learned_reward_head(&self) -> Option<RewardHeadConfig> {
-        match self.model_config() {
-            Some(m) if self.mve.reward == RewardSource::Learned => m.reward_head,
-            _ => None,
-        }
+    /// The learned reward head value expansion uses, with `range`, when the head cannot
+    /// predict all of `range` (`None`: covered, rewards not learned, or no range declared).
+    fn uncovered_reward_head(
+        &self,
+        range: Option<(f64, f64)>,
+    ) -> Option<(RewardHeadConfig, (f64, f64))> {
+        let (lo, hi) = range?;
+        let head = match self.model_config() {
+            Some(m) if self.mve.reward == RewardSource::Learned => m.reward_head?,
+            _ => return None,
+        };
+        let (can_lo, can_hi) = head.range();
+        (lo < can_lo || can_hi < hi).then_some((head, (lo, hi)))
     }
 
     /// Checks the memory the sizes imply ([`dynode_dynamics::limits`]): the networks, one
